@@ -1,0 +1,234 @@
+//! Golden CDR bytes: produced by Python `rosbags` (an independent CDR implementation, ROS 2
+//! Jazzy type store) for the same values, by `tests/interop/make_golden_cdr.py` (run it
+//! from the repository root with the test venv). Our encoder must produce them byte for byte and our
+//! decoder must read them back to equal values.
+
+use metriscope_msgs::builtin_interfaces::Time;
+use metriscope_msgs::geometry_msgs::*;
+use metriscope_msgs::metriscope_msgs::ScaleEstimate;
+use metriscope_msgs::rosgraph_msgs::Clock;
+use metriscope_msgs::sensor_msgs::*;
+use metriscope_msgs::std_msgs::{self, Header};
+use metriscope_msgs::tf2_msgs::TFMessage;
+use metriscope_msgs::{RosMessage, from_cdr, to_cdr};
+
+const STRING: &str = "000100001100000068656c6c6f206d6574726973636f706500";
+const IMAGE: &str = "0001000000f1536515cd5b071500000063616d6572615f6f70746963616c5f6672616d650000000002000000030000000500000072676238000000000900000012000000000102030405060708090a0b0c0d0e0f1011";
+const CAMERA_INFO: &str = "0001000000f1536515cd5b071500000063616d6572615f6f70746963616c5f6672616d650000000000010000400100000a000000706c756d625f626f62000000050000009a9999999999b93f9a9999999999c9bffca9f1d24d62503ffca9f1d24d62603f00000000000000000000000000c072400000000000000000000000000000644000000000000000000000000000d07240000000000000604000000000000000000000000000000000000000000000f03f000000000000f03f000000000000000000000000000000000000000000000000000000000000f03f000000000000000000000000000000000000000000000000000000000000f03f0000000000c0724000000000000000000000000000006440000000000000000000000000000000000000000000d072400000000000006040000000000000000000000000000000000000000000000000000000000000f03f000000000000000000000000000000000100000002000000030000000400000001";
+const JOINT_STATE: &str = "00010000050000000600000001000000000000000400000004000000796177000600000070697463680000000a000000696e73657274696f6e00000005000000726f6c6c00000000040000009a9999999999b93f9a9999999999c9bf9a9999999999a93f333333333333d33f0000000000000000";
+const POINT_CLOUD2: &str = "0001000000f1536515cd5b071500000063616d6572615f6f70746963616c5f6672616d650000000001000000010000000200000002000000780000000000000007000000010000000400000072676200040000000700000001000000000000000800000008000000080000000000803f010203ff01";
+const POSE_STAMPED: &str = "0001000000f1536515cd5b071500000063616d6572615f6f70746963616c5f6672616d6500000000000000007b14ae47e17a843f7b14ae47e17a94bfb81e85eb51b89e3f00000000000000000000000000000000cd3b7f669ea0e63fcd3b7f669ea0e63f";
+const TF_MESSAGE: &str = "000100000100000007000000080000000a000000626173655f6c696e6b000000090000007961775f6c696e6b0000000000000000000000000000f03f00000000000000400000000000000840000000000000000000000000000000000000000000000000000000000000f03f";
+const CLOCK: &str = "000100002a000000ffc99a3b";
+const SCALE_ESTIMATE: &str = "0001000000f1536515cd5b071500000063616d6572615f6f70746963616c5f6672616d650000000000000000000000000000e03f000000000000d03f0f00000000000000000000000000e83f01";
+
+fn check<T: RosMessage>(msg: T, golden_hex: &str) {
+    let golden = hex::decode(golden_hex).expect("golden hex");
+    let ours = to_cdr(&msg).expect("encode");
+    assert_eq!(hex::encode(&ours), golden_hex, "{} encoding differs", T::type_name());
+    let back: T = from_cdr(&golden).expect("decode golden");
+    assert_eq!(back, msg, "{} decoding differs", T::type_name());
+}
+
+fn header() -> Header {
+    Header {
+        stamp: Time {
+            sec: 1_700_000_000,
+            nanosec: 123_456_789,
+        },
+        frame_id: "camera_optical_frame".into(),
+    }
+}
+
+#[test]
+fn string() {
+    check(
+        std_msgs::String {
+            data: "hello metriscope".into(),
+        },
+        STRING,
+    );
+}
+
+#[test]
+fn image() {
+    check(
+        Image {
+            header: header(),
+            height: 2,
+            width: 3,
+            encoding: "rgb8".into(),
+            is_bigendian: 0,
+            step: 9,
+            data: (0..18).collect(),
+        },
+        IMAGE,
+    );
+}
+
+#[test]
+fn camera_info() {
+    check(
+        CameraInfo {
+            header: header(),
+            height: 256,
+            width: 320,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.1, -0.2, 0.001, 0.002, 0.0],
+            k: [300.0, 0.0, 160.0, 0.0, 301.0, 128.0, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [
+                300.0, 0.0, 160.0, 0.0, 0.0, 301.0, 128.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
+            binning_x: 0,
+            binning_y: 0,
+            roi: RegionOfInterest {
+                x_offset: 1,
+                y_offset: 2,
+                height: 3,
+                width: 4,
+                do_rectify: true,
+            },
+        },
+        CAMERA_INFO,
+    );
+}
+
+#[test]
+fn joint_state() {
+    check(
+        JointState {
+            header: Header {
+                stamp: Time { sec: 5, nanosec: 6 },
+                frame_id: String::new(),
+            },
+            name: vec!["yaw".into(), "pitch".into(), "insertion".into(), "roll".into()],
+            position: vec![0.1, -0.2, 0.05, 0.3],
+            velocity: vec![],
+            effort: vec![],
+        },
+        JOINT_STATE,
+    );
+}
+
+#[test]
+fn point_cloud2() {
+    check(
+        PointCloud2 {
+            header: header(),
+            height: 1,
+            width: 1,
+            fields: vec![
+                PointField::new("x", 0, PointField::FLOAT32),
+                PointField::new("rgb", 4, PointField::FLOAT32),
+            ],
+            is_bigendian: false,
+            point_step: 8,
+            row_step: 8,
+            data: vec![0, 0, 128, 63, 1, 2, 3, 255],
+            is_dense: true,
+        },
+        POINT_CLOUD2,
+    );
+}
+
+#[test]
+fn pose_stamped() {
+    check(
+        PoseStamped {
+            header: header(),
+            pose: Pose {
+                position: Point {
+                    x: 0.01,
+                    y: -0.02,
+                    z: 0.03,
+                },
+                orientation: Quaternion {
+                    x: 0.0,
+                    y: 0.0,
+                    z: std::f64::consts::FRAC_1_SQRT_2,
+                    w: std::f64::consts::FRAC_1_SQRT_2,
+                },
+            },
+        },
+        POSE_STAMPED,
+    );
+}
+
+#[test]
+fn tf_message() {
+    check(
+        TFMessage {
+            transforms: vec![TransformStamped {
+                header: Header {
+                    stamp: Time { sec: 7, nanosec: 8 },
+                    frame_id: "base_link".into(),
+                },
+                child_frame_id: "yaw_link".into(),
+                transform: Transform {
+                    translation: Vector3 {
+                        x: 1.0,
+                        y: 2.0,
+                        z: 3.0,
+                    },
+                    rotation: Quaternion::default(),
+                },
+            }],
+        },
+        TF_MESSAGE,
+    );
+}
+
+#[test]
+fn clock() {
+    check(
+        Clock {
+            clock: Time {
+                sec: 42,
+                nanosec: 999_999_999,
+            },
+        },
+        CLOCK,
+    );
+}
+
+#[test]
+fn scale_estimate() {
+    check(
+        ScaleEstimate {
+            header: header(),
+            raw_ratio: 0.5,
+            scale: 0.25,
+            window: 15,
+            confidence: 0.75,
+            valid: true,
+        },
+        SCALE_ESTIMATE,
+    );
+}
+
+#[test]
+fn big_endian_payload_decodes() {
+    // Clock as CDR_BE: header 00 00 00 00, then sec and nanosec big endian.
+    let bytes = hex::decode("000000000000002a3b9ac9ff").expect("hex");
+    let clock: Clock = from_cdr(&bytes).expect("decode BE");
+    assert_eq!(clock.clock, Time { sec: 42, nanosec: 999_999_999 });
+}
+
+#[test]
+fn truncated_and_foreign_payloads_are_errors_not_panics() {
+    let golden = hex::decode(IMAGE).expect("hex");
+    for cut in 0..golden.len() {
+        assert!(from_cdr::<Image>(&golden[..cut]).is_err(), "cut at {cut} decoded");
+    }
+    // XCDR2 (encapsulation 0x0007) is refused with a message naming the type.
+    let mut xcdr2 = golden.clone();
+    xcdr2[1] = 0x07;
+    let err = from_cdr::<Image>(&xcdr2).expect_err("XCDR2 accepted");
+    assert!(err.to_string().contains("sensor_msgs/msg/Image"), "{err}");
+    // A sequence length (the joint-name count) far beyond the buffer must not allocate or
+    // panic.
+    let mut huge = hex::decode(JOINT_STATE).expect("hex");
+    huge[20..24].copy_from_slice(&u32::MAX.to_le_bytes());
+    assert!(from_cdr::<JointState>(&huge).is_err());
+}
