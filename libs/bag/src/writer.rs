@@ -309,10 +309,12 @@ impl BagWriter {
     /// Writes the summary, footer, embedded metadata and (for directories)
     /// `metadata.yaml`. Returns the number of messages written.
     pub fn finish(mut self) -> Result<u64, BagError> {
-        self.finish_inner()
+        self.close()
     }
 
-    fn finish_inner(&mut self) -> Result<u64, BagError> {
+    /// [`Self::finish`] through a reference (for writers shared by handles); later writes
+    /// fail. Idempotent.
+    pub fn close(&mut self) -> Result<u64, BagError> {
         if self.mcap.is_none() {
             return Ok(self.message_count());
         }
@@ -350,7 +352,7 @@ impl BagWriter {
 impl Drop for BagWriter {
     fn drop(&mut self) {
         if self.mcap.is_some()
-            && let Err(e) = self.finish_inner()
+            && let Err(e) = self.close()
         {
             log::error!("{e}");
         }

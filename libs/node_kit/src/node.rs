@@ -1,0 +1,659 @@
+//! The node runtime: one setup function, run either live over DDS or offline over bags.
+//!
+//! A node declares parameters, publishers and subscriptions (with callbacks) in its setup
+//! function. Live, callbacks run on one thread as messages arrive. Offline
+//! (`NODE --input IN.mcap --output OUT.mcap`), the inputs are merged in log-time order and
+//! fed through the same callbacks, deterministically; what the node publishes is written
+//! with the log time of the message being handled.
+
+use std::cell::{Cell, RefCell};
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::rc::Rc;
+
+use anyhow::{Context as _, anyhow, bail};
+use metriscope_bag::{BagWriter, MergedReader, TopicId};
+use metriscope_msgs::RosMessage;
+
+use crate::dds::{DdsConfig, Qos};
+use crate::names;
+use crate::params::{FromParam, Params};
+use crate::ros_args::{RosArgs, split_args};
+use crate::shutdown::Shutdown;
+
+/// Counts errors of one source and logs them rate-limited (the first few, then every
+/// hundredth), so one bad stream neither kills the node nor floods the log.
+#[derive(Debug)]
+pub struct ErrorCounter {
+    what: String,
+    count: Cell<u64>,
+}
+
+impl ErrorCounter {
+    pub fn new(what: impl Into<String>) -> Self {
+        Self {
+            what: what.into(),
+            count: Cell::new(0),
+        }
+    }
+
+    pub fn record(&self, err: &dyn std::fmt::Display) {
+        let n = self.count.get() + 1;
+        self.count.set(n);
+        if n <= 5 || n % 100 == 0 {
+            log::error!("{}: {err} ({n} rejected so far)", self.what);
+        }
+    }
+
+    pub fn count(&self) -> u64 {
+        self.count.get()
+    }
+}
+
+/// The node's notion of now: wall time live, the current message's log time offline.
+#[derive(Debug, Clone)]
+pub struct Clock {
+    offline_now: Option<Rc<Cell<u64>>>,
+}
+
+impl Clock {
+    /// Nanoseconds since the epoch.
+    pub fn now_ns(&self) -> u64 {
+        match &self.offline_now {
+            Some(t) => t.get(),
+            None => std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as u64)
+                .unwrap_or(0),
+        }
+    }
+}
+
+struct OfflineSink {
+    writer: BagWriter,
+    now: Rc<Cell<u64>>,
+    /// Published during setup, before any input time is known; written at the first one.
+    early: Vec<(TopicId, Vec<u8>)>,
+    started: bool,
+}
+
+impl OfflineSink {
+    fn write(&mut self, id: TopicId, data: Vec<u8>) -> anyhow::Result<()> {
+        if !self.started {
+            self.early.push((id, data));
+            return Ok(());
+        }
+        let t = self.now.get();
+        self.writer.write_raw(id, t, t, &data)?;
+        Ok(())
+    }
+
+    fn start(&mut self, t: u64) -> anyhow::Result<()> {
+        if self.started {
+            return Ok(());
+        }
+        self.started = true;
+        for (id, data) in std::mem::take(&mut self.early) {
+            self.writer.write_raw(id, t, t, &data)?;
+        }
+        Ok(())
+    }
+}
+
+enum PubInner<T: RosMessage> {
+    Live(Rc<ros2_client::Publisher<T>>),
+    Offline {
+        sink: Rc<RefCell<OfflineSink>>,
+        id: TopicId,
+    },
+}
+
+/// A typed publisher (cheap to clone).
+pub struct Publisher<T: RosMessage> {
+    topic: Rc<str>,
+    inner: PubInner<T>,
+}
+
+impl<T: RosMessage> Clone for Publisher<T> {
+    fn clone(&self) -> Self {
+        Self {
+            topic: self.topic.clone(),
+            inner: match &self.inner {
+                PubInner::Live(p) => PubInner::Live(p.clone()),
+                PubInner::Offline { sink, id } => PubInner::Offline {
+                    sink: sink.clone(),
+                    id: *id,
+                },
+            },
+        }
+    }
+}
+
+impl<T: RosMessage> std::fmt::Debug for Publisher<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Publisher").field("topic", &self.topic).finish()
+    }
+}
+
+impl<T: RosMessage> Publisher<T> {
+    /// The resolved topic name.
+    pub fn topic(&self) -> &str {
+        &self.topic
+    }
+
+    pub fn publish(&self, msg: T) -> anyhow::Result<()> {
+        match &self.inner {
+            PubInner::Live(p) => p
+                .publish(msg)
+                .map_err(|e| anyhow!("publishing on {}: {e}", self.topic)),
+            PubInner::Offline { sink, id } => {
+                let data = metriscope_msgs::to_cdr(&msg)?;
+                sink.borrow_mut().write(*id, data)
+            }
+        }
+    }
+}
+
+type RawHandler = Box<dyn FnMut(&[u8]) -> anyhow::Result<()>>;
+type LiveSpawn = Box<dyn FnOnce(&smol::LocalExecutor<'static>)>;
+
+struct OfflineSub {
+    topic: String,
+    type_name: String,
+    handler: RawHandler,
+    errors: Rc<ErrorCounter>,
+    type_warned: bool,
+}
+
+enum Backend {
+    Live {
+        node: ros2_client::Node,
+        spawns: Vec<LiveSpawn>,
+    },
+    Offline {
+        inputs: Vec<PathBuf>,
+        sink: Rc<RefCell<OfflineSink>>,
+        subs: Vec<OfflineSub>,
+    },
+}
+
+/// What a node's setup function gets: parameters, publishers, subscriptions.
+pub struct Node {
+    name: String,
+    namespace: String,
+    ros: RosArgs,
+    params: Params,
+    clock: Clock,
+    backend: Backend,
+}
+
+impl std::fmt::Debug for Node {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Node")
+            .field("name", &self.name)
+            .field("namespace", &self.namespace)
+            .finish()
+    }
+}
+
+impl Node {
+    /// Node name (after `__node` remapping).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Fully qualified name, e.g. `/left/depth`.
+    pub fn fully_qualified_name(&self) -> String {
+        if self.namespace == "/" {
+            format!("/{}", self.name)
+        } else {
+            format!("{}/{}", self.namespace, self.name)
+        }
+    }
+
+    /// True when running over bags.
+    pub fn is_offline(&self) -> bool {
+        matches!(self.backend, Backend::Offline { .. })
+    }
+
+    pub fn clock(&self) -> Clock {
+        self.clock.clone()
+    }
+
+    /// A parameter with a default.
+    pub fn param<T: FromParam>(&self, name: &str, default: T) -> anyhow::Result<T> {
+        Ok(self.params.get(name, default)?)
+    }
+
+    /// A parameter that must be given.
+    pub fn param_required<T: FromParam>(&self, name: &str) -> anyhow::Result<T> {
+        Ok(self.params.require(name)?)
+    }
+
+    /// A parameter that may be absent.
+    pub fn param_opt<T: FromParam>(&self, name: &str) -> anyhow::Result<Option<T>> {
+        Ok(self.params.get_opt(name)?)
+    }
+
+    /// Resolves a topic name (namespace, `~`, remaps).
+    pub fn resolve(&self, topic: &str) -> anyhow::Result<String> {
+        Ok(names::resolve(
+            topic,
+            &self.namespace,
+            &self.name,
+            &self.ros.remaps,
+        )?)
+    }
+
+    fn dds_topic<T: RosMessage>(
+        node: &ros2_client::Node,
+        resolved: &str,
+        qos: &Qos,
+    ) -> anyhow::Result<rustdds::Topic> {
+        let name = ros2_client::Name::parse(resolved)
+            .map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
+        node.create_topic(
+            &name,
+            ros2_client::MessageTypeName::new(T::PACKAGE, T::NAME),
+            &qos.profile(),
+        )
+        .map_err(|e| anyhow!("creating topic {resolved}: {e:?}"))
+    }
+
+    /// Declares a publisher.
+    pub fn publisher<T: RosMessage + ros2_client::Message>(
+        &mut self,
+        topic: &str,
+        qos: Qos,
+    ) -> anyhow::Result<Publisher<T>> {
+        let resolved = self.resolve(topic)?;
+        let inner = match &mut self.backend {
+            Backend::Live { node, .. } => {
+                let t = Self::dds_topic::<T>(node, &resolved, &qos)?;
+                let p = node
+                    .create_publisher::<T>(&t, Some(qos.profile()))
+                    .map_err(|e| anyhow!("creating publisher on {resolved}: {e:?}"))?;
+                PubInner::Live(Rc::new(p))
+            }
+            Backend::Offline { sink, .. } => {
+                let id = sink
+                    .borrow_mut()
+                    .writer
+                    .add_topic_of::<T>(&resolved, &[qos.bag])?;
+                PubInner::Offline {
+                    sink: sink.clone(),
+                    id,
+                }
+            }
+        };
+        Ok(Publisher {
+            topic: resolved.into(),
+            inner,
+        })
+    }
+
+    /// Declares a subscription. The callback's errors are counted and logged (rate
+    /// limited) with the topic name; the node keeps running.
+    pub fn subscribe<T, F>(&mut self, topic: &str, qos: Qos, mut callback: F) -> anyhow::Result<()>
+    where
+        T: RosMessage + ros2_client::Message,
+        F: FnMut(T) -> anyhow::Result<()> + 'static,
+    {
+        let resolved = self.resolve(topic)?;
+        let errors = Rc::new(ErrorCounter::new(format!("{} on {resolved}", self.name)));
+        match &mut self.backend {
+            Backend::Live { node, spawns } => {
+                // Subscribers ask for no more than they need: a best-effort reader matches
+                // reliable and best-effort writers alike.
+                let t = Self::dds_topic::<T>(node, &resolved, &qos)?;
+                let sub = node
+                    .create_subscription::<T>(&t, Some(qos.profile()))
+                    .map_err(|e| anyhow!("creating subscription on {resolved}: {e:?}"))?;
+                spawns.push(Box::new(move |ex: &smol::LocalExecutor<'static>| {
+                    ex.spawn(async move {
+                        use futures::StreamExt;
+                        let stream = sub.async_stream();
+                        futures::pin_mut!(stream);
+                        while let Some(item) = stream.next().await {
+                            match item {
+                                Ok((msg, _info)) => {
+                                    if let Err(e) = callback(msg) {
+                                        errors.record(&format!("{e:#}"));
+                                    }
+                                }
+                                Err(e) => errors.record(&format!("cannot read message: {e}")),
+                            }
+                        }
+                    })
+                    .detach();
+                }));
+            }
+            Backend::Offline { subs, .. } => {
+                let type_name = T::type_name();
+                subs.push(OfflineSub {
+                    topic: resolved,
+                    type_name,
+                    handler: Box::new(move |bytes: &[u8]| {
+                        let msg: T = metriscope_msgs::from_cdr(bytes)?;
+                        callback(msg)
+                    }),
+                    errors,
+                    type_warned: false,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The node's own command line (before `--ros-args`).
+#[derive(Debug, clap::Parser)]
+#[command(
+    about = "A metriscope ROS 2 node. Live over DDS by default; with --input/--output it runs offline over bags.",
+    after_help = "ROS arguments follow --ros-args: -r from:=to, -r __node:=NAME, -r __ns:=/NS, -p name:=value, --params-file FILE.\nEnvironment: ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE (default here: LOCALHOST), ROS_LOCALHOST_ONLY."
+)]
+struct NodeCli {
+    /// Offline mode: read the subscribed topics from these bags (merged by log time).
+    #[arg(long = "input", value_name = "BAG")]
+    inputs: Vec<PathBuf>,
+    /// Offline mode: write what the node publishes to this bag.
+    #[arg(long, value_name = "BAG")]
+    output: Option<PathBuf>,
+}
+
+/// What a finished run did.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct RunSummary {
+    pub messages_in: u64,
+    pub messages_out: u64,
+    pub rejected: u64,
+}
+
+/// Runs a node from the process's command line and environment; returns the exit code.
+/// This is the whole `main` of a node binary.
+pub fn run_main<F>(default_name: &str, setup: F) -> std::process::ExitCode
+where
+    F: FnOnce(&mut Node) -> anyhow::Result<()>,
+{
+    let args: Vec<String> = std::env::args().collect();
+    match run_with_args(default_name, &args, setup) {
+        Ok(s) => {
+            log::info!(
+                "{default_name}: done ({} messages in, {} out, {} rejected)",
+                s.messages_in,
+                s.messages_out,
+                s.rejected
+            );
+            std::process::ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("{default_name}: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// Initialises logging once: `RUST_LOG` or `--log-level`, default info.
+fn init_logging(level: Option<&str>) {
+    let level = level.map(|l| l.rsplit(":=").next().unwrap_or(l).to_ascii_lowercase());
+    let mut b = env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(
+        match level.as_deref() {
+            Some("fatal") => "error",
+            Some(l) => l,
+            None => "info",
+        },
+    ));
+    // RustDDS is chatty at info about discovery; keep it to warnings unless asked.
+    if std::env::var_os("RUST_LOG").is_none() {
+        b.filter_module("rustdds", log::LevelFilter::Warn)
+            .filter_module("ros2_client", log::LevelFilter::Warn);
+    }
+    let _ = b.try_init();
+}
+
+/// Runs a node with an explicit command line (`args[0]` is the program name), stopping on
+/// SIGINT/SIGTERM.
+pub fn run_with_args<F>(default_name: &str, args: &[String], setup: F) -> anyhow::Result<RunSummary>
+where
+    F: FnOnce(&mut Node) -> anyhow::Result<()>,
+{
+    let shutdown = Shutdown::install().context("installing signal handlers")?;
+    run_with_shutdown(default_name, args, shutdown, setup)
+}
+
+/// Runs a node with an explicit command line and shutdown handle (for embedding and tests).
+pub fn run_with_shutdown<F>(
+    default_name: &str,
+    args: &[String],
+    shutdown: Shutdown,
+    setup: F,
+) -> anyhow::Result<RunSummary>
+where
+    F: FnOnce(&mut Node) -> anyhow::Result<()>,
+{
+    use clap::Parser;
+    let (own, ros) = split_args(args)?;
+    init_logging(ros.log_level.as_deref());
+    let cli = NodeCli::try_parse_from(&own).map_err(|e| {
+        if matches!(
+            e.kind(),
+            clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion
+        ) {
+            let _ = e.print();
+            std::process::exit(0);
+        }
+        anyhow!("{e}")
+    })?;
+    let name = ros.node_name.clone().unwrap_or_else(|| default_name.to_owned());
+    names::validate_node_name(&name)?;
+    let namespace = names::normalize_namespace(ros.namespace.as_deref().unwrap_or("/"))?;
+    let fqn = if namespace == "/" {
+        format!("/{name}")
+    } else {
+        format!("{namespace}/{name}")
+    };
+    let params = Params::load(&ros.params_files, &ros.params, &fqn)?;
+
+    match (cli.inputs.is_empty(), cli.output) {
+        (true, None) => run_live(name, namespace, ros, params, shutdown, setup),
+        (false, Some(output)) => run_offline(
+            name, namespace, ros, params, cli.inputs, output, shutdown, setup,
+        ),
+        (false, None) => bail!("offline mode needs --output OUT.mcap as well as --input"),
+        (true, Some(_)) => bail!("offline mode needs at least one --input BAG"),
+    }
+}
+
+fn warn_unused(params: &Params, fqn: &str) {
+    for p in params.unused() {
+        log::warn!("{fqn}: parameter `{p}` is set but not used by this node (typo?)");
+    }
+}
+
+fn run_live<F>(
+    name: String,
+    namespace: String,
+    ros: RosArgs,
+    params: Params,
+    shutdown: Shutdown,
+    setup: F,
+) -> anyhow::Result<RunSummary>
+where
+    F: FnOnce(&mut Node) -> anyhow::Result<()>,
+{
+    let dds = DdsConfig::from_env()?;
+    let context = dds.context()?;
+    let node_name = ros2_client::NodeName::new(&namespace, &name)
+        .map_err(|e| anyhow!("node name {namespace}/{name}: {e:?}"))?;
+    let ros_node = context
+        .new_node(node_name, ros2_client::NodeOptions::new().enable_rosout(false))
+        .map_err(|e| anyhow!("creating node: {e:?}"))?;
+    let mut node = Node {
+        name,
+        namespace,
+        ros,
+        params,
+        clock: Clock { offline_now: None },
+        backend: Backend::Live {
+            node: ros_node,
+            spawns: Vec::new(),
+        },
+    };
+    setup(&mut node)?;
+    warn_unused(&node.params, &node.fully_qualified_name());
+    let fqn = node.fully_qualified_name();
+    let Backend::Live {
+        node: mut ros_node,
+        spawns,
+    } = node.backend
+    else {
+        unreachable!("live backend")
+    };
+    // A local executor, dropped before the context, lets RustDDS announce our departure.
+    let executor = smol::LocalExecutor::new();
+    let spinner = ros_node
+        .spinner()
+        .map_err(|e| anyhow!("starting the node spinner: {e:?}"))?;
+    executor
+        .spawn(async move {
+            if let Err(e) = spinner.spin().await {
+                log::error!("spinner stopped: {e:?}");
+            }
+        })
+        .detach();
+    for spawn in spawns {
+        spawn(&executor);
+    }
+    log::info!(
+        "{fqn}: running on DDS domain {} ({:?})",
+        dds.domain_id,
+        dds.range
+    );
+    smol::block_on(executor.run(shutdown.wait()));
+    log::info!("{fqn}: shutting down");
+    drop(executor);
+    drop(ros_node);
+    drop(context);
+    Ok(RunSummary::default())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_offline<F>(
+    name: String,
+    namespace: String,
+    ros: RosArgs,
+    params: Params,
+    inputs: Vec<PathBuf>,
+    output: PathBuf,
+    shutdown: Shutdown,
+    setup: F,
+) -> anyhow::Result<RunSummary>
+where
+    F: FnOnce(&mut Node) -> anyhow::Result<()>,
+{
+    let reader = MergedReader::open(&inputs)?;
+    let now = Rc::new(Cell::new(0u64));
+    let writer = BagWriter::create(&output)?;
+    let sink = Rc::new(RefCell::new(OfflineSink {
+        writer,
+        now: now.clone(),
+        early: Vec::new(),
+        started: false,
+    }));
+    let mut node = Node {
+        name,
+        namespace,
+        ros,
+        params,
+        clock: Clock {
+            offline_now: Some(now.clone()),
+        },
+        backend: Backend::Offline {
+            inputs,
+            sink: sink.clone(),
+            subs: Vec::new(),
+        },
+    };
+    setup(&mut node)?;
+    let fqn = node.fully_qualified_name();
+    warn_unused(&node.params, &fqn);
+    let Backend::Offline {
+        inputs, mut subs, ..
+    } = node.backend
+    else {
+        unreachable!("offline backend")
+    };
+    let mut by_topic: HashMap<String, Vec<usize>> = HashMap::new();
+    for (i, s) in subs.iter().enumerate() {
+        by_topic.entry(s.topic.clone()).or_default().push(i);
+    }
+    let mut summary = RunSummary::default();
+    let mut seen_topics = std::collections::BTreeSet::new();
+    let mut damage = None;
+    for item in reader {
+        if shutdown.requested() {
+            log::warn!("{fqn}: interrupted; finalising {}", output.display());
+            break;
+        }
+        let msg = match item {
+            Ok(m) => m,
+            Err(e) => {
+                damage = Some(e);
+                break;
+            }
+        };
+        seen_topics.insert(msg.topic.name.clone());
+        let Some(targets) = by_topic.get(&msg.topic.name) else {
+            continue;
+        };
+        now.set(msg.log_time);
+        sink.borrow_mut().start(msg.log_time)?;
+        summary.messages_in += 1;
+        for &i in targets {
+            let sub = &mut subs[i];
+            if msg.topic.type_name != sub.type_name {
+                if !sub.type_warned {
+                    sub.type_warned = true;
+                    log::error!(
+                        "{fqn}: input topic {} has type {}, this node expects {}; skipping it",
+                        sub.topic,
+                        msg.topic.type_name,
+                        sub.type_name
+                    );
+                }
+                sub.errors.record(&"wrong message type");
+                continue;
+            }
+            if let Err(e) = (sub.handler)(&msg.data) {
+                sub.errors.record(&format!("{e:#}"));
+            }
+        }
+    }
+    for s in &subs {
+        if !seen_topics.contains(&s.topic) {
+            log::warn!(
+                "{fqn}: no input bag has topic {} ({}); inputs: {}",
+                s.topic,
+                s.type_name,
+                inputs
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+    }
+    summary.rejected = subs.iter().map(|s| s.errors.count()).sum();
+    // Setup may have published (e.g. static transforms) with no input at all.
+    let first = now.get();
+    sink.borrow_mut().start(first)?;
+    drop(subs);
+    summary.messages_out = sink.borrow_mut().writer.close()?;
+    if let Some(e) = damage {
+        return Err(anyhow::Error::new(e).context(format!(
+            "input damaged; output {} holds what was processed before it",
+            output.display()
+        )));
+    }
+    Ok(summary)
+}

@@ -1,0 +1,147 @@
+//! Offline mode: the same callbacks over bags, deterministic, remaps and params applied.
+
+use std::path::Path;
+
+use metriscope_bag::{BagReader, BagWriter, OfferedQos};
+use metriscope_msgs::std_msgs::String as RosString;
+use metriscope_msgs::sensor_msgs::JointState;
+use metriscope_node_kit::{Node, Qos, Shutdown, run_with_shutdown};
+
+fn s(v: &[&str]) -> Vec<String> {
+    v.iter().map(|x| x.to_string()).collect()
+}
+
+/// A node that shouts what it hears on `chatter` (with a suffix parameter) and rejects
+/// empty strings.
+fn shout(node: &mut Node) -> anyhow::Result<()> {
+    let suffix: String = node.param("suffix", "!".to_owned())?;
+    let out = node.publisher::<RosString>("shout", Qos::RELIABLE)?;
+    // Published during setup: written at the first input's log time.
+    out.publish(RosString {
+        data: "hello".into(),
+    })?;
+    node.subscribe::<RosString, _>("chatter", Qos::RELIABLE, move |m| {
+        anyhow::ensure!(!m.data.is_empty(), "empty message");
+        out.publish(RosString {
+            data: format!("{}{suffix}", m.data.to_uppercase()),
+        })
+    })
+}
+
+fn input_bag(path: &Path) {
+    let mut w = BagWriter::create(path).expect("create");
+    for (i, text) in ["a", "", "b", "c"].iter().enumerate() {
+        let t = 1_000 + i as u64 * 10;
+        w.write("/ns/chatter", t, &RosString { data: text.to_string() }, OfferedQos::DEFAULT)
+            .expect("write");
+        // A topic nobody subscribes to is ignored.
+        w.write("/joint_states", t + 1, &JointState::default(), OfferedQos::SENSOR_DATA)
+            .expect("write");
+    }
+    w.finish().expect("finish");
+}
+
+fn read_strings(path: &Path) -> Vec<(String, u64, String)> {
+    BagReader::open(path)
+        .expect("open")
+        .map(|m| {
+            let m = m.expect("msg");
+            let v: RosString = m.decode().expect("decode");
+            (m.topic.name.clone(), m.log_time, v.data)
+        })
+        .collect()
+}
+
+#[test]
+fn offline_run_uses_the_same_callbacks() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let input = dir.path().join("in.mcap");
+    let output = dir.path().join("out.mcap");
+    let params = dir.path().join("params.yaml");
+    input_bag(&input);
+    std::fs::write(
+        &params,
+        "/ns/shouter:\n  ros__parameters:\n    suffix: \"?!\"\n",
+    )
+    .expect("params");
+    let args = s(&[
+        "shout",
+        "--input",
+        input.to_str().expect("utf8"),
+        "--output",
+        output.to_str().expect("utf8"),
+        "--ros-args",
+        "-r",
+        "__node:=shouter",
+        "-r",
+        "__ns:=/ns",
+        "-r",
+        "shout:=/loud",
+        "--params-file",
+        params.to_str().expect("utf8"),
+    ]);
+    let summary = run_with_shutdown("shout", &args, Shutdown::never(), shout).expect("run");
+    assert_eq!(summary.messages_in, 4);
+    assert_eq!(summary.rejected, 1);
+    assert_eq!(summary.messages_out, 4);
+    let out = read_strings(&output);
+    assert_eq!(
+        out,
+        vec![
+            ("/loud".to_owned(), 1_000, "hello".to_owned()),
+            ("/loud".to_owned(), 1_000, "A?!".to_owned()),
+            ("/loud".to_owned(), 1_020, "B?!".to_owned()),
+            ("/loud".to_owned(), 1_030, "C?!".to_owned()),
+        ]
+    );
+
+    // Deterministic: a second run gives the same messages.
+    let output2 = dir.path().join("out2.mcap");
+    let mut args2 = args.clone();
+    args2[4] = output2.to_str().expect("utf8").to_owned();
+    run_with_shutdown("shout", &args2, Shutdown::never(), shout).expect("run 2");
+    assert_eq!(read_strings(&output2), out);
+}
+
+#[test]
+fn offline_mode_reports_bad_usage_and_bad_input() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let input = dir.path().join("in.mcap");
+    input_bag(&input);
+    let inp = input.to_str().expect("utf8");
+
+    let err = run_with_shutdown("shout", &s(&["shout", "--input", inp]), Shutdown::never(), shout)
+        .expect_err("no output accepted");
+    assert!(err.to_string().contains("--output"), "{err}");
+
+    // A wrongly typed parameter is an error naming it.
+    let out = dir.path().join("o.mcap");
+    let err = run_with_shutdown(
+        "shout",
+        &s(&[
+            "shout", "--input", inp, "--output", out.to_str().expect("utf8"), "--ros-args",
+            "-p", "suffix:=3",
+        ]),
+        Shutdown::never(),
+        shout,
+    )
+    .expect_err("int for string accepted");
+    assert!(format!("{err:#}").contains("`suffix`"), "{err:#}");
+
+    // A truncated input: what came before the damage is processed and written, and the run
+    // fails with the offset.
+    let bytes = std::fs::read(&input).expect("read");
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).expect("write");
+    let out = dir.path().join("o2.mcap");
+    let err = run_with_shutdown(
+        "shout",
+        &s(&["shout", "--input", cut.to_str().expect("utf8"), "--output", out.to_str().expect("utf8")]),
+        Shutdown::never(),
+        shout,
+    )
+    .expect_err("damage ignored");
+    let text = format!("{err:#}");
+    assert!(text.contains("damaged at byte"), "{text}");
+    assert!(BagReader::open(&out).expect("output finalised").all(|m| m.is_ok()));
+}
