@@ -1,1 +1,72 @@
-fn main() {}
+//! `metriscope`: the user-facing command line.
+
+mod bag_cmd;
+mod bench_dds;
+mod dyn_topics;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(name = "metriscope", version, about = "Metric 3D perception for monocular endoscopy: bag tools, benchmarks")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// rosbag2 MCAP bags: info, play, record.
+    #[command(subcommand)]
+    Bag(BagCommand),
+    /// Benchmarks that print a table.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum BagCommand {
+    /// Topics, types, message counts and duration (like `ros2 bag info`).
+    Info { bag: PathBuf },
+    /// Publish a bag over DDS with its recorded timing.
+    Play(bag_cmd::PlayArgs),
+    /// Record topics from DDS into a bag.
+    Record(bag_cmd::RecordArgs),
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// DDS throughput between two processes on loopback (images at 320x256 and 1280x1024).
+    Dds(bench_dds::BenchArgs),
+    /// The receiving side of `bench dds` (started by it).
+    #[command(hide = true)]
+    DdsPeer(bench_dds::PeerArgs),
+}
+
+fn main() -> ExitCode {
+    metriscope_node_kit::init_logging(None);
+    let cli = Cli::parse();
+    let shutdown = match metriscope_node_kit::Shutdown::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: installing signal handlers: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let result = match &cli.command {
+        Command::Bag(BagCommand::Info { bag }) => bag_cmd::info(bag),
+        Command::Bag(BagCommand::Play(a)) => bag_cmd::play(a, &shutdown),
+        Command::Bag(BagCommand::Record(a)) => bag_cmd::record(a, &shutdown),
+        Command::Bench(BenchCommand::Dds(a)) => bench_dds::run(a),
+        Command::Bench(BenchCommand::DdsPeer(a)) => bench_dds::peer(a, &shutdown),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

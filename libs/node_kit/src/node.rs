@@ -394,7 +394,7 @@ where
 }
 
 /// Initialises logging once: `RUST_LOG` or `--log-level`, default info.
-fn init_logging(level: Option<&str>) {
+pub fn init_logging(level: Option<&str>) {
     let level = level.map(|l| l.rsplit(":=").next().unwrap_or(l).to_ascii_lowercase());
     let mut b = env_logger::Builder::from_env(env_logger::Env::default().default_filter_or(
         match level.as_deref() {
@@ -403,9 +403,11 @@ fn init_logging(level: Option<&str>) {
             None => "info",
         },
     ));
-    // RustDDS is chatty at info about discovery; keep it to warnings unless asked.
+    // RustDDS is chatty at info about discovery, and warns about every datagram over
+    // 1500 bytes (normal on loopback, whose MTU is 64 KiB); keep it quiet unless asked.
     if std::env::var_os("RUST_LOG").is_none() {
         b.filter_module("rustdds", log::LevelFilter::Warn)
+            .filter_module("rustdds::network::udp_sender", log::LevelFilter::Error)
             .filter_module("ros2_client", log::LevelFilter::Warn);
     }
     let _ = b.try_init();
@@ -531,8 +533,10 @@ where
     );
     smol::block_on(executor.run(shutdown.wait()));
     log::info!("{fqn}: shutting down");
-    drop(executor);
+    // Node first (its drop tells the spinner to stop), then the executor, then the
+    // context, whose drop lets RustDDS announce that we leave.
     drop(ros_node);
+    drop(executor);
     drop(context);
     Ok(RunSummary::default())
 }
