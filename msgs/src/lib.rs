@@ -12,6 +12,8 @@ mod definition;
 mod geometry_msgs_msgs;
 mod metriscope_msgs_msgs;
 mod rosgraph_msgs_msgs;
+#[cfg(feature = "samples")]
+pub mod samples;
 mod sensor_msgs_msgs;
 mod std_msgs_msgs;
 mod tf2_msgs_msgs;

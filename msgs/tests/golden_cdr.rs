@@ -4,13 +4,9 @@
 //! decoder must read them back to equal values.
 
 use metriscope_msgs::builtin_interfaces::Time;
-use metriscope_msgs::geometry_msgs::*;
-use metriscope_msgs::metriscope_msgs::ScaleEstimate;
 use metriscope_msgs::rosgraph_msgs::Clock;
-use metriscope_msgs::sensor_msgs::*;
-use metriscope_msgs::std_msgs::{self, Header};
-use metriscope_msgs::tf2_msgs::TFMessage;
-use metriscope_msgs::{RosMessage, from_cdr, to_cdr};
+use metriscope_msgs::sensor_msgs::{Image, JointState};
+use metriscope_msgs::{RosMessage, from_cdr, samples, to_cdr};
 
 const STRING: &str = "000100001100000068656c6c6f206d6574726973636f706500";
 const IMAGE: &str = "0001000000f1536515cd5b071500000063616d6572615f6f70746963616c5f6672616d650000000002000000030000000500000072676238000000000900000012000000000102030405060708090a0b0c0d0e0f1011";
@@ -30,181 +26,49 @@ fn check<T: RosMessage>(msg: T, golden_hex: &str) {
     assert_eq!(back, msg, "{} decoding differs", T::type_name());
 }
 
-fn header() -> Header {
-    Header {
-        stamp: Time {
-            sec: 1_700_000_000,
-            nanosec: 123_456_789,
-        },
-        frame_id: "camera_optical_frame".into(),
-    }
-}
-
 #[test]
 fn string() {
-    check(
-        std_msgs::String {
-            data: "hello metriscope".into(),
-        },
-        STRING,
-    );
+    check(samples::string(), STRING);
 }
 
 #[test]
 fn image() {
-    check(
-        Image {
-            header: header(),
-            height: 2,
-            width: 3,
-            encoding: "rgb8".into(),
-            is_bigendian: 0,
-            step: 9,
-            data: (0..18).collect(),
-        },
-        IMAGE,
-    );
+    check(samples::image(), IMAGE);
 }
 
 #[test]
 fn camera_info() {
-    check(
-        CameraInfo {
-            header: header(),
-            height: 256,
-            width: 320,
-            distortion_model: "plumb_bob".into(),
-            d: vec![0.1, -0.2, 0.001, 0.002, 0.0],
-            k: [300.0, 0.0, 160.0, 0.0, 301.0, 128.0, 0.0, 0.0, 1.0],
-            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: [
-                300.0, 0.0, 160.0, 0.0, 0.0, 301.0, 128.0, 0.0, 0.0, 0.0, 1.0, 0.0,
-            ],
-            binning_x: 0,
-            binning_y: 0,
-            roi: RegionOfInterest {
-                x_offset: 1,
-                y_offset: 2,
-                height: 3,
-                width: 4,
-                do_rectify: true,
-            },
-        },
-        CAMERA_INFO,
-    );
+    check(samples::camera_info(), CAMERA_INFO);
 }
 
 #[test]
 fn joint_state() {
-    check(
-        JointState {
-            header: Header {
-                stamp: Time { sec: 5, nanosec: 6 },
-                frame_id: String::new(),
-            },
-            name: vec!["yaw".into(), "pitch".into(), "insertion".into(), "roll".into()],
-            position: vec![0.1, -0.2, 0.05, 0.3],
-            velocity: vec![],
-            effort: vec![],
-        },
-        JOINT_STATE,
-    );
+    check(samples::joint_state(), JOINT_STATE);
 }
 
 #[test]
 fn point_cloud2() {
-    check(
-        PointCloud2 {
-            header: header(),
-            height: 1,
-            width: 1,
-            fields: vec![
-                PointField::new("x", 0, PointField::FLOAT32),
-                PointField::new("rgb", 4, PointField::FLOAT32),
-            ],
-            is_bigendian: false,
-            point_step: 8,
-            row_step: 8,
-            data: vec![0, 0, 128, 63, 1, 2, 3, 255],
-            is_dense: true,
-        },
-        POINT_CLOUD2,
-    );
+    check(samples::point_cloud2(), POINT_CLOUD2);
 }
 
 #[test]
 fn pose_stamped() {
-    check(
-        PoseStamped {
-            header: header(),
-            pose: Pose {
-                position: Point {
-                    x: 0.01,
-                    y: -0.02,
-                    z: 0.03,
-                },
-                orientation: Quaternion {
-                    x: 0.0,
-                    y: 0.0,
-                    z: std::f64::consts::FRAC_1_SQRT_2,
-                    w: std::f64::consts::FRAC_1_SQRT_2,
-                },
-            },
-        },
-        POSE_STAMPED,
-    );
+    check(samples::pose_stamped(), POSE_STAMPED);
 }
 
 #[test]
 fn tf_message() {
-    check(
-        TFMessage {
-            transforms: vec![TransformStamped {
-                header: Header {
-                    stamp: Time { sec: 7, nanosec: 8 },
-                    frame_id: "base_link".into(),
-                },
-                child_frame_id: "yaw_link".into(),
-                transform: Transform {
-                    translation: Vector3 {
-                        x: 1.0,
-                        y: 2.0,
-                        z: 3.0,
-                    },
-                    rotation: Quaternion::default(),
-                },
-            }],
-        },
-        TF_MESSAGE,
-    );
+    check(samples::tf_message(), TF_MESSAGE);
 }
 
 #[test]
 fn clock() {
-    check(
-        Clock {
-            clock: Time {
-                sec: 42,
-                nanosec: 999_999_999,
-            },
-        },
-        CLOCK,
-    );
+    check(samples::clock(), CLOCK);
 }
 
 #[test]
 fn scale_estimate() {
-    check(
-        ScaleEstimate {
-            header: header(),
-            raw_ratio: 0.5,
-            scale: 0.25,
-            window: 15,
-            confidence: 0.75,
-            valid: true,
-        },
-        SCALE_ESTIMATE,
-    );
+    check(samples::scale_estimate(), SCALE_ESTIMATE);
 }
 
 #[test]

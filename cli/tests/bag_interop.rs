@@ -1,0 +1,116 @@
+//! Bags across implementations: what Python `rosbags` writes, metriscope reads and lists;
+//! what metriscope writes, `rosbags` and `mcap-ros2-support` decode to equal values.
+
+mod common;
+
+use common::*;
+use metriscope_bag::BagReader;
+use metriscope_msgs::samples;
+
+#[test]
+fn our_bags_decode_in_rosbags_and_mcap_ros2() {
+    let dir = tempfile::tempdir().expect("tmp");
+    for name in ["ours.mcap", "ours_dir"] {
+        let bag = dir.path().join(name);
+        write_sample_bag(&bag);
+        let out = run_python("check_bag.py", &[bag.to_str().expect("utf8")]);
+        let stdout = text(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{name}: python check failed:\n{stdout}\n{}",
+            text(&out.stderr)
+        );
+        // Both readers checked every sample.
+        let n = samples::all().len();
+        assert_eq!(stdout.matches("ok mcap_ros2 ").count(), n, "{stdout}");
+        assert_eq!(stdout.matches("ok rosbags ").count(), n, "{stdout}");
+    }
+}
+
+#[test]
+fn rosbags_bag_is_listed_and_decoded() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = dir.path().join("py_bag");
+    let out = run_python("write_bag.py", &[bag.to_str().expect("utf8")]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+
+    let out = metriscope().args(["bag", "info"]).arg(&bag).output().expect("run");
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
+    assert!(stdout.contains("Messages:          30"), "{stdout}");
+    assert!(stdout.contains("Duration:          0.020000009 s"), "{stdout}");
+    for s in samples::all() {
+        let line = stdout
+            .lines()
+            .find(|l| l.contains(&format!("Topic: {} ", s.topic)))
+            .unwrap_or_else(|| panic!("{} not listed:\n{stdout}", s.topic));
+        assert!(line.contains(&format!("Type: {} |", s.type_name)), "{line}");
+        assert!(line.contains("Count: 3 |"), "{line}");
+        assert!(line.contains("Serialization Format: cdr"), "{line}");
+    }
+
+    // And every message decodes to the sample value.
+    let mut n = 0;
+    for m in BagReader::open(&bag).expect("open") {
+        let m = m.expect("message");
+        let key = m.topic.name.strip_prefix("/sample/").expect("sample topic");
+        assert!(
+            samples::matches(key, &m.data).expect("decode"),
+            "{key} differs"
+        );
+        n += 1;
+    }
+    assert_eq!(n, 30);
+}
+
+#[test]
+fn truncated_bag_info_names_the_offset_and_lists_what_was_readable() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = dir.path().join("full.mcap");
+    let mut w = metriscope_bag::BagWriter::with_options(
+        &bag,
+        metriscope_bag::WriterOptions {
+            chunk_size: 4096,
+            ..Default::default()
+        },
+    )
+    .expect("create");
+    for i in 0..400u64 {
+        let img = metriscope_msgs::sensor_msgs::Image {
+            data: (0..300).map(|k| ((k * 31 + i * 7) % 253) as u8).collect(),
+            height: 10,
+            width: 10,
+            step: 30,
+            encoding: "rgb8".into(),
+            ..Default::default()
+        };
+        w.write("/camera/image_raw", 1_000 + i, &img, metriscope_bag::OfferedQos::SENSOR_DATA)
+            .expect("write");
+    }
+    w.finish().expect("finish");
+    let bytes = std::fs::read(&bag).expect("read");
+    let cut = dir.path().join("cut.mcap");
+    let keep = bytes.len() / 2;
+    std::fs::write(&cut, &bytes[..keep]).expect("write");
+
+    let out = metriscope().args(["bag", "info"]).arg(&cut).output().expect("run");
+    let stdout = text(&out.stdout);
+    let stderr = text(&out.stderr);
+    assert!(!out.status.success(), "damaged bag reported success");
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.contains("damaged at byte"), "{stderr}");
+    assert!(stderr.contains(&format!("of {keep}")), "{stderr}");
+    // The readable part is listed with its count.
+    let line = stdout
+        .lines()
+        .find(|l| l.contains("/camera/image_raw"))
+        .unwrap_or_else(|| panic!("topic not listed:\n{stdout}"));
+    let count: u64 = line
+        .split("Count: ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|c| c.parse().ok())
+        .expect("count");
+    assert!(count > 100 && count < 400, "{line}");
+}
