@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, anyhow, bail};
 use metriscope_bag::{BagReader, BagWriter, OfferedQos, TopicId, bag_info};
-use metriscope_msgs::rosgraph_msgs::Clock;
 use metriscope_msgs::RosMessage;
+use metriscope_msgs::rosgraph_msgs::Clock;
 use metriscope_node_kit::{DdsConfig, Qos, Shutdown};
 
 use crate::dyn_topics;
@@ -36,7 +36,10 @@ pub fn info(path: &PathBuf) -> anyhow::Result<()> {
     println!("Files:             {}", files.join(", "));
     println!("Bag size:          {}", fmt_bytes(info.size_bytes));
     println!("Storage id:        mcap");
-    println!("Duration:          {:.9} s", info.duration_ns() as f64 * 1e-9);
+    println!(
+        "Duration:          {:.9} s",
+        info.duration_ns() as f64 * 1e-9
+    );
     if let (Some(s), Some(e)) = (info.start, info.end) {
         println!("Start:             {}", fmt_time(s));
         println!("End:               {}", fmt_time(e));
@@ -44,7 +47,11 @@ pub fn info(path: &PathBuf) -> anyhow::Result<()> {
     println!("Messages:          {}", info.message_count);
     let width = info.topics.keys().map(String::len).max().unwrap_or(0);
     for (i, (name, t)) in info.topics.iter().enumerate() {
-        let label = if i == 0 { "Topic information: " } else { "                   " };
+        let label = if i == 0 {
+            "Topic information: "
+        } else {
+            "                   "
+        };
         println!(
             "{label}Topic: {name:<width$} | Type: {} | Count: {} | Serialization Format: {}",
             t.type_name, t.count, t.encoding
@@ -88,7 +95,10 @@ pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
         bail!("--rate must be a positive number, got {}", args.rate);
     }
     if !(args.start_offset.is_finite() && args.start_offset >= 0.0) {
-        bail!("--start-offset must be >= 0 seconds, got {}", args.start_offset);
+        bail!(
+            "--start-offset must be >= 0 seconds, got {}",
+            args.start_offset
+        );
     }
     if let Some(hz) = args.clock
         && !(hz.is_finite() && hz > 0.0)
@@ -123,11 +133,18 @@ pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     let mut publishers: HashMap<String, Box<dyn dyn_topics::DynPublisher>> = HashMap::new();
     let reader = BagReader::open(&args.bag)?;
     let mut topics_qos: BTreeMap<String, (String, OfferedQos)> = BTreeMap::new();
-    for m in BagReader::open(&args.bag)?.take_while(Result::is_ok).flatten() {
+    for m in BagReader::open(&args.bag)?
+        .take_while(Result::is_ok)
+        .flatten()
+    {
         topics_qos.entry(m.topic.name.clone()).or_insert_with(|| {
             (
                 m.topic.type_name.clone(),
-                m.topic.offered_qos.first().copied().unwrap_or(OfferedQos::DEFAULT),
+                m.topic
+                    .offered_qos
+                    .first()
+                    .copied()
+                    .unwrap_or(OfferedQos::DEFAULT),
             )
         });
         if topics_qos.len() == info.topics.len() {
@@ -191,15 +208,17 @@ pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
                     continue;
                 };
                 let due = wall0
-                    + Duration::from_secs_f64((msg.log_time - play_start) as f64 * 1e-9 / args.rate);
+                    + Duration::from_secs_f64(
+                        (msg.log_time - play_start) as f64 * 1e-9 / args.rate,
+                    );
                 // Sleep until due, publishing /clock on its period meanwhile.
                 loop {
                     let now = Instant::now();
                     if let (Some(cp), Some(period)) = (&clock_pub, clock_period)
                         && now >= next_clock
                     {
-                        let bag_now = play_start
-                            + ((now - wall0).as_secs_f64() * args.rate * 1e9) as u64;
+                        let bag_now =
+                            play_start + ((now - wall0).as_secs_f64() * args.rate * 1e9) as u64;
                         let c = Clock {
                             clock: metriscope_msgs::builtin_interfaces::Time::from_nanos(
                                 bag_now as i64,
@@ -415,7 +434,12 @@ pub fn record(args: &RecordArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     while let Ok(r) = rx.try_recv() {
         if let Some(rec) = recording.get_mut(&*r.topic) {
             let t = r.received_ns.unwrap_or(0).max(0) as u64;
-            writer.write_raw(rec.id, t, r.source_ns.map_or(t, |s| s.max(0) as u64), &r.data)?;
+            writer.write_raw(
+                rec.id,
+                t,
+                r.source_ns.map_or(t, |s| s.max(0) as u64),
+                &r.data,
+            )?;
             rec.count += 1;
         }
     }

@@ -64,8 +64,20 @@ fn scenarios() -> Vec<Scenario> {
             name: "320x256 rgb8 + 32FC1",
             hz: 30.0,
             streams: vec![
-                Stream { topic: "/bench/image", width: 320, height: 256, encoding: "rgb8", bpp: 3 },
-                Stream { topic: "/bench/depth", width: 320, height: 256, encoding: "32FC1", bpp: 4 },
+                Stream {
+                    topic: "/bench/image",
+                    width: 320,
+                    height: 256,
+                    encoding: "rgb8",
+                    bpp: 3,
+                },
+                Stream {
+                    topic: "/bench/depth",
+                    width: 320,
+                    height: 256,
+                    encoding: "32FC1",
+                    bpp: 4,
+                },
             ],
         },
         Scenario {
@@ -141,7 +153,9 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         }
     }
     println!();
-    println!("| stream | QoS | bytes/msg | target Hz | sent | received | loss | delivered Hz | latency p50 ms | latency p95 ms |");
+    println!(
+        "| stream | QoS | bytes/msg | target Hz | sent | received | loss | delivered Hz | latency p50 ms | latency p95 ms |"
+    );
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for r in rows {
         let loss = 1.0 - r.received as f64 / r.sent.max(1) as f64;
@@ -173,7 +187,8 @@ fn run_one(
     let context = context(args.domain, args.socket_buffer)?;
     let mut node = context
         .new_node(
-            ros2_client::NodeName::new("/", "metriscope_bench_pub").map_err(|e| anyhow!("{e:?}"))?,
+            ros2_client::NodeName::new("/", "metriscope_bench_pub")
+                .map_err(|e| anyhow!("{e:?}"))?,
             ros2_client::NodeOptions::new().enable_rosout(false),
         )
         .map_err(|e| anyhow!("{e:?}"))?;
@@ -200,7 +215,10 @@ fn run_one(
         cmd.arg("--expect").arg(format!("{}:{frames}", s.topic));
     }
     let mut child = cmd.spawn().context("starting the bench peer")?;
-    let stdout = child.stdout.take().ok_or_else(|| anyhow!("no peer stdout"))?;
+    let stdout = child
+        .stdout
+        .take()
+        .ok_or_else(|| anyhow!("no peer stdout"))?;
     let mut lines = std::io::BufReader::new(stdout).lines();
 
     let executor = smol::LocalExecutor::new();
@@ -226,7 +244,9 @@ fn run_one(
             encoding: s.encoding.into(),
             is_bigendian: 0,
             step: s.width * s.bpp,
-            data: (0..(s.width * s.height * s.bpp)).map(|i| (i % 251) as u8).collect(),
+            data: (0..(s.width * s.height * s.bpp))
+                .map(|i| (i % 251) as u8)
+                .collect(),
         })
         .collect();
     let bytes: usize = images.iter().map(|i| i.data.len()).sum();
@@ -278,7 +298,11 @@ fn run_one(
     };
     Ok(Row {
         scenario: sc.name,
-        qos: if best_effort { "best effort" } else { "reliable" },
+        qos: if best_effort {
+            "best effort"
+        } else {
+            "reliable"
+        },
         bytes,
         hz: sc.hz,
         sent,
@@ -295,7 +319,8 @@ pub fn peer(args: &PeerArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     let context = context(domain, args.socket_buffer)?;
     let mut node = context
         .new_node(
-            ros2_client::NodeName::new("/", "metriscope_bench_sub").map_err(|e| anyhow!("{e:?}"))?,
+            ros2_client::NodeName::new("/", "metriscope_bench_sub")
+                .map_err(|e| anyhow!("{e:?}"))?,
             ros2_client::NodeOptions::new().enable_rosout(false),
         )
         .map_err(|e| anyhow!("{e:?}"))?;

@@ -10,7 +10,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
-#[command(name = "metriscope", version, about = "Metric 3D perception for monocular endoscopy: bag tools, benchmarks")]
+#[command(
+    name = "metriscope",
+    version,
+    about = "Metric 3D perception for monocular endoscopy: bag tools, benchmarks"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -34,11 +34,18 @@ fn rosbags_bag_is_listed_and_decoded() {
     let out = run_python("write_bag.py", &[bag.to_str().expect("utf8")]);
     assert!(out.status.success(), "{}", text(&out.stderr));
 
-    let out = metriscope().args(["bag", "info"]).arg(&bag).output().expect("run");
+    let out = metriscope()
+        .args(["bag", "info"])
+        .arg(&bag)
+        .output()
+        .expect("run");
     let stdout = text(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
     assert!(stdout.contains("Messages:          30"), "{stdout}");
-    assert!(stdout.contains("Duration:          0.020000009 s"), "{stdout}");
+    assert!(
+        stdout.contains("Duration:          0.020000009 s"),
+        "{stdout}"
+    );
     for s in samples::all() {
         let line = stdout
             .lines()
@@ -84,8 +91,13 @@ fn truncated_bag_info_names_the_offset_and_lists_what_was_readable() {
             encoding: "rgb8".into(),
             ..Default::default()
         };
-        w.write("/camera/image_raw", 1_000 + i, &img, metriscope_bag::OfferedQos::SENSOR_DATA)
-            .expect("write");
+        w.write(
+            "/camera/image_raw",
+            1_000 + i,
+            &img,
+            metriscope_bag::OfferedQos::SENSOR_DATA,
+        )
+        .expect("write");
     }
     w.finish().expect("finish");
     let bytes = std::fs::read(&bag).expect("read");
@@ -93,7 +105,11 @@ fn truncated_bag_info_names_the_offset_and_lists_what_was_readable() {
     let keep = bytes.len() / 2;
     std::fs::write(&cut, &bytes[..keep]).expect("write");
 
-    let out = metriscope().args(["bag", "info"]).arg(&cut).output().expect("run");
+    let out = metriscope()
+        .args(["bag", "info"])
+        .arg(&cut)
+        .output()
+        .expect("run");
     let stdout = text(&out.stdout);
     let stderr = text(&out.stderr);
     assert!(!out.status.success(), "damaged bag reported success");

@@ -60,8 +60,15 @@ fn cyclone_subscriber_receives_our_image_and_string() {
     for k in 0..10u32 {
         let t = 1_000_000_000 + u64::from(k) * 100_000_000;
         // Reliable, as the Cyclone reader asks (a best-effort writer would not match it).
-        w.write("/chatter", t, &RosString { data: format!("metriscope {k}") }, OfferedQos::DEFAULT)
-            .expect("w");
+        w.write(
+            "/chatter",
+            t,
+            &RosString {
+                data: format!("metriscope {k}"),
+            },
+            OfferedQos::DEFAULT,
+        )
+        .expect("w");
         w.write("/camera/image_raw", t, &our_image(k), OfferedQos::DEFAULT)
             .expect("w");
     }
@@ -72,7 +79,13 @@ fn cyclone_subscriber_receives_our_image_and_string() {
         .spawn()
         .expect("cyclone sub");
     let mut lines = BufReader::new(sub.stdout.take().expect("stdout")).lines();
-    assert!(lines.next().expect("ready line").expect("read").contains("ready"));
+    assert!(
+        lines
+            .next()
+            .expect("ready line")
+            .expect("read")
+            .contains("ready")
+    );
 
     // Loop the bag until the Cyclone side has enough, then stop the player with SIGTERM.
     let mut player = metriscope()
@@ -87,7 +100,10 @@ fn cyclone_subscriber_receives_our_image_and_string() {
     terminate(&player);
     let player_status = wait_timeout(&mut player, Duration::from_secs(20)).expect("player hung");
     assert!(sub_status.success(), "cyclone got too little: {received:?}");
-    assert!(player_status.success(), "player did not stop cleanly on SIGTERM");
+    assert!(
+        player_status.success(),
+        "player did not stop cleanly on SIGTERM"
+    );
 
     let mut strings = 0;
     let mut images = 0;
@@ -119,7 +135,10 @@ fn cyclone_subscriber_receives_our_image_and_string() {
             images += 1;
         }
     }
-    assert!(strings >= 5 && images >= 5, "{strings} strings, {images} images");
+    assert!(
+        strings >= 5 && images >= 5,
+        "{strings} strings, {images} images"
+    );
 }
 
 #[test]
@@ -170,12 +189,17 @@ fn cyclone_publisher_reaches_our_recorder() {
                 assert_eq!(img.encoding, "rgb8");
                 let expected: Vec<u8> = (0..36).map(|i| ((k + i) % 256) as u8).collect();
                 assert_eq!(img.data, expected);
-                assert!(m.log_time >= m.publish_time || m.publish_time - m.log_time < 1_000_000_000);
+                assert!(
+                    m.log_time >= m.publish_time || m.publish_time - m.log_time < 1_000_000_000
+                );
                 images += 1;
             }
             other => panic!("unexpected topic {other}"),
         }
     }
     // 8 s at 10 Hz, minus discovery time.
-    assert!(strings >= 20 && images >= 20, "{strings} strings, {images} images\n{log}");
+    assert!(
+        strings >= 20 && images >= 20,
+        "{strings} strings, {images} images\n{log}"
+    );
 }

@@ -6,7 +6,9 @@ const NANOS_PER_SEC: i64 = 1_000_000_000;
 
 /// `builtin_interfaces/msg/Time`: seconds and nanoseconds since the epoch (or since the
 /// start of simulated time).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
+)]
 pub struct Time {
     /// Seconds; negative only for times before the epoch.
     pub sec: i32,
@@ -14,7 +16,12 @@ pub struct Time {
     pub nanosec: u32,
 }
 
-ros_message!(Time, "builtin_interfaces", "Time", "int32 sec\nuint32 nanosec\n");
+ros_message!(
+    Time,
+    "builtin_interfaces",
+    "Time",
+    "int32 sec\nuint32 nanosec\n"
+);
 
 impl Time {
     /// The time `nanos` nanoseconds after the epoch. Saturates outside the i32-second range

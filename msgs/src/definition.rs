@@ -109,6 +109,11 @@ pub fn full_definition(type_name: &str) -> Result<String, DefinitionError> {
         Ok(())
     }
     let mut out = String::new();
-    append(&short_name(type_name), MAX_DEPTH, &mut HashSet::new(), &mut out)?;
+    append(
+        &short_name(type_name),
+        MAX_DEPTH,
+        &mut HashSet::new(),
+        &mut out,
+    )?;
     Ok(out)
 }

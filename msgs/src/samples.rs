@@ -69,7 +69,12 @@ pub fn joint_state() -> JointState {
             stamp: Time { sec: 5, nanosec: 6 },
             frame_id: String::new(),
         },
-        name: vec!["yaw".into(), "pitch".into(), "insertion".into(), "roll".into()],
+        name: vec![
+            "yaw".into(),
+            "pitch".into(),
+            "insertion".into(),
+            "roll".into(),
+        ],
         position: vec![0.1, -0.2, 0.05, 0.3],
         velocity: vec![],
         effort: vec![],

@@ -59,15 +59,31 @@ fn every_known_type_has_a_complete_definition() {
 #[test]
 fn quaternion_defaults_to_identity() {
     assert_eq!(Quaternion::default().w, 1.0);
-    assert_eq!(Quaternion::DEFINITION, "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n");
+    assert_eq!(
+        Quaternion::DEFINITION,
+        "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+    );
 }
 
 #[test]
 fn time_nanos_round_trip() {
     use metriscope_msgs::builtin_interfaces::Time;
-    for ns in [0_i64, 1, 999_999_999, 1_000_000_000, 1_700_000_000_123_456_789, -1] {
+    for ns in [
+        0_i64,
+        1,
+        999_999_999,
+        1_000_000_000,
+        1_700_000_000_123_456_789,
+        -1,
+    ] {
         assert_eq!(Time::from_nanos(ns).to_nanos(), ns);
     }
-    assert_eq!(Time::from_nanos(-1), Time { sec: -1, nanosec: 999_999_999 });
+    assert_eq!(
+        Time::from_nanos(-1),
+        Time {
+            sec: -1,
+            nanosec: 999_999_999
+        }
+    );
     assert_eq!(Time::from_nanos(i64::MAX).sec, i32::MAX);
 }

@@ -21,7 +21,12 @@ const SCALE_ESTIMATE: &str = "0001000000f1536515cd5b071500000063616d6572615f6f70
 fn check<T: RosMessage>(msg: T, golden_hex: &str) {
     let golden = hex::decode(golden_hex).expect("golden hex");
     let ours = to_cdr(&msg).expect("encode");
-    assert_eq!(hex::encode(&ours), golden_hex, "{} encoding differs", T::type_name());
+    assert_eq!(
+        hex::encode(&ours),
+        golden_hex,
+        "{} encoding differs",
+        T::type_name()
+    );
     let back: T = from_cdr(&golden).expect("decode golden");
     assert_eq!(back, msg, "{} decoding differs", T::type_name());
 }
@@ -76,14 +81,23 @@ fn big_endian_payload_decodes() {
     // Clock as CDR_BE: header 00 00 00 00, then sec and nanosec big endian.
     let bytes = hex::decode("000000000000002a3b9ac9ff").expect("hex");
     let clock: Clock = from_cdr(&bytes).expect("decode BE");
-    assert_eq!(clock.clock, Time { sec: 42, nanosec: 999_999_999 });
+    assert_eq!(
+        clock.clock,
+        Time {
+            sec: 42,
+            nanosec: 999_999_999
+        }
+    );
 }
 
 #[test]
 fn truncated_and_foreign_payloads_are_errors_not_panics() {
     let golden = hex::decode(IMAGE).expect("hex");
     for cut in 0..golden.len() {
-        assert!(from_cdr::<Image>(&golden[..cut]).is_err(), "cut at {cut} decoded");
+        assert!(
+            from_cdr::<Image>(&golden[..cut]).is_err(),
+            "cut at {cut} decoded"
+        );
     }
     // XCDR2 (encapsulation 0x0007) is refused with a message naming the type.
     let mut xcdr2 = golden.clone();

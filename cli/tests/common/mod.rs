@@ -52,7 +52,12 @@ pub fn write_sample_bag(path: &Path) {
     for i in 0..3u64 {
         for (j, s) in samples::all().iter().enumerate() {
             let id = w
-                .add_topic(&s.topic, &s.type_name, &s.definition, &[OfferedQos::DEFAULT])
+                .add_topic(
+                    &s.topic,
+                    &s.type_name,
+                    &s.definition,
+                    &[OfferedQos::DEFAULT],
+                )
                 .expect("topic");
             let t = t0 + i * 10_000_000 + j as u64;
             w.write_raw(id, t, t, &s.cdr).expect("write");

@@ -212,7 +212,10 @@ mod tests {
     fn yaml_round_trip() {
         let profiles = [OfferedQos::SENSOR_DATA, OfferedQos::latched(1)];
         let text = OfferedQos::to_yaml(&profiles);
-        assert_eq!(OfferedQos::parse_yaml(&text).as_deref(), Some(&profiles[..]));
+        assert_eq!(
+            OfferedQos::parse_yaml(&text).as_deref(),
+            Some(&profiles[..])
+        );
     }
 
     #[test]

@@ -75,7 +75,9 @@ pub struct BagReader {
 
 impl std::fmt::Debug for BagReader {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("BagReader").field("path", &self.path).finish()
+        f.debug_struct("BagReader")
+            .field("path", &self.path)
+            .finish()
     }
 }
 
@@ -178,7 +180,7 @@ impl BagReader {
         let len = file.metadata().map_err(|e| BagError::io(&path, e))?.len();
         let mut magic = [0u8; 8];
         let mut probe = File::open(&path).map_err(|e| BagError::io(&path, e))?;
-        if probe.read_exact(&mut magic).is_err() || &magic != mcap::MAGIC {
+        if probe.read_exact(&mut magic).is_err() || magic != *mcap::MAGIC {
             return Err(BagError::NotABag {
                 path,
                 reason: "no MCAP magic at the start of the file".into(),
@@ -229,8 +231,12 @@ impl Iterator for BagReader {
                     self.failed = true;
                     let offset = cur.pos.load(std::sync::atomic::Ordering::Relaxed);
                     let reason = match e {
-                        mcap::McapError::UnexpectedEof => "file ends inside a record (truncated)".to_owned(),
-                        mcap::McapError::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
+                        mcap::McapError::UnexpectedEof => {
+                            "file ends inside a record (truncated)".to_owned()
+                        }
+                        mcap::McapError::Io(io)
+                            if io.kind() == std::io::ErrorKind::UnexpectedEof =>
+                        {
                             "file ends inside a record (truncated)".to_owned()
                         }
                         other => other.to_string(),

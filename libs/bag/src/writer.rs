@@ -59,7 +59,9 @@ pub struct BagWriter {
 
 impl std::fmt::Debug for BagWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("BagWriter").field("path", &self.path).finish()
+        f.debug_struct("BagWriter")
+            .field("path", &self.path)
+            .finish()
     }
 }
 
@@ -213,10 +215,13 @@ impl BagWriter {
         publish_time: u64,
         data: &[u8],
     ) -> Result<(), BagError> {
-        let t = self.topics.get_mut(topic.0).ok_or_else(|| BagError::Write {
-            path: self.mcap_path.clone(),
-            reason: format!("unknown topic id {}", topic.0),
-        })?;
+        let t = self
+            .topics
+            .get_mut(topic.0)
+            .ok_or_else(|| BagError::Write {
+                path: self.mcap_path.clone(),
+                reason: format!("unknown topic id {}", topic.0),
+            })?;
         t.count += 1;
         t.sequence = t.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
@@ -269,7 +274,9 @@ impl BagWriter {
             rosbag2_bagfile_information: meta::Bagfile {
                 version: 8,
                 storage_identifier: "mcap",
-                duration: meta::Duration { nanoseconds: duration },
+                duration: meta::Duration {
+                    nanoseconds: duration,
+                },
                 starting_time: meta::Start {
                     nanoseconds_since_epoch: start,
                 },
@@ -296,7 +303,9 @@ impl BagWriter {
                     starting_time: meta::Start {
                         nanoseconds_since_epoch: start,
                     },
-                    duration: meta::Duration { nanoseconds: duration },
+                    duration: meta::Duration {
+                        nanoseconds: duration,
+                    },
                     message_count: count,
                 }],
                 custom_data: None,

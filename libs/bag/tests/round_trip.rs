@@ -26,7 +26,8 @@ fn write_bag(path: &std::path::Path, n: u32) {
             let s = RosString {
                 data: format!("tick {i}"),
             };
-            w.write("/note", t + 1, &s, OfferedQos::DEFAULT).expect("write");
+            w.write("/note", t + 1, &s, OfferedQos::DEFAULT)
+                .expect("write");
         }
     }
     assert_eq!(w.finish().expect("finish"), u64::from(n + n.div_ceil(10)));
@@ -97,8 +98,13 @@ fn truncated_bag_reads_up_to_the_damage_and_says_where() {
     )
     .expect("create");
     for i in 0..200 {
-        w.write("/camera/image_raw", 1 + u64::from(i), &image(i), OfferedQos::SENSOR_DATA)
-            .expect("write");
+        w.write(
+            "/camera/image_raw",
+            1 + u64::from(i),
+            &image(i),
+            OfferedQos::SENSOR_DATA,
+        )
+        .expect("write");
     }
     w.finish().expect("finish");
     let bytes = std::fs::read(&path).expect("read");
@@ -170,7 +176,9 @@ fn merge_orders_by_log_time() {
     let mut wa = BagWriter::create(&a).expect("a");
     let mut wb = BagWriter::create(&b).expect("b");
     for i in 0..20u64 {
-        let s = RosString { data: i.to_string() };
+        let s = RosString {
+            data: i.to_string(),
+        };
         if i % 3 == 0 {
             wb.write("/b", i * 10, &s, OfferedQos::DEFAULT).expect("b");
         } else {

@@ -6,8 +6,8 @@
 
 use std::net::{IpAddr, Ipv4Addr};
 
-use ros2_client::{Context, QosProfile};
 use ros2_client::qos::{Durability, History, Reliability, WhenFull};
+use ros2_client::{Context, QosProfile};
 use rustdds::DomainParticipantBuilder;
 
 use metriscope_bag::OfferedQos;
@@ -121,7 +121,10 @@ impl DdsConfig {
                 .socket_send_buffer_size(n);
         }
         let participant = builder.build().map_err(|e| {
-            anyhow::anyhow!("cannot create DDS participant on domain {}: {e:?}", self.domain_id)
+            anyhow::anyhow!(
+                "cannot create DDS participant on domain {}: {e:?}",
+                self.domain_id
+            )
         })?;
         Context::from_domain_participant(participant)
             .map_err(|e| anyhow::anyhow!("cannot create ROS 2 context: {e:?}"))
@@ -197,8 +200,10 @@ mod tests {
     use super::*;
 
     fn env(pairs: &[(&str, &str)]) -> impl Fn(&str) -> Option<String> {
-        let pairs: Vec<(String, String)> =
-            pairs.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect();
+        let pairs: Vec<(String, String)> = pairs
+            .iter()
+            .map(|(a, b)| (a.to_string(), b.to_string()))
+            .collect();
         move |k| pairs.iter().find(|(a, _)| a == k).map(|(_, b)| b.clone())
     }
 

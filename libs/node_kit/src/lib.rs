@@ -11,7 +11,10 @@ pub mod ros_args;
 pub mod shutdown;
 
 pub use dds::{DdsConfig, DiscoveryRange, Qos};
-pub use node::{Clock, ErrorCounter, init_logging, Node, Publisher, RunSummary, run_main, run_with_args, run_with_shutdown};
+pub use node::{
+    Clock, ErrorCounter, Node, Publisher, RunSummary, init_logging, run_main, run_with_args,
+    run_with_shutdown,
+};
 pub use params::{FromParam, ParamValue, Params};
 pub use ros_args::{RosArgs, split_args};
 pub use shutdown::Shutdown;

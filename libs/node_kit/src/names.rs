@@ -135,13 +135,31 @@ mod tests {
     #[test]
     fn remapping() {
         let remaps = vec![
-            Remap { node: Some("other".into()), from: "image".into(), to: "/x".into() },
-            Remap { node: None, from: "image".into(), to: "/camera/image_raw".into() },
-            Remap { node: None, from: "/abs".into(), to: "rel".into() },
+            Remap {
+                node: Some("other".into()),
+                from: "image".into(),
+                to: "/x".into(),
+            },
+            Remap {
+                node: None,
+                from: "image".into(),
+                to: "/camera/image_raw".into(),
+            },
+            Remap {
+                node: None,
+                from: "/abs".into(),
+                to: "rel".into(),
+            },
         ];
-        assert_eq!(resolve("image", "/", "me", &remaps).as_deref(), Ok("/camera/image_raw"));
+        assert_eq!(
+            resolve("image", "/", "me", &remaps).as_deref(),
+            Ok("/camera/image_raw")
+        );
         assert_eq!(resolve("image", "/", "other", &remaps).as_deref(), Ok("/x"));
-        assert_eq!(resolve("/abs", "/ns", "me", &remaps).as_deref(), Ok("/ns/rel"));
+        assert_eq!(
+            resolve("/abs", "/ns", "me", &remaps).as_deref(),
+            Ok("/ns/rel")
+        );
         assert_eq!(resolve("/keep", "/", "me", &remaps).as_deref(), Ok("/keep"));
     }
 }

@@ -40,7 +40,7 @@ impl ErrorCounter {
     pub fn record(&self, err: &dyn std::fmt::Display) {
         let n = self.count.get() + 1;
         self.count.set(n);
-        if n <= 5 || n % 100 == 0 {
+        if n <= 5 || n.is_multiple_of(100) {
             log::error!("{}: {err} ({n} rejected so far)", self.what);
         }
     }
@@ -131,7 +131,9 @@ impl<T: RosMessage> Clone for Publisher<T> {
 
 impl<T: RosMessage> std::fmt::Debug for Publisher<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Publisher").field("topic", &self.topic).finish()
+        f.debug_struct("Publisher")
+            .field("topic", &self.topic)
+            .finish()
     }
 }
 
@@ -167,7 +169,7 @@ struct OfflineSub {
 
 enum Backend {
     Live {
-        node: ros2_client::Node,
+        node: Box<ros2_client::Node>,
         spawns: Vec<LiveSpawn>,
     },
     Offline {
@@ -250,8 +252,8 @@ impl Node {
         resolved: &str,
         qos: &Qos,
     ) -> anyhow::Result<rustdds::Topic> {
-        let name = ros2_client::Name::parse(resolved)
-            .map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
+        let name =
+            ros2_client::Name::parse(resolved).map_err(|e| anyhow!("topic {resolved}: {e:?}"))?;
         node.create_topic(
             &name,
             ros2_client::MessageTypeName::new(T::PACKAGE, T::NAME),
@@ -446,7 +448,10 @@ where
         }
         anyhow!("{e}")
     })?;
-    let name = ros.node_name.clone().unwrap_or_else(|| default_name.to_owned());
+    let name = ros
+        .node_name
+        .clone()
+        .unwrap_or_else(|| default_name.to_owned());
     names::validate_node_name(&name)?;
     let namespace = names::normalize_namespace(ros.namespace.as_deref().unwrap_or("/"))?;
     let fqn = if namespace == "/" {
@@ -488,7 +493,10 @@ where
     let node_name = ros2_client::NodeName::new(&namespace, &name)
         .map_err(|e| anyhow!("node name {namespace}/{name}: {e:?}"))?;
     let ros_node = context
-        .new_node(node_name, ros2_client::NodeOptions::new().enable_rosout(false))
+        .new_node(
+            node_name,
+            ros2_client::NodeOptions::new().enable_rosout(false),
+        )
         .map_err(|e| anyhow!("creating node: {e:?}"))?;
     let mut node = Node {
         name,
@@ -497,7 +505,7 @@ where
         params,
         clock: Clock { offline_now: None },
         backend: Backend::Live {
-            node: ros_node,
+            node: Box::new(ros_node),
             spawns: Vec::new(),
         },
     };

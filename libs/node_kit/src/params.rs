@@ -47,7 +47,10 @@ impl ParamValue {
                     ParamValue::DoubleArray(items.iter().filter_map(Value::as_f64).collect())
                 } else if items.iter().all(Value::is_string) {
                     ParamValue::StringArray(
-                        items.iter().filter_map(|s| s.as_str().map(str::to_owned)).collect(),
+                        items
+                            .iter()
+                            .filter_map(|s| s.as_str().map(str::to_owned))
+                            .collect(),
                     )
                 } else {
                     return Err("a list must hold values of one type".into());
@@ -158,7 +161,10 @@ fn flatten(prefix: &str, v: &Value, out: &mut Vec<(String, Value)>) {
             for (k, v) in m {
                 let k = match k {
                     Value::String(s) => s.clone(),
-                    other => serde_yaml::to_string(other).unwrap_or_default().trim().to_owned(),
+                    other => serde_yaml::to_string(other)
+                        .unwrap_or_default()
+                        .trim()
+                        .to_owned(),
                 };
                 let name = if prefix.is_empty() {
                     k
@@ -195,20 +201,28 @@ pub fn load_params_file(path: &Path, fqn: &str) -> Result<Vec<(String, ParamValu
             return Err(format!("`{key}` is not a mapping"));
         };
         for (k, child) in m {
-            let k = k.as_str().ok_or_else(|| format!("non-string key under `{key}`"))?;
+            let k = k
+                .as_str()
+                .ok_or_else(|| format!("non-string key under `{key}`"))?;
             if k == "ros__parameters" {
                 if key_matches(&key, fqn) {
                     flatten("", child, found);
                 }
             } else {
-                let joined = format!("{}/{}", key.trim_end_matches('/'), k.trim_start_matches('/'));
+                let joined = format!(
+                    "{}/{}",
+                    key.trim_end_matches('/'),
+                    k.trim_start_matches('/')
+                );
                 walk(joined, child, fqn, found)?;
             }
         }
         Ok(())
     }
     for (k, v) in &top {
-        let k = k.as_str().ok_or_else(|| file_err("non-string node key".into()))?;
+        let k = k
+            .as_str()
+            .ok_or_else(|| file_err("non-string node key".into()))?;
         walk(k.to_owned(), v, fqn, &mut found).map_err(file_err)?;
     }
     found
@@ -327,7 +341,7 @@ mod tests {
         )
         .expect("write");
         let p = Params::load(
-            &[f.clone()],
+            std::slice::from_ref(&f),
             &[("shared".into(), ParamValue::String("cli".into()))],
             "/left/depth",
         )
@@ -338,11 +352,23 @@ mod tests {
             p.require::<PathBuf>("model.path").expect("path"),
             PathBuf::from("w.safetensors")
         );
-        assert_eq!(p.get::<Vec<i64>>("model.sizes", vec![]).expect("sizes"), vec![1, 2, 3]);
+        assert_eq!(
+            p.get::<Vec<i64>>("model.sizes", vec![]).expect("sizes"),
+            vec![1, 2, 3]
+        );
         assert_eq!(p.get("absent", 7_i64).expect("default"), 7);
-        let err = p.get::<bool>("rate", false).expect_err("wrong type accepted");
-        assert!(err.to_string().contains("`rate`: expected bool, got double"), "{err}");
-        assert!(matches!(p.require::<i64>("nope"), Err(ParamError::Missing { .. })));
+        let err = p
+            .get::<bool>("rate", false)
+            .expect_err("wrong type accepted");
+        assert!(
+            err.to_string()
+                .contains("`rate`: expected bool, got double"),
+            "{err}"
+        );
+        assert!(matches!(
+            p.require::<i64>("nope"),
+            Err(ParamError::Missing { .. })
+        ));
         assert!(p.unused().is_empty(), "{:?}", p.unused());
 
         std::fs::write(&f, "- not a mapping\n").expect("write");
@@ -355,7 +381,10 @@ mod tests {
         assert_eq!(ParamValue::parse_cli("true"), Ok(ParamValue::Bool(true)));
         assert_eq!(ParamValue::parse_cli("3"), Ok(ParamValue::Integer(3)));
         assert_eq!(ParamValue::parse_cli("3.5"), Ok(ParamValue::Double(3.5)));
-        assert_eq!(ParamValue::parse_cli("abc"), Ok(ParamValue::String("abc".into())));
+        assert_eq!(
+            ParamValue::parse_cli("abc"),
+            Ok(ParamValue::String("abc".into()))
+        );
         assert_eq!(
             ParamValue::parse_cli("[1.0, 2]"),
             Ok(ParamValue::DoubleArray(vec![1.0, 2.0]))

@@ -34,7 +34,9 @@ pub enum RosArgsError {
     MissingValue { flag: String },
     #[error("--ros-args: `{flag} {value}` is not of the form name:=value")]
     NotAssignment { flag: String, value: String },
-    #[error("--ros-args: unknown argument `{0}` (supported: -r/--remap, -p/--param, --params-file, --log-level, -e/--enclave, --disable-rosout-logs, --disable-stdout-logs, --disable-external-lib-logs)")]
+    #[error(
+        "--ros-args: unknown argument `{0}` (supported: -r/--remap, -p/--param, --params-file, --log-level, -e/--enclave, --disable-rosout-logs, --disable-stdout-logs, --disable-external-lib-logs)"
+    )]
     Unknown(String),
     #[error("--ros-args: parameter `{name}`: {reason}")]
     BadParam { name: String, reason: String },
@@ -58,9 +60,11 @@ pub fn split_args(args: &[String]) -> Result<(Vec<String>, RosArgs), RosArgsErro
             let flag = args[i].as_str();
             let mut value = || -> Result<String, RosArgsError> {
                 i += 1;
-                args.get(i).cloned().ok_or_else(|| RosArgsError::MissingValue {
-                    flag: flag.to_owned(),
-                })
+                args.get(i)
+                    .cloned()
+                    .ok_or_else(|| RosArgsError::MissingValue {
+                        flag: flag.to_owned(),
+                    })
             };
             match flag {
                 "-r" | "--remap" => {
@@ -133,21 +137,49 @@ mod tests {
     #[test]
     fn parses_what_ros2_launch_passes() {
         let (own, ros) = split_args(&s(&[
-            "--input", "a.mcap", "--ros-args", "-r", "__node:=depth", "-r", "__ns:=/left",
-            "--params-file", "/tmp/p.yaml", "-p", "rate:=2.5", "-r", "/image:=/camera/image_raw",
-            "-r", "depth:chatter:=talk", "--log-level", "debug", "--", "--output", "b.mcap",
+            "--input",
+            "a.mcap",
+            "--ros-args",
+            "-r",
+            "__node:=depth",
+            "-r",
+            "__ns:=/left",
+            "--params-file",
+            "/tmp/p.yaml",
+            "-p",
+            "rate:=2.5",
+            "-r",
+            "/image:=/camera/image_raw",
+            "-r",
+            "depth:chatter:=talk",
+            "--log-level",
+            "debug",
+            "--",
+            "--output",
+            "b.mcap",
         ]))
         .expect("parse");
         assert_eq!(own, s(&["--input", "a.mcap", "--output", "b.mcap"]));
         assert_eq!(ros.node_name.as_deref(), Some("depth"));
         assert_eq!(ros.namespace.as_deref(), Some("/left"));
         assert_eq!(ros.params_files, vec![PathBuf::from("/tmp/p.yaml")]);
-        assert_eq!(ros.params, vec![("rate".to_owned(), ParamValue::Double(2.5))]);
+        assert_eq!(
+            ros.params,
+            vec![("rate".to_owned(), ParamValue::Double(2.5))]
+        );
         assert_eq!(
             ros.remaps,
             vec![
-                Remap { node: None, from: "/image".into(), to: "/camera/image_raw".into() },
-                Remap { node: Some("depth".into()), from: "chatter".into(), to: "talk".into() },
+                Remap {
+                    node: None,
+                    from: "/image".into(),
+                    to: "/camera/image_raw".into()
+                },
+                Remap {
+                    node: Some("depth".into()),
+                    from: "chatter".into(),
+                    to: "talk".into()
+                },
             ]
         );
         assert_eq!(ros.log_level.as_deref(), Some("debug"));

@@ -3,8 +3,8 @@
 use std::path::Path;
 
 use metriscope_bag::{BagReader, BagWriter, OfferedQos};
-use metriscope_msgs::std_msgs::String as RosString;
 use metriscope_msgs::sensor_msgs::JointState;
+use metriscope_msgs::std_msgs::String as RosString;
 use metriscope_node_kit::{Node, Qos, Shutdown, run_with_shutdown};
 
 fn s(v: &[&str]) -> Vec<String> {
@@ -32,11 +32,23 @@ fn input_bag(path: &Path) {
     let mut w = BagWriter::create(path).expect("create");
     for (i, text) in ["a", "", "b", "c"].iter().enumerate() {
         let t = 1_000 + i as u64 * 10;
-        w.write("/ns/chatter", t, &RosString { data: text.to_string() }, OfferedQos::DEFAULT)
-            .expect("write");
+        w.write(
+            "/ns/chatter",
+            t,
+            &RosString {
+                data: text.to_string(),
+            },
+            OfferedQos::DEFAULT,
+        )
+        .expect("write");
         // A topic nobody subscribes to is ignored.
-        w.write("/joint_states", t + 1, &JointState::default(), OfferedQos::SENSOR_DATA)
-            .expect("write");
+        w.write(
+            "/joint_states",
+            t + 1,
+            &JointState::default(),
+            OfferedQos::SENSOR_DATA,
+        )
+        .expect("write");
     }
     w.finish().expect("finish");
 }
@@ -110,8 +122,13 @@ fn offline_mode_reports_bad_usage_and_bad_input() {
     input_bag(&input);
     let inp = input.to_str().expect("utf8");
 
-    let err = run_with_shutdown("shout", &s(&["shout", "--input", inp]), Shutdown::never(), shout)
-        .expect_err("no output accepted");
+    let err = run_with_shutdown(
+        "shout",
+        &s(&["shout", "--input", inp]),
+        Shutdown::never(),
+        shout,
+    )
+    .expect_err("no output accepted");
     assert!(err.to_string().contains("--output"), "{err}");
 
     // A wrongly typed parameter is an error naming it.
@@ -119,8 +136,14 @@ fn offline_mode_reports_bad_usage_and_bad_input() {
     let err = run_with_shutdown(
         "shout",
         &s(&[
-            "shout", "--input", inp, "--output", out.to_str().expect("utf8"), "--ros-args",
-            "-p", "suffix:=3",
+            "shout",
+            "--input",
+            inp,
+            "--output",
+            out.to_str().expect("utf8"),
+            "--ros-args",
+            "-p",
+            "suffix:=3",
         ]),
         Shutdown::never(),
         shout,
@@ -136,12 +159,22 @@ fn offline_mode_reports_bad_usage_and_bad_input() {
     let out = dir.path().join("o2.mcap");
     let err = run_with_shutdown(
         "shout",
-        &s(&["shout", "--input", cut.to_str().expect("utf8"), "--output", out.to_str().expect("utf8")]),
+        &s(&[
+            "shout",
+            "--input",
+            cut.to_str().expect("utf8"),
+            "--output",
+            out.to_str().expect("utf8"),
+        ]),
         Shutdown::never(),
         shout,
     )
     .expect_err("damage ignored");
     let text = format!("{err:#}");
     assert!(text.contains("damaged at byte"), "{text}");
-    assert!(BagReader::open(&out).expect("output finalised").all(|m| m.is_ok()));
+    assert!(
+        BagReader::open(&out)
+            .expect("output finalised")
+            .all(|m| m.is_ok())
+    );
 }

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# The test command (README): sets up what the tests need on a fresh machine, then runs
+# every test of the workspace. Slow benchmarks are not part of it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# 1. Python venv with the reference implementations the interop tests compare against
+#    (rosbags, mcap + mcap-ros2-support, Cyclone DDS), pinned.
+if ! .venv/bin/python -c 'import rosbags, mcap_ros2, cyclonedds, numpy' 2>/dev/null; then
+  echo "== creating .venv (tests/interop/requirements.txt)"
+  python3 -m venv .venv
+  .venv/bin/pip install --quiet --disable-pip-version-check -r tests/interop/requirements.txt
+fi
+export METRISCOPE_PYTHON="$PWD/.venv/bin/python"
+
+# 2. Fetch and build with the network available (the test run below has none).
+cargo fetch --locked
+cargo test --workspace --locked --no-run
+
+# 3. Run the tests with no network but loopback.
+exec scripts/in_private_net.sh cargo test --workspace --locked --offline "$@"
