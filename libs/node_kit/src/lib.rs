@@ -13,7 +13,7 @@ pub mod shutdown;
 pub use dds::{DdsConfig, DiscoveryRange, Qos};
 pub use node::{
     Clock, ErrorCounter, Node, Publisher, RunSummary, init_logging, run_main, run_with_args,
-    run_with_shutdown,
+    run_with_config, run_with_shutdown,
 };
 pub use params::{FromParam, ParamValue, Params};
 pub use ros_args::{RosArgs, split_args};

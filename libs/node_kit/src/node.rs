@@ -101,7 +101,7 @@ impl OfflineSink {
 }
 
 enum PubInner<T: RosMessage> {
-    Live(Rc<ros2_client::Publisher<T>>),
+    Live(Rc<ros2_client::Publisher<T>>, Rc<LiveStats>),
     Offline {
         sink: Rc<RefCell<OfflineSink>>,
         id: TopicId,
@@ -119,7 +119,7 @@ impl<T: RosMessage> Clone for Publisher<T> {
         Self {
             topic: self.topic.clone(),
             inner: match &self.inner {
-                PubInner::Live(p) => PubInner::Live(p.clone()),
+                PubInner::Live(p, stats) => PubInner::Live(p.clone(), stats.clone()),
                 PubInner::Offline { sink, id } => PubInner::Offline {
                     sink: sink.clone(),
                     id: *id,
@@ -145,15 +145,26 @@ impl<T: RosMessage> Publisher<T> {
 
     pub fn publish(&self, msg: T) -> anyhow::Result<()> {
         match &self.inner {
-            PubInner::Live(p) => p
-                .publish(msg)
-                .map_err(|e| anyhow!("publishing on {}: {e}", self.topic)),
+            PubInner::Live(p, stats) => {
+                p.publish(msg)
+                    .map_err(|e| anyhow!("publishing on {}: {e}", self.topic))?;
+                stats.messages_out.set(stats.messages_out.get() + 1);
+                Ok(())
+            }
             PubInner::Offline { sink, id } => {
                 let data = metriscope_msgs::to_cdr(&msg)?;
                 sink.borrow_mut().write(*id, data)
             }
         }
     }
+}
+
+/// Message counts of a live run.
+#[derive(Debug, Default)]
+struct LiveStats {
+    messages_in: Cell<u64>,
+    messages_out: Cell<u64>,
+    rejected: Cell<u64>,
 }
 
 type RawHandler = Box<dyn FnMut(&[u8]) -> anyhow::Result<()>>;
@@ -171,6 +182,7 @@ enum Backend {
     Live {
         node: Box<ros2_client::Node>,
         spawns: Vec<LiveSpawn>,
+        stats: Rc<LiveStats>,
     },
     Offline {
         inputs: Vec<PathBuf>,
@@ -270,12 +282,12 @@ impl Node {
     ) -> anyhow::Result<Publisher<T>> {
         let resolved = self.resolve(topic)?;
         let inner = match &mut self.backend {
-            Backend::Live { node, .. } => {
+            Backend::Live { node, stats, .. } => {
                 let t = Self::dds_topic::<T>(node, &resolved, &qos)?;
                 let p = node
                     .create_publisher::<T>(&t, Some(qos.profile()))
                     .map_err(|e| anyhow!("creating publisher on {resolved}: {e:?}"))?;
-                PubInner::Live(Rc::new(p))
+                PubInner::Live(Rc::new(p), stats.clone())
             }
             Backend::Offline { sink, .. } => {
                 let id = sink
@@ -304,7 +316,12 @@ impl Node {
         let resolved = self.resolve(topic)?;
         let errors = Rc::new(ErrorCounter::new(format!("{} on {resolved}", self.name)));
         match &mut self.backend {
-            Backend::Live { node, spawns } => {
+            Backend::Live {
+                node,
+                spawns,
+                stats,
+            } => {
+                let stats = stats.clone();
                 // Subscribers ask for no more than they need: a best-effort reader matches
                 // reliable and best-effort writers alike.
                 let t = Self::dds_topic::<T>(node, &resolved, &qos)?;
@@ -319,11 +336,16 @@ impl Node {
                         while let Some(item) = stream.next().await {
                             match item {
                                 Ok((msg, _info)) => {
+                                    stats.messages_in.set(stats.messages_in.get() + 1);
                                     if let Err(e) = callback(msg) {
+                                        stats.rejected.set(stats.rejected.get() + 1);
                                         errors.record(&format!("{e:#}"));
                                     }
                                 }
-                                Err(e) => errors.record(&format!("cannot read message: {e}")),
+                                Err(e) => {
+                                    stats.rejected.set(stats.rejected.get() + 1);
+                                    errors.record(&format!("cannot read message: {e}"));
+                                }
                             }
                         }
                     })
@@ -411,6 +433,10 @@ pub fn init_logging(level: Option<&str>) {
         b.filter_module("rustdds", log::LevelFilter::Warn)
             .filter_module("rustdds::network::udp_sender", log::LevelFilter::Error)
             .filter_module("ros2_client", log::LevelFilter::Warn);
+        // Without a ROS install there is no ROS_DISTRO to compare with.
+        if std::env::var_os("ROS_DISTRO").is_none() {
+            b.filter_module("ros2_client::distributions", log::LevelFilter::Error);
+        }
     }
     let _ = b.try_init();
 }
@@ -430,6 +456,21 @@ pub fn run_with_shutdown<F>(
     default_name: &str,
     args: &[String],
     shutdown: Shutdown,
+    setup: F,
+) -> anyhow::Result<RunSummary>
+where
+    F: FnOnce(&mut Node) -> anyhow::Result<()>,
+{
+    run_with_config(default_name, args, shutdown, None, setup)
+}
+
+/// Like [`run_with_shutdown`], with the DDS settings given instead of read from the
+/// environment (`None`: from the environment).
+pub fn run_with_config<F>(
+    default_name: &str,
+    args: &[String],
+    shutdown: Shutdown,
+    dds: Option<DdsConfig>,
     setup: F,
 ) -> anyhow::Result<RunSummary>
 where
@@ -462,7 +503,13 @@ where
     let params = Params::load(&ros.params_files, &ros.params, &fqn)?;
 
     match (cli.inputs.is_empty(), cli.output) {
-        (true, None) => run_live(name, namespace, ros, params, shutdown, setup),
+        (true, None) => {
+            let dds = match dds {
+                Some(d) => d,
+                None => DdsConfig::from_env()?,
+            };
+            run_live(name, namespace, ros, params, dds, shutdown, setup)
+        }
         (false, Some(output)) => run_offline(
             name, namespace, ros, params, cli.inputs, output, shutdown, setup,
         ),
@@ -482,13 +529,13 @@ fn run_live<F>(
     namespace: String,
     ros: RosArgs,
     params: Params,
+    dds: DdsConfig,
     shutdown: Shutdown,
     setup: F,
 ) -> anyhow::Result<RunSummary>
 where
     F: FnOnce(&mut Node) -> anyhow::Result<()>,
 {
-    let dds = DdsConfig::from_env()?;
     let context = dds.context()?;
     let node_name = ros2_client::NodeName::new(&namespace, &name)
         .map_err(|e| anyhow!("node name {namespace}/{name}: {e:?}"))?;
@@ -507,6 +554,7 @@ where
         backend: Backend::Live {
             node: Box::new(ros_node),
             spawns: Vec::new(),
+            stats: Rc::new(LiveStats::default()),
         },
     };
     setup(&mut node)?;
@@ -515,6 +563,7 @@ where
     let Backend::Live {
         node: mut ros_node,
         spawns,
+        stats,
     } = node.backend
     else {
         unreachable!("live backend")
@@ -546,7 +595,11 @@ where
     drop(ros_node);
     drop(executor);
     drop(context);
-    Ok(RunSummary::default())
+    Ok(RunSummary {
+        messages_in: stats.messages_in.get(),
+        messages_out: stats.messages_out.get(),
+        rejected: stats.rejected.get(),
+    })
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -24,7 +24,8 @@ impl ParamValue {
     pub fn parse_cli(text: &str) -> Result<Self, String> {
         let v: Value = serde_yaml::from_str(text).unwrap_or(Value::String(text.to_owned()));
         match v {
-            Value::Null => Ok(ParamValue::String(text.to_owned())),
+            // Not a parameter value as YAML (`?`, `a: b`, `~`): take the text literally.
+            Value::Null | Value::Mapping(_) => Ok(ParamValue::String(text.to_owned())),
             other => Self::from_yaml(&other),
         }
     }
@@ -390,6 +391,7 @@ mod tests {
             Ok(ParamValue::DoubleArray(vec![1.0, 2.0]))
         );
         assert!(ParamValue::parse_cli("[1, a]").is_err());
+        assert_eq!(ParamValue::parse_cli("?"), Ok(ParamValue::String("?".into())));
         let neg = Params {
             values: [("n".to_owned(), ParamValue::Integer(-1))].into(),
             used: Default::default(),

@@ -1,0 +1,119 @@
+//! Live mode: the node kit's runtime over real DDS (localhost only), with remaps and
+//! parameters, a bad message counted without stopping the node, and clean shutdown.
+
+use std::time::{Duration, Instant};
+
+use metriscope_msgs::std_msgs::String as RosString;
+use metriscope_node_kit::{DdsConfig, DiscoveryRange, Node, Qos, Shutdown, run_with_config};
+use ros2_client::{MessageTypeName, Name, NodeName, NodeOptions};
+
+fn shout(node: &mut Node) -> anyhow::Result<()> {
+    let suffix: String = node.param("suffix", "!".to_owned())?;
+    let out = node.publisher::<RosString>("shout", Qos::RELIABLE)?;
+    node.subscribe::<RosString, _>("chatter", Qos::RELIABLE, move |m| {
+        anyhow::ensure!(!m.data.is_empty(), "empty message");
+        out.publish(RosString {
+            data: format!("{}{suffix}", m.data.to_uppercase()),
+        })
+    })
+}
+
+#[test]
+fn live_node_over_dds() {
+    // A domain of its own, so it cannot meet any other test's participants.
+    let dds = DdsConfig {
+        domain_id: 43,
+        range: DiscoveryRange::Localhost,
+        socket_buffer_bytes: None,
+    };
+    let shutdown = Shutdown::never();
+    let node_shutdown = shutdown.clone();
+    let node_dds = dds.clone();
+    let node_thread = std::thread::spawn(move || {
+        let args: Vec<String> = [
+            "shout",
+            "--ros-args",
+            "-r",
+            "__ns:=/live",
+            "-r",
+            "shout:=/loud",
+            "-p",
+            "suffix:=?",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        run_with_config("shout", &args, node_shutdown, Some(node_dds), shout)
+    });
+
+    // The test's own participant: publishes /live/chatter, listens on /loud.
+    let context = dds.context().expect("context");
+    let mut node = context
+        .new_node(
+            NodeName::new("/", "tester").expect("name"),
+            NodeOptions::new(),
+        )
+        .expect("node");
+    let qos = Qos::RELIABLE.profile();
+    let chatter = node
+        .create_topic(
+            &Name::parse("/live/chatter").expect("name"),
+            MessageTypeName::new("std_msgs", "String"),
+            &qos,
+        )
+        .expect("topic");
+    let loud = node
+        .create_topic(
+            &Name::parse("/loud").expect("name"),
+            MessageTypeName::new("std_msgs", "String"),
+            &qos,
+        )
+        .expect("topic");
+    let publisher = node
+        .create_publisher::<RosString>(&chatter, Some(qos.clone()))
+        .expect("publisher");
+    let subscription = node
+        .create_subscription::<RosString>(&loud, Some(qos))
+        .expect("subscription");
+    let executor = smol::LocalExecutor::new();
+    let spinner = node.spinner().expect("spinner");
+    executor
+        .spawn(async move {
+            let _ = spinner.spin().await;
+        })
+        .detach();
+
+    let mut heard = Vec::new();
+    smol::block_on(executor.run(async {
+        let t0 = Instant::now();
+        let mut k = 0;
+        while t0.elapsed() < Duration::from_secs(30) && heard.len() < 3 {
+            // An empty message (rejected by the node) between good ones.
+            let text = if k % 2 == 1 {
+                String::new()
+            } else {
+                format!("m{k}")
+            };
+            let _ = publisher.publish(RosString { data: text });
+            k += 1;
+            smol::Timer::after(Duration::from_millis(100)).await;
+            while let Ok(Some((m, _))) = subscription.take() {
+                heard.push(m.data);
+            }
+        }
+    }));
+    shutdown.trigger();
+    let summary = node_thread.join().expect("node thread").expect("node run");
+    assert!(heard.len() >= 3, "heard {heard:?}");
+    for h in &heard {
+        let n: u32 = h
+            .strip_prefix('M')
+            .and_then(|r| r.strip_suffix('?'))
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("unexpected {h}"));
+        assert_eq!(n % 2, 0, "{h}");
+    }
+    assert!(summary.rejected >= 1, "{summary:?}");
+    assert!(summary.messages_out >= 3, "{summary:?}");
+    assert!(summary.messages_in >= summary.messages_out + summary.rejected - 1);
+}
