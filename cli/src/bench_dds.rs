@@ -134,6 +134,7 @@ struct Row {
     qos: &'static str,
     bytes: usize,
     hz: f64,
+    streams: usize,
     sent: u64,
     received: u64,
     seconds: f64,
@@ -154,7 +155,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
     println!();
     println!(
-        "| stream | QoS | bytes/msg | target Hz | sent | received | loss | delivered Hz | latency p50 ms | latency p95 ms |"
+        "| streams | QoS | bytes per frame | target Hz | messages sent | received | loss | delivered Hz per stream | latency p50 ms | latency p95 ms |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for r in rows {
@@ -168,7 +169,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             r.sent,
             r.received,
             loss * 100.0,
-            r.received as f64 / r.seconds,
+            r.received as f64 / r.streams as f64 / r.seconds,
             r.p50_ms,
             r.p95_ms
         );
@@ -251,12 +252,21 @@ fn run_one(
         .collect();
     let bytes: usize = images.iter().map(|i| i.data.len()).sum();
     let sent = smol::block_on(executor.run(async {
-        let t0 = Instant::now();
-        while pubs.iter().any(|p| p.get_subscription_count(&node) == 0) {
-            if t0.elapsed() > Duration::from_secs(15) {
+        for p in &pubs {
+            let matched = smol::future::or(
+                async {
+                    p.wait_for_subscription(&node).await;
+                    true
+                },
+                async {
+                    smol::Timer::after(Duration::from_secs(15)).await;
+                    false
+                },
+            )
+            .await;
+            if !matched {
                 return Err(anyhow!("the bench peer was not discovered within 15 s"));
             }
-            smol::Timer::after(Duration::from_millis(20)).await;
         }
         // Let the reliable handshake (heartbeats, acknacks) settle.
         smol::Timer::after(Duration::from_millis(500)).await;
@@ -305,6 +315,7 @@ fn run_one(
         },
         bytes,
         hz: sc.hz,
+        streams: sc.streams.len(),
         sent,
         received: received as u64,
         seconds: frames as f64 / sc.hz,
