@@ -16,7 +16,12 @@ fn main() -> anyhow::Result<()> {
     let t0 = 1_700_000_000_000_000_000u64;
     for i in 0..3u64 {
         for (j, s) in samples::all().iter().enumerate() {
-            let id = w.add_topic(&s.topic, &s.type_name, &s.definition, &[OfferedQos::DEFAULT])?;
+            let id = w.add_topic(
+                &s.topic,
+                &s.type_name,
+                &s.definition,
+                &[OfferedQos::DEFAULT],
+            )?;
             let t = t0 + i * 10_000_000 + j as u64;
             w.write_raw(id, t, t, &s.cdr)?;
         }

@@ -41,9 +41,14 @@ fn rosbags_bag_is_listed_and_decoded() {
         .expect("run");
     let stdout = text(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
-    assert!(stdout.contains("Messages:          30"), "{stdout}");
+    // write_bag.py: each sample three times, 10 ms apart, samples 1 ns apart.
+    let n = samples::all().len();
     assert!(
-        stdout.contains("Duration:          0.020000009 s"),
+        stdout.contains(&format!("Messages:          {}\n", 3 * n)),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!("Duration:          0.0200000{:02} s", n - 1)),
         "{stdout}"
     );
     for s in samples::all() {
@@ -57,7 +62,7 @@ fn rosbags_bag_is_listed_and_decoded() {
     }
 
     // And every message decodes to the sample value.
-    let mut n = 0;
+    let mut count = 0;
     for m in BagReader::open(&bag).expect("open") {
         let m = m.expect("message");
         let key = m.topic.name.strip_prefix("/sample/").expect("sample topic");
@@ -65,9 +70,9 @@ fn rosbags_bag_is_listed_and_decoded() {
             samples::matches(key, &m.data).expect("decode"),
             "{key} differs"
         );
-        n += 1;
+        count += 1;
     }
-    assert_eq!(n, 30);
+    assert_eq!(count, 3 * n);
 }
 
 #[test]

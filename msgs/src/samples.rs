@@ -161,6 +161,71 @@ pub fn scale_estimate() -> ScaleEstimate {
     }
 }
 
+pub fn time() -> Time {
+    Time {
+        sec: -3,
+        nanosec: 4_000_000,
+    }
+}
+
+pub fn region_of_interest() -> RegionOfInterest {
+    RegionOfInterest {
+        x_offset: 10,
+        y_offset: 20,
+        height: 30,
+        width: 40,
+        do_rectify: false,
+    }
+}
+
+pub fn point_field() -> PointField {
+    PointField {
+        name: "normal_x".into(),
+        offset: 12,
+        datatype: PointField::FLOAT64,
+        count: 3,
+    }
+}
+
+pub fn point() -> Point {
+    Point {
+        x: 1.5,
+        y: -2.25,
+        z: 1e-9,
+    }
+}
+
+pub fn vector3() -> Vector3 {
+    Vector3 {
+        x: -0.0,
+        y: f64::MAX,
+        z: f64::MIN_POSITIVE,
+    }
+}
+
+pub fn quaternion() -> Quaternion {
+    Quaternion {
+        x: 0.5,
+        y: -0.5,
+        z: 0.5,
+        w: -0.5,
+    }
+}
+
+pub fn pose() -> Pose {
+    Pose {
+        position: point(),
+        orientation: quaternion(),
+    }
+}
+
+pub fn transform() -> Transform {
+    Transform {
+        translation: vector3(),
+        rotation: quaternion(),
+    }
+}
+
 /// A sample on its interop topic (`/sample/<key>`), as CDR bytes.
 #[derive(Debug, Clone)]
 pub struct Sample {
@@ -182,9 +247,18 @@ fn sample<T: RosMessage>(key: &'static str, msg: T) -> Sample {
     }
 }
 
-/// Every top-level sample (those the issue lists as published types).
+/// A sample of every message type.
 pub fn all() -> Vec<Sample> {
     vec![
+        sample("time", time()),
+        sample("header", header()),
+        sample("region_of_interest", region_of_interest()),
+        sample("point_field", point_field()),
+        sample("point", point()),
+        sample("vector3", vector3()),
+        sample("quaternion", quaternion()),
+        sample("pose", pose()),
+        sample("transform", transform()),
         sample("string", string()),
         sample("image", image()),
         sample("camera_info", camera_info()),
@@ -205,6 +279,15 @@ fn same<T: RosMessage>(bytes: &[u8], expected: T) -> Result<bool, CdrError> {
 /// Decodes `bytes` as the sample `key`'s type and compares it with the sample value.
 pub fn matches(key: &str, bytes: &[u8]) -> Result<bool, CdrError> {
     match key {
+        "time" => same(bytes, time()),
+        "header" => same(bytes, header()),
+        "region_of_interest" => same(bytes, region_of_interest()),
+        "point_field" => same(bytes, point_field()),
+        "point" => same(bytes, point()),
+        "vector3" => same(bytes, vector3()),
+        "quaternion" => same(bytes, quaternion()),
+        "pose" => same(bytes, pose()),
+        "transform" => same(bytes, transform()),
         "string" => same(bytes, string()),
         "image" => same(bytes, image()),
         "camera_info" => same(bytes, camera_info()),

@@ -3,6 +3,7 @@
 Interop tests compare what metriscope writes or sends against these, and what Python writes
 or sends is compared by the Rust side against its own copy of the same values.
 """
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,25 @@ def samples(ts):
         transform=T["geometry_msgs/msg/Transform"](
             translation=Vec3(x=1.0, y=2.0, z=3.0), rotation=Quat(x=0.0, y=0.0, z=0.0, w=1.0)))
     pf = T["sensor_msgs/msg/PointField"]
+    point = T["geometry_msgs/msg/Point"](x=1.5, y=-2.25, z=1e-9)
+    vec3 = Vec3(x=-0.0, y=sys.float_info.max, z=sys.float_info.min)
+    quat = Quat(x=0.5, y=-0.5, z=0.5, w=-0.5)
     return {
+        "time": ("builtin_interfaces/msg/Time", Time(sec=-3, nanosec=4000000)),
+        "header": ("std_msgs/msg/Header", h),
+        "region_of_interest": ("sensor_msgs/msg/RegionOfInterest",
+                               T["sensor_msgs/msg/RegionOfInterest"](
+                                   x_offset=10, y_offset=20, height=30, width=40,
+                                   do_rectify=False)),
+        "point_field": ("sensor_msgs/msg/PointField",
+                        pf(name="normal_x", offset=12, datatype=8, count=3)),
+        "point": ("geometry_msgs/msg/Point", point),
+        "vector3": ("geometry_msgs/msg/Vector3", vec3),
+        "quaternion": ("geometry_msgs/msg/Quaternion", quat),
+        "pose": ("geometry_msgs/msg/Pose",
+                 T["geometry_msgs/msg/Pose"](position=point, orientation=quat)),
+        "transform": ("geometry_msgs/msg/Transform",
+                      T["geometry_msgs/msg/Transform"](translation=vec3, rotation=quat)),
         "string": ("std_msgs/msg/String", T["std_msgs/msg/String"](data="hello metriscope")),
         "image": ("sensor_msgs/msg/Image", T["sensor_msgs/msg/Image"](
             header=h, height=2, width=3, encoding="rgb8", is_bigendian=0, step=9,

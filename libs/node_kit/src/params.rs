@@ -391,7 +391,10 @@ mod tests {
             Ok(ParamValue::DoubleArray(vec![1.0, 2.0]))
         );
         assert!(ParamValue::parse_cli("[1, a]").is_err());
-        assert_eq!(ParamValue::parse_cli("?"), Ok(ParamValue::String("?".into())));
+        assert_eq!(
+            ParamValue::parse_cli("?"),
+            Ok(ParamValue::String("?".into()))
+        );
         let neg = Params {
             values: [("n".to_owned(), ParamValue::Integer(-1))].into(),
             used: Default::default(),
