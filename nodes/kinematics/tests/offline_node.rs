@@ -117,3 +117,88 @@ fn offline_node_writes_one_pose_per_valid_joint_state() {
         );
     }
 }
+
+#[test]
+fn params_file_and_robot_description_are_honoured() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let input = dir.path().join("joints.mcap");
+    let mut w = BagWriter::create(&input).expect("bag");
+    // insertion 0.3 is past its 0.255 limit: rejected under limit_policy reject.
+    w.write(
+        "/joint_states",
+        10,
+        &js(10, &J, &[0.0, 0.0, 0.3, 0.0]),
+        OfferedQos::SENSOR_DATA,
+    )
+    .expect("w");
+    w.write(
+        "/joint_states",
+        20,
+        &js(20, &J, &[0.0, 0.0, 0.1, 0.0]),
+        OfferedQos::SENSOR_DATA,
+    )
+    .expect("w");
+    w.finish().expect("finish");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let output = dir.path().join("out.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_kinematics"))
+        .arg("--input")
+        .arg(&input)
+        .arg("--output")
+        .arg(&output)
+        .args(["--ros-args", "--params-file"])
+        .arg(root.join("launch_configs/kinematics.params.yaml"))
+        .args([
+            "-p",
+            "limit_policy:=reject",
+            "-p",
+            "camera_frame:=scope_tip_link",
+        ])
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("outside its limits [0, 0.255]"), "{stderr}");
+    let poses: Vec<PoseStamped> = BagReader::open(&output)
+        .expect("out")
+        .filter_map(|m| {
+            let m = m.expect("msg");
+            (m.topic.name == "/kinematics/camera_pose").then(|| m.decode().expect("pose"))
+        })
+        .collect();
+    assert_eq!(poses.len(), 1);
+    assert_eq!(poses[0].header.stamp.to_nanos(), 20);
+    // camera_frame = scope_tip_link: 0.7 mm past the RCM plus 0.1 m of insertion, straight down.
+    assert!((poses[0].pose.position.z - (0.1016 - 0.1007)).abs() < 1e-12);
+
+    // robot_description instead of a file; a bad one is a clear startup error.
+    let out = Command::new(env!("CARGO_BIN_EXE_kinematics"))
+        .arg("--input")
+        .arg(&input)
+        .arg("--output")
+        .arg(dir.path().join("bad.mcap"))
+        .args([
+            "--ros-args",
+            "-p",
+            "robot_description:=<robot name=\"x\"><link name=\"a\"/></robot>",
+        ])
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("no link named `base_link`"), "{stderr}");
+    let out = Command::new(env!("CARGO_BIN_EXE_kinematics"))
+        .arg("--input")
+        .arg(&input)
+        .arg("--output")
+        .arg(dir.path().join("bad2.mcap"))
+        .args(["--ros-args", "-p", "robot_description:=<robot name="])
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("parameter robot_description: URDF does not parse"),
+        "{stderr}"
+    );
+}
