@@ -3,6 +3,7 @@
 mod bag_cmd;
 mod bench_dds;
 mod dyn_topics;
+mod sim_cmd;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,6 +26,8 @@ enum Command {
     /// rosbag2 MCAP bags: info, play, record.
     #[command(subcommand)]
     Bag(BagCommand),
+    /// Render a simulated endoscopy sequence with ground truth into a bag.
+    Sim(sim_cmd::SimArgs),
     /// Benchmarks that print a table.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -63,6 +66,7 @@ fn main() -> ExitCode {
         Command::Bag(BagCommand::Info { bag }) => bag_cmd::info(bag),
         Command::Bag(BagCommand::Play(a)) => bag_cmd::play(a, &shutdown),
         Command::Bag(BagCommand::Record(a)) => bag_cmd::record(a, &shutdown),
+        Command::Sim(a) => sim_cmd::run(a),
         Command::Bench(BenchCommand::Dds(a)) => bench_dds::run(a),
         Command::Bench(BenchCommand::DdsPeer(a)) => bench_dds::peer(a, &shutdown),
     };

@@ -1,0 +1,311 @@
+//! A SCARED-like endoscopy simulator: what a camera on `urdf/endoscope_arm.urdf` sees of a
+//! tissue surface as the arm moves, with exact ground truth (depth, camera pose, surface).
+//! Deterministic per seed; appearance randomised per seed so that networks trained on it
+//! see variety (colour, texture scale, vessels, fat, wetness, light, exposure, noise, lens).
+//!
+//! The core has no middleware: [`Simulation`] yields frames and joint samples; the CLI
+//! (`metriscope sim`) writes them to a bag.
+
+pub mod camera;
+pub mod ply;
+pub mod render;
+pub mod rng;
+pub mod surface;
+pub mod texture;
+pub mod trajectory;
+
+use nalgebra::Isometry3;
+
+pub use camera::Camera;
+pub use render::{Frame, Lighting, Renderer, Sensor};
+pub use surface::{HeightField, Mesh, Shape};
+pub use trajectory::{ArmView, JOINTS, Move, Trajectory};
+
+use rng::SimRng;
+
+/// Named scenes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scenario {
+    /// Smooth bumps and dents (abdominal wall, liver).
+    Abdomen,
+    /// Meandering folds (stomach rugae, colon haustra).
+    Folds,
+    /// A bowl with walls rising around the view.
+    Cavity,
+}
+
+impl Scenario {
+    pub const ALL: [Scenario; 3] = [Scenario::Abdomen, Scenario::Folds, Scenario::Cavity];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Scenario::Abdomen => "abdomen",
+            Scenario::Folds => "folds",
+            Scenario::Cavity => "cavity",
+        }
+    }
+
+    fn shape(self) -> Shape {
+        match self {
+            Scenario::Abdomen => Shape::Bumps,
+            Scenario::Folds => Shape::Folds,
+            Scenario::Cavity => Shape::Bowl,
+        }
+    }
+}
+
+impl std::str::FromStr for Scenario {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|x| x.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown scenario `{s}` (known: {})",
+                    Self::ALL.map(Scenario::name).join(", ")
+                )
+            })
+    }
+}
+
+/// What to simulate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    pub scenario: Scenario,
+    pub seed: u64,
+    pub frames: usize,
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    /// Joint state rate (Hz).
+    pub joint_rate: f64,
+    /// The joint values stamped t were measured at t − latency (s).
+    pub joint_latency: f64,
+    /// Encoder noise σ: revolute (rad) and prismatic (m).
+    pub encoder_noise: (f64, f64),
+    /// Stamp of the first frame, ns since the epoch.
+    pub start_ns: i64,
+    /// Mesh grid vertices per side.
+    pub mesh_resolution: usize,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            scenario: Scenario::Abdomen,
+            seed: 0,
+            frames: 100,
+            width: 320,
+            height: 256,
+            fps: 25.0,
+            joint_rate: 100.0,
+            joint_latency: 0.01,
+            encoder_noise: (1e-4, 2e-5),
+            start_ns: 1_700_000_000_000_000_000,
+            mesh_resolution: 321,
+        }
+    }
+}
+
+/// A bad configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("invalid simulation setting: {0}")]
+    Config(String),
+    #[error("robot model: {0}")]
+    Model(#[from] kinematics::ModelError),
+}
+
+impl SimConfig {
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |m: String| Err(SimError::Config(m));
+        if self.frames == 0 {
+            return bad("frames must be at least 1".into());
+        }
+        if self.width < 16 || self.height < 16 || self.width > 8192 || self.height > 8192 {
+            return bad(format!(
+                "image size {}x{} is out of 16..=8192",
+                self.width, self.height
+            ));
+        }
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        if !(positive(self.fps) && positive(self.joint_rate)) {
+            return bad("fps and joint_rate must be positive".into());
+        }
+        if !(self.joint_latency.is_finite() && self.joint_latency >= 0.0) {
+            return bad("joint_latency must be >= 0".into());
+        }
+        if self.mesh_resolution < 8 {
+            return bad("mesh_resolution must be at least 8".into());
+        }
+        Ok(())
+    }
+}
+
+/// One simulated video frame with its ground truth.
+#[derive(Debug, Clone)]
+pub struct SimFrame {
+    pub index: usize,
+    pub stamp_ns: i64,
+    pub rgb: Vec<u8>,
+    /// z-depth, metres, NaN = no surface.
+    pub depth: Vec<f32>,
+    /// True camera optical frame in `base_link`.
+    pub camera_pose: Isometry3<f64>,
+    /// True joints (yaw, pitch, insertion, roll).
+    pub joints: [f64; 4],
+}
+
+/// A joint state as the robot reports it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointSample {
+    pub stamp_ns: i64,
+    pub positions: [f64; 4],
+}
+
+/// A configured simulation.
+#[derive(Debug)]
+pub struct Simulation {
+    pub config: SimConfig,
+    pub arm: ArmView,
+    pub field: HeightField,
+    pub trajectory: Trajectory,
+    renderer: Renderer,
+    noise_rng: SimRng,
+}
+
+/// Base intrinsics at 320×256 (about 64° horizontal field of view, like a 0° scope's).
+fn base_camera(rng: &mut SimRng) -> Camera {
+    let f = rng.uniform(245.0, 275.0);
+    Camera {
+        width: 320,
+        height: 256,
+        fx: f,
+        fy: f * rng.uniform(0.995, 1.005),
+        cx: 160.0 + rng.uniform(-4.0, 4.0),
+        cy: 128.0 + rng.uniform(-4.0, 4.0),
+        dist: [
+            rng.uniform(-0.12, 0.06),
+            rng.uniform(-0.03, 0.05),
+            0.0,
+            0.0,
+            0.0,
+        ],
+    }
+}
+
+impl Simulation {
+    /// Sets up the scene, the camera and the motion (uses `urdf/endoscope_arm.urdf`).
+    pub fn new(config: SimConfig) -> Result<Self, SimError> {
+        config.validate()?;
+        let model = kinematics::RobotModel::from_urdf_file(kinematics::default_urdf_path())?;
+        let arm = ArmView::new(model, "base_link", "camera_optical_frame")?;
+        let seed = config.seed;
+        let mut scene_rng = SimRng::derive(seed, config.scenario.name());
+        // The tissue lies ~20 cm below the RCM, centred where the scope looks at rest.
+        let rest = arm.camera_pose(&[0.0, 0.05, 0.1, 0.0]);
+        let dir = rest.rotation * nalgebra::Vector3::z();
+        let o = rest.translation.vector;
+        let z0 = 0.1016 - scene_rng.uniform(0.2, 0.23);
+        let t = (z0 - o.z) / dir.z;
+        let centre = (o.x + dir.x * t, o.y + dir.y * t);
+        let field = HeightField::random(config.scenario.shape(), z0, centre, &mut scene_rng);
+        let half_extent = 0.12;
+        let mesh = Mesh::from_field(&field, half_extent, config.mesh_resolution);
+        let mut look_rng = SimRng::derive(seed, "appearance");
+        let appearance = texture::Appearance::random(&mut look_rng, centre, half_extent);
+        let camera = base_camera(&mut look_rng).scaled(config.width, config.height);
+        let lighting = Lighting {
+            power: look_rng.uniform(0.6, 1.4),
+            falloff: look_rng.uniform(1.85, 2.15),
+            offset: [
+                look_rng.uniform(-2e-3, 2e-3),
+                look_rng.uniform(-2e-3, 2e-3),
+                0.0,
+            ],
+            specular: look_rng.uniform(0.05, 0.6),
+            shininess: look_rng.uniform(20.0, 120.0),
+            ambient: look_rng.uniform(0.005, 0.03),
+        };
+        let sensor = Sensor {
+            target: look_rng.uniform(0.18, 0.32),
+            speed: look_rng.uniform(0.05, 0.25),
+            vignetting: look_rng.uniform(0.15, 0.5),
+            read_noise: look_rng.uniform(0.002, 0.01),
+            shot_noise: look_rng.uniform(0.0002, 0.002),
+        };
+        let renderer = Renderer::new(camera, lighting, sensor, mesh, appearance, seed);
+        let mut motion_rng = SimRng::derive(seed, "motion");
+        let duration = config.frames as f64 / config.fps + 0.5;
+        let trajectory = Trajectory::random(&arm, &field, duration, &mut motion_rng);
+        Ok(Self {
+            config,
+            arm,
+            field,
+            trajectory,
+            renderer,
+            noise_rng: SimRng::derive(seed, "encoders"),
+        })
+    }
+
+    pub fn camera(&self) -> &Camera {
+        &self.renderer.camera
+    }
+
+    pub fn mesh(&self) -> &Mesh {
+        self.renderer.mesh()
+    }
+
+    /// Seconds from the start of frame `i`.
+    pub fn frame_time(&self, i: usize) -> f64 {
+        i as f64 / self.config.fps
+    }
+
+    fn stamp(&self, t: f64) -> i64 {
+        self.config.start_ns + (t * 1e9).round() as i64
+    }
+
+    /// Renders frame `i` (frames must be rendered in order for the auto exposure).
+    pub fn render(&mut self, i: usize) -> SimFrame {
+        let t = self.frame_time(i);
+        let joints = self.trajectory.at(t);
+        let camera_pose = self.arm.camera_pose(&joints);
+        let frame = self.renderer.render(&camera_pose);
+        SimFrame {
+            index: i,
+            stamp_ns: self.stamp(t),
+            rgb: frame.rgb,
+            depth: frame.depth,
+            camera_pose,
+            joints,
+        }
+    }
+
+    /// Joint states over the video's span: stamped t, measured at t − latency, with
+    /// encoder noise.
+    pub fn joint_samples(&mut self) -> Vec<JointSample> {
+        let end = self.frame_time(self.config.frames - 1);
+        let n = (end * self.config.joint_rate).floor() as usize + 1;
+        let (rev, pri) = self.config.encoder_noise;
+        (0..n)
+            .map(|k| {
+                let t = k as f64 / self.config.joint_rate;
+                let mut q = self.trajectory.at(t - self.config.joint_latency);
+                for (j, v) in q.iter_mut().enumerate() {
+                    let sigma = if j == 2 { pri } else { rev };
+                    *v += sigma * self.noise_rng.normal();
+                }
+                // Encoders report inside the limits.
+                for (j, v) in q.iter_mut().enumerate() {
+                    let (lo, hi) = self.arm.limits()[j];
+                    *v = v.clamp(lo, hi);
+                }
+                JointSample {
+                    stamp_ns: self.stamp(t),
+                    positions: q,
+                }
+            })
+            .collect()
+    }
+}
