@@ -107,13 +107,9 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
         },
     )?;
     let ply = surface_path(&args.out);
-    metriscope_sim::ply::write(
-        &ply,
-        &sim.mesh().vertices,
-        Some(&sim.mesh().normals),
-        &sim.mesh().triangles,
-    )
-    .context("writing the surface PLY")?;
+    // Vertices and faces only: the surface is the ground truth; its normals follow from it.
+    metriscope_sim::ply::write(&ply, &sim.mesh().vertices, None, &sim.mesh().triangles)
+        .context("writing the surface PLY")?;
 
     // Static transforms of the arm, as the kinematics node would publish them.
     let model = RobotModel::from_urdf_file(kinematics::default_urdf_path())?;
