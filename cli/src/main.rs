@@ -3,6 +3,8 @@
 mod bag_cmd;
 mod bench_dds;
 mod dyn_topics;
+mod eval_cmd;
+mod plot;
 mod sim_cmd;
 
 use std::path::PathBuf;
@@ -28,6 +30,9 @@ enum Command {
     Bag(BagCommand),
     /// Render a simulated endoscopy sequence with ground truth into a bag.
     Sim(sim_cmd::SimArgs),
+    /// Evaluate depth, poses or a reconstruction against ground truth.
+    #[command(subcommand)]
+    Eval(eval_cmd::EvalCommand),
     /// Benchmarks that print a table.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -67,6 +72,7 @@ fn main() -> ExitCode {
         Command::Bag(BagCommand::Play(a)) => bag_cmd::play(a, &shutdown),
         Command::Bag(BagCommand::Record(a)) => bag_cmd::record(a, &shutdown),
         Command::Sim(a) => sim_cmd::run(a),
+        Command::Eval(c) => eval_cmd::run(c),
         Command::Bench(BenchCommand::Dds(a)) => bench_dds::run(a),
         Command::Bench(BenchCommand::DdsPeer(a)) => bench_dds::peer(a, &shutdown),
     };

@@ -10,6 +10,7 @@ mod builtin_interfaces_msgs;
 pub mod cdr;
 mod definition;
 mod geometry_msgs_msgs;
+pub mod image_convert;
 mod metriscope_msgs_msgs;
 mod rosgraph_msgs_msgs;
 #[cfg(feature = "samples")]

@@ -163,8 +163,9 @@ impl Trajectory {
             }
         }
         let q0 = start.unwrap_or([0.0, 0.05, 0.1, 0.0]);
+        // The video starts part-way into a first pan, so even a short sequence moves.
         let mut waypoints = vec![Waypoint {
-            t: 0.0,
+            t: -0.6,
             q: q0,
             kind: Move::Start,
         }];
@@ -173,7 +174,9 @@ impl Trajectory {
             let last = waypoints[waypoints.len() - 1].clone();
             let roll_dice = rng.uniform(0.0, 1.0);
             let can_revisit = !revisited && waypoints.len() >= 4;
-            let (kind, span) = if can_revisit && roll_dice < 0.2 {
+            let (kind, span) = if waypoints.len() == 1 {
+                (Move::Pan, rng.uniform(1.6, 2.4))
+            } else if can_revisit && roll_dice < 0.2 {
                 (Move::Revisit, rng.uniform(1.5, 2.5))
             } else if roll_dice < 0.45 {
                 (Move::Pan, rng.uniform(1.2, 2.5))

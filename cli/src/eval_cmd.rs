@@ -1,0 +1,438 @@
+//! `metriscope eval depth | poses | cloud`: reads bags (or PLY files), computes the
+//! metrics of `metriscope_eval`, prints a table, and writes JSON and a PNG plot.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, bail};
+use metriscope_bag::BagReader;
+use metriscope_eval::cloud;
+use metriscope_eval::depth::{self, DepthMap, FrameResult};
+use metriscope_eval::poses::{self, Alignment};
+use metriscope_msgs::geometry_msgs::PoseStamped;
+use metriscope_msgs::image_convert;
+use metriscope_msgs::sensor_msgs::{Image, PointCloud2};
+use nalgebra::{Isometry3, Translation3, Vector3};
+use serde::Serialize;
+
+#[derive(Debug, clap::Subcommand)]
+pub enum EvalCommand {
+    /// Depth errors (mm) of predicted depth maps against ground truth, matched by stamp.
+    Depth(DepthArgs),
+    /// Trajectory errors (ATE after alignment, RTE, RRE) against ground-truth poses.
+    Poses(PoseArgs),
+    /// Distance of a cloud (PLY, or the last /surfel_cloud of a bag) to the true surface.
+    Cloud(CloudArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct Output {
+    /// Write the results as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write a PNG plot here.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct DepthArgs {
+    pub pred_bag: PathBuf,
+    pub gt_bag: PathBuf,
+    #[arg(long, default_value = "/metric_depth")]
+    pub pred_topic: String,
+    #[arg(long, default_value = "/ground_truth/depth")]
+    pub gt_topic: String,
+    /// Scale each prediction by median(GT)/median(pred) first (for relative depth).
+    #[arg(long)]
+    pub median_scaling: bool,
+    #[command(flatten)]
+    pub out: Output,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct PoseArgs {
+    pub pred_bag: PathBuf,
+    pub gt_bag: PathBuf,
+    #[arg(long, default_value = "/fusion/pose")]
+    pub pred_topic: String,
+    #[arg(long, default_value = "/ground_truth/camera_pose")]
+    pub gt_topic: String,
+    /// se3 for metric estimates, sim3 for up-to-scale ones.
+    #[arg(long, default_value = "se3")]
+    pub align: String,
+    #[command(flatten)]
+    pub out: Output,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct CloudArgs {
+    /// A PLY file, or a bag whose last /surfel_cloud is evaluated.
+    pub cloud: PathBuf,
+    /// The true surface (PLY mesh, e.g. the simulator's `<bag>.surface.ply`).
+    pub gt_mesh: PathBuf,
+    #[arg(long, default_value = "/surfel_cloud")]
+    pub topic: String,
+    /// Maximum ICP iterations for the registered figure.
+    #[arg(long, default_value_t = 50)]
+    pub icp_iterations: usize,
+    #[command(flatten)]
+    pub out: Output,
+}
+
+pub fn run(cmd: &EvalCommand) -> anyhow::Result<()> {
+    match cmd {
+        EvalCommand::Depth(a) => eval_depth(a),
+        EvalCommand::Poses(a) => eval_poses(a),
+        EvalCommand::Cloud(a) => eval_cloud(a),
+    }
+}
+
+fn write_json<T: Serialize>(path: &Option<PathBuf>, value: &T) -> anyhow::Result<()> {
+    if let Some(p) = path {
+        let text = serde_json::to_string_pretty(value)?;
+        std::fs::write(p, text).with_context(|| format!("writing {}", p.display()))?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+/// Messages of one topic, decoded, keyed by header stamp. Errors name the bag and topic.
+fn read_topic<T: metriscope_msgs::RosMessage>(
+    bag: &Path,
+    topic: &str,
+    stamp: impl Fn(&T) -> i64,
+) -> anyhow::Result<BTreeMap<i64, T>> {
+    let mut out = BTreeMap::new();
+    let mut seen_type = None;
+    for m in BagReader::open(bag)? {
+        let m = m?;
+        if m.topic.name != topic {
+            continue;
+        }
+        if m.topic.type_name != T::type_name() {
+            bail!(
+                "{}: topic {topic} has type {}, expected {}",
+                bag.display(),
+                m.topic.type_name,
+                T::type_name()
+            );
+        }
+        seen_type = Some(());
+        let msg: T = m
+            .decode()
+            .with_context(|| format!("{}: {topic}", bag.display()))?;
+        out.insert(stamp(&msg), msg);
+    }
+    if seen_type.is_none() {
+        bail!("{}: no messages on topic {topic}", bag.display());
+    }
+    Ok(out)
+}
+
+#[derive(Debug, Serialize)]
+struct DepthReport {
+    pred_bag: String,
+    gt_bag: String,
+    median_scaling: bool,
+    frames: usize,
+    unmatched_gt: usize,
+    unmatched_pred: usize,
+    mean: depth::DepthErrors,
+    ratio_mean: Option<f64>,
+    ratio_std: Option<f64>,
+    per_frame: Vec<FrameResult>,
+}
+
+fn eval_depth(a: &DepthArgs) -> anyhow::Result<()> {
+    let st = |m: &Image| m.header.stamp.to_nanos();
+    let pred = read_topic::<Image>(&a.pred_bag, &a.pred_topic, st)?;
+    let gt = read_topic::<Image>(&a.gt_bag, &a.gt_topic, st)?;
+    let mut frames = Vec::new();
+    for (stamp, g) in &gt {
+        let Some(p) = pred.get(stamp) else { continue };
+        let gmap = DepthMap {
+            width: g.width as usize,
+            height: g.height as usize,
+            mm: image_convert::depth_mm(g).with_context(|| format!("GT depth at {stamp}"))?,
+        };
+        let pmap = DepthMap {
+            width: p.width as usize,
+            height: p.height as usize,
+            mm: image_convert::depth_mm(p)
+                .with_context(|| format!("predicted depth at {stamp}"))?,
+        }
+        .resized(gmap.width, gmap.height);
+        match depth::evaluate_frame(&pmap, &gmap, a.median_scaling, *stamp) {
+            Ok(f) => frames.push(f),
+            Err(e) => log::warn!("frame {stamp}: {e}; skipped"),
+        }
+    }
+    if frames.is_empty() {
+        bail!(
+            "no frame of {} on {} matches a stamp of {} on {}",
+            a.pred_bag.display(),
+            a.pred_topic,
+            a.gt_bag.display(),
+            a.gt_topic
+        );
+    }
+    let matched = frames.len();
+    let mean = depth::mean(&frames);
+    let (ratio_mean, ratio_std) = if a.median_scaling {
+        let r: Vec<f64> = frames.iter().map(|f| f.ratio).collect();
+        let m = r.iter().sum::<f64>() / r.len() as f64;
+        let s = (r.iter().map(|x| (x - m).powi(2)).sum::<f64>() / r.len() as f64).sqrt();
+        (Some(m), Some(s))
+    } else {
+        (None, None)
+    };
+    println!(
+        "depth: {matched} frames ({}), GT capped to (1e-3, 150] mm, errors in mm",
+        if a.median_scaling {
+            "median-scaled"
+        } else {
+            "metric"
+        }
+    );
+    println!("| abs_rel | sq_rel | rmse | rmse_log | a1 | a2 | a3 |");
+    println!("|---|---|---|---|---|---|---|");
+    println!(
+        "| {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+        mean.abs_rel, mean.sq_rel, mean.rmse, mean.rmse_log, mean.a1, mean.a2, mean.a3
+    );
+    if let (Some(m), Some(s)) = (ratio_mean, ratio_std) {
+        println!("median-scaling ratio: mean {m:.6}, std {s:.6}");
+    }
+    let report = DepthReport {
+        pred_bag: a.pred_bag.display().to_string(),
+        gt_bag: a.gt_bag.display().to_string(),
+        median_scaling: a.median_scaling,
+        frames: matched,
+        unmatched_gt: gt.len() - matched,
+        unmatched_pred: pred.len().saturating_sub(matched),
+        mean,
+        ratio_mean,
+        ratio_std,
+        per_frame: frames.clone(),
+    };
+    write_json(&a.out.json, &report)?;
+    if let Some(p) = &a.out.plot {
+        let series: Vec<(f64, f64)> = frames
+            .iter()
+            .enumerate()
+            .map(|(i, f)| (i as f64, f.errors.abs_rel))
+            .collect();
+        crate::plot::line_plot(
+            p,
+            "Abs Rel per frame",
+            "frame",
+            "abs rel",
+            &[("abs rel", &series)],
+        )?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn iso(p: &PoseStamped) -> Isometry3<f64> {
+    let o = p.pose.orientation;
+    let t = p.pose.position;
+    Isometry3::from_parts(
+        Translation3::new(t.x, t.y, t.z),
+        poses::quaternion(o.x, o.y, o.z, o.w),
+    )
+}
+
+#[derive(Debug, Serialize)]
+struct PoseReport {
+    pred_bag: String,
+    gt_bag: String,
+    #[serde(flatten)]
+    errors: poses::PoseErrors,
+    ate_rmse_mm: f64,
+    rte_mm: f64,
+    rre_deg: f64,
+    ate_percent_of_path: f64,
+}
+
+fn eval_poses(a: &PoseArgs) -> anyhow::Result<()> {
+    let alignment = match a.align.as_str() {
+        "se3" => Alignment::Se3,
+        "sim3" => Alignment::Sim3,
+        other => bail!("--align must be se3 or sim3, got {other}"),
+    };
+    let st = |m: &PoseStamped| m.header.stamp.to_nanos();
+    let pred = read_topic::<PoseStamped>(&a.pred_bag, &a.pred_topic, st)?;
+    let gt = read_topic::<PoseStamped>(&a.gt_bag, &a.gt_topic, st)?;
+    let (mut e, mut g) = (Vec::new(), Vec::new());
+    for (stamp, gp) in &gt {
+        if let Some(pp) = pred.get(stamp) {
+            e.push(iso(pp));
+            g.push(iso(gp));
+        }
+    }
+    let (errors, sim) = poses::evaluate(&e, &g, alignment).context("pose evaluation")?;
+    let report = PoseReport {
+        pred_bag: a.pred_bag.display().to_string(),
+        gt_bag: a.gt_bag.display().to_string(),
+        errors,
+        ate_rmse_mm: errors.ate_rmse_m * 1e3,
+        rte_mm: errors.rte_m * 1e3,
+        rre_deg: errors.rre_rad.to_degrees(),
+        ate_percent_of_path: 100.0 * errors.ate_rmse_m / errors.path_length_m.max(1e-12),
+    };
+    println!(
+        "poses: {} matched, {} alignment (scale {:.6}), GT path {:.2} mm",
+        errors.matched,
+        a.align,
+        errors.scale,
+        errors.path_length_m * 1e3
+    );
+    println!("| ATE RMSE mm | ATE % of path | RTE mm | RRE deg |");
+    println!("|---|---|---|---|");
+    println!(
+        "| {:.4} | {:.3} | {:.4} | {:.4} |",
+        report.ate_rmse_mm, report.ate_percent_of_path, report.rte_mm, report.rre_deg
+    );
+    write_json(&a.out.json, &report)?;
+    if let Some(p) = &a.out.plot {
+        let gt_xy: Vec<(f64, f64)> = g
+            .iter()
+            .map(|x| (x.translation.x * 1e3, x.translation.y * 1e3))
+            .collect();
+        let est_xy: Vec<(f64, f64)> = e
+            .iter()
+            .map(|x| {
+                let v = sim.apply(&x.translation.vector);
+                (v.x * 1e3, v.y * 1e3)
+            })
+            .collect();
+        crate::plot::line_plot(
+            p,
+            "Trajectory, top view (aligned)",
+            "x mm",
+            "y mm",
+            &[("ground truth", &gt_xy), ("estimate", &est_xy)],
+        )?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+#[derive(Debug, Serialize)]
+struct CloudReport {
+    cloud: String,
+    gt_mesh: String,
+    unregistered: cloud::CloudErrors,
+    registered: cloud::CloudErrors,
+    unregistered_rmse_mm: f64,
+    registered_rmse_mm: f64,
+    icp_rotation_deg: f64,
+    icp_translation_mm: f64,
+}
+
+fn load_cloud(path: &Path, topic: &str) -> anyhow::Result<Vec<Vector3<f64>>> {
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("ply"))
+    {
+        let ply = metriscope_sim::ply::read(path)?;
+        return Ok(ply.vertices.iter().map(|p| p.coords).collect());
+    }
+    let mut last: Option<PointCloud2> = None;
+    for m in BagReader::open(path)? {
+        let m = m?;
+        if m.topic.name == topic {
+            last = Some(
+                m.decode()
+                    .with_context(|| format!("{}: {topic}", path.display()))?,
+            );
+        }
+    }
+    let cloud = last.with_context(|| format!("{}: no message on {topic}", path.display()))?;
+    Ok(image_convert::cloud_xyz(&cloud)?
+        .into_iter()
+        .map(|p| Vector3::new(p[0], p[1], p[2]))
+        .collect())
+}
+
+fn eval_cloud(a: &CloudArgs) -> anyhow::Result<()> {
+    let points = load_cloud(&a.cloud, &a.topic)?;
+    if points.is_empty() {
+        bail!("{}: the cloud has no finite points", a.cloud.display());
+    }
+    let mesh = metriscope_sim::ply::read(&a.gt_mesh)?;
+    if mesh.triangles.is_empty() {
+        bail!(
+            "{}: the ground-truth PLY has no faces (a surface mesh is needed)",
+            a.gt_mesh.display()
+        );
+    }
+    let index = cloud::SurfaceIndex::new(&mesh.vertices, &mesh.triangles)?;
+    let before = cloud::distances(&points, &index);
+    let (tf, moved) = cloud::icp(&points, &index, a.icp_iterations, 1e-12)?;
+    let after = cloud::distances(&moved, &index);
+    let (s0, s1) = (cloud::stats(&before), cloud::stats(&after));
+    let report = CloudReport {
+        cloud: a.cloud.display().to_string(),
+        gt_mesh: a.gt_mesh.display().to_string(),
+        unregistered: s0,
+        registered: s1,
+        unregistered_rmse_mm: s0.rmse_m * 1e3,
+        registered_rmse_mm: s1.rmse_m * 1e3,
+        icp_rotation_deg: poses::rotation_angle(&tf.rotation).to_degrees(),
+        icp_translation_mm: tf.translation.norm() * 1e3,
+    };
+    println!(
+        "cloud: {} points against {} triangles",
+        points.len(),
+        mesh.triangles.len()
+    );
+    println!("| | RMSE mm | mean mm | median mm |");
+    println!("|---|---|---|---|");
+    println!(
+        "| unregistered | {:.4} | {:.4} | {:.4} |",
+        s0.rmse_m * 1e3,
+        s0.mean_m * 1e3,
+        s0.median_m * 1e3
+    );
+    println!(
+        "| after rigid ICP | {:.4} | {:.4} | {:.4} |",
+        s1.rmse_m * 1e3,
+        s1.mean_m * 1e3,
+        s1.median_m * 1e3
+    );
+    println!(
+        "ICP moved the cloud by {:.4} mm and {:.4} deg",
+        report.icp_translation_mm, report.icp_rotation_deg
+    );
+    write_json(&a.out.json, &report)?;
+    if let Some(p) = &a.out.plot {
+        // Sorted distances (a cumulative view of the error distribution).
+        let mut d0: Vec<f64> = before.iter().map(|d| d * 1e3).collect();
+        let mut d1: Vec<f64> = after.iter().map(|d| d * 1e3).collect();
+        d0.sort_by(f64::total_cmp);
+        d1.sort_by(f64::total_cmp);
+        let n = d0.len().max(1) as f64;
+        let c0: Vec<(f64, f64)> = d0
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (*d, (i + 1) as f64 / n))
+            .collect();
+        let c1: Vec<(f64, f64)> = d1
+            .iter()
+            .enumerate()
+            .map(|(i, d)| (*d, (i + 1) as f64 / n))
+            .collect();
+        crate::plot::line_plot(
+            p,
+            "Cloud to surface distance (CDF)",
+            "distance mm",
+            "fraction of points",
+            &[("unregistered", &c0), ("after ICP", &c1)],
+        )?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
