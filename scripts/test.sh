@@ -13,6 +13,13 @@ if ! .venv/bin/python -c 'import rosbags, mcap_ros2, cyclonedds, numpy, pinocchi
 fi
 export METRISCOPE_PYTHON="$PWD/.venv/bin/python"
 
+# ffmpeg: the SCARED importer decodes rgb.mp4 with it, and its tests encode fixtures.
+if ! command -v ffmpeg >/dev/null || ! command -v ffprobe >/dev/null; then
+  echo "== installing ffmpeg"
+  sudo=""; [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  $sudo apt-get install -y -q ffmpeg >/dev/null 2>&1 || { $sudo apt-get update -q && $sudo apt-get install -y -q ffmpeg; }
+fi
+
 # 2. Fetch and build with the network available (the test run below has none).
 cargo fetch --locked
 cargo test --workspace --locked --no-run

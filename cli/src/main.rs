@@ -5,6 +5,7 @@ mod bench_dds;
 mod dyn_topics;
 mod eval_cmd;
 mod plot;
+mod scared_cmd;
 mod sim_cmd;
 
 use std::path::PathBuf;
@@ -30,6 +31,9 @@ enum Command {
     Bag(BagCommand),
     /// Render a simulated endoscopy sequence with ground truth into a bag.
     Sim(sim_cmd::SimArgs),
+    /// The SCARED dataset: convert a keyframe directory into a bag.
+    #[command(subcommand)]
+    Scared(scared_cmd::ScaredCommand),
     /// Evaluate depth, poses or a reconstruction against ground truth.
     #[command(subcommand)]
     Eval(eval_cmd::EvalCommand),
@@ -73,6 +77,7 @@ fn main() -> ExitCode {
         Command::Bag(BagCommand::Record(a)) => bag_cmd::record(a, &shutdown),
         Command::Sim(a) => sim_cmd::run(a),
         Command::Eval(c) => eval_cmd::run(c),
+        Command::Scared(c) => scared_cmd::run(c),
         Command::Bench(BenchCommand::Dds(a)) => bench_dds::run(a),
         Command::Bench(BenchCommand::DdsPeer(a)) => bench_dds::peer(a, &shutdown),
     };

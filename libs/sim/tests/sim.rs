@@ -42,11 +42,17 @@ fn every_scenario_stays_endoscopic_and_within_limits() {
             for i in (0..75).step_by(15) {
                 let f = s.render(i);
                 let valid: Vec<f32> = f.depth.iter().copied().filter(|d| d.is_finite()).collect();
-                assert!(valid.len() > f.depth.len() / 2, "{scenario:?} seed {seed}: little surface seen");
+                assert!(
+                    valid.len() > f.depth.len() / 2,
+                    "{scenario:?} seed {seed}: little surface seen"
+                );
                 let mut sorted = valid.clone();
                 sorted.sort_by(f32::total_cmp);
                 let median = sorted[sorted.len() / 2];
-                assert!((0.025..0.16).contains(&median), "{scenario:?} seed {seed} frame {i}: median depth {median} m");
+                assert!(
+                    (0.025..0.16).contains(&median),
+                    "{scenario:?} seed {seed} frame {i}: median depth {median} m"
+                );
                 for (k, q) in f.joints.iter().enumerate() {
                     assert!(*q >= limits[k].0 && *q <= limits[k].1, "joint {k} = {q}");
                 }
@@ -54,7 +60,10 @@ fn every_scenario_stays_endoscopic_and_within_limits() {
             // Joint samples: 100 Hz over the video, inside the limits.
             let js = s.joint_samples();
             assert_eq!(js.len(), (74.0f64 / 25.0 * 100.0).floor() as usize + 1);
-            assert!(js.windows(2).all(|w| w[1].stamp_ns - w[0].stamp_ns == 10_000_000));
+            assert!(
+                js.windows(2)
+                    .all(|w| w[1].stamp_ns - w[0].stamp_ns == 10_000_000)
+            );
         }
     }
 }
