@@ -1,19 +1,32 @@
 #!/usr/bin/env bash
-# The main job (README). Until the perception nodes exist (later issues), it exercises the
-# whole transport: lists the shipped bag, plays it over DDS (localhost only) while
-# `metriscope bag record` captures everything, and compares what came back with what was
-# sent. Outputs go to out/main/.
+# The main job (README). With the nodes that exist so far it runs the kinematics node over
+# the shipped simulated bag (joint states -> camera poses), scores those poses against the
+# simulator's ground truth, scores the ground-truth depth through the evaluation tool as a
+# sanity line, and replays a bag over DDS (localhost only) while recording it, comparing
+# what came back. Outputs go to out/main/. Later issues add the perception nodes here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --locked -p metriscope
-bin=target/debug/metriscope
+cargo build --locked -p metriscope -p kinematics
+bin=target/debug
+bag=bags/sim_abdomen_s11.mcap
 mkdir -p out/main
-rm -rf out/main/replayed.mcap
+rm -rf out/main/replayed.mcap out/main/kinematics.mcap
 
 echo "== shipped bag"
-$bin bag info bags/samples.mcap
+$bin/metriscope bag info $bag
 
-echo "== replay over DDS and record it"
+echo "== kinematics node, offline: /joint_states -> /tf, /tf_static, /kinematics/camera_pose"
+$bin/kinematics --input $bag --output out/main/kinematics.mcap
+$bin/metriscope bag info out/main/kinematics.mcap
+
+echo "== kinematic camera poses vs ground truth (encoder noise + 10 ms joint latency)"
+$bin/metriscope eval poses out/main/kinematics.mcap $bag --pred-topic /kinematics/camera_pose \
+  --align se3 --json out/main/kinematics_poses.json --plot out/main/kinematics_poses.png
+
+echo "== evaluation sanity: ground-truth depth scored against itself"
+$bin/metriscope eval depth $bag $bag --pred-topic /ground_truth/depth --json out/main/gt_depth.json
+
+echo "== replay bags/samples.mcap over DDS and record it"
 ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh bash -c '
   bin=$1
   $bin bag record --all -o out/main/replayed.mcap > out/main/record.log 2>&1 &
@@ -23,12 +36,9 @@ ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh bash -c '
   sleep 1
   kill -INT $rec
   wait $rec
-  cat out/main/record.log' bash "$bin"
-
-echo "== recorded bag"
-$bin bag info out/main/replayed.mcap
+  cat out/main/record.log' bash "$bin/metriscope"
 
 echo "== delivery per topic (recorded / in the shipped bag)"
-paste <($bin bag info bags/samples.mcap | grep -o 'Topic: [^ ]* *| Type: [^ ]* | Count: [0-9]*' | awk '{print $2, $NF}' | sort) \
-      <($bin bag info out/main/replayed.mcap | grep -o 'Topic: [^ ]* *| Type: [^ ]* | Count: [0-9]*' | awk '{print $2, $NF}' | sort) |
+paste <($bin/metriscope bag info bags/samples.mcap | grep -o 'Topic: [^ ]* *| Type: [^ ]* | Count: [0-9]*' | awk '{print $2, $NF}' | sort) \
+      <($bin/metriscope bag info out/main/replayed.mcap | grep -o 'Topic: [^ ]* *| Type: [^ ]* | Count: [0-9]*' | awk '{print $2, $NF}' | sort) |
   awk '{ printf "%-28s %4s / %-4s\n", $1, ($3 == $1 ? $4 : 0), $2 }'

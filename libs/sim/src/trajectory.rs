@@ -169,23 +169,33 @@ impl Trajectory {
             q: q0,
             kind: Move::Start,
         }];
-        let mut revisited = false;
         while waypoints.last().map_or(0.0, |w| w.t) < duration {
             let last = waypoints[waypoints.len() - 1].clone();
             let roll_dice = rng.uniform(0.0, 1.0);
-            let can_revisit = !revisited && waypoints.len() >= 4;
-            let (kind, span) = if waypoints.len() == 1 {
-                (Move::Pan, rng.uniform(1.6, 2.4))
-            } else if can_revisit && roll_dice < 0.2 {
-                (Move::Revisit, rng.uniform(1.5, 2.5))
-            } else if roll_dice < 0.45 {
-                (Move::Pan, rng.uniform(1.2, 2.5))
-            } else if roll_dice < 0.65 {
-                (Move::Insert, rng.uniform(1.0, 2.0))
-            } else if roll_dice < 0.82 {
-                (Move::Roll, rng.uniform(1.0, 2.0))
-            } else {
-                (Move::Still, rng.uniform(0.8, 1.5))
+            let can_revisit = waypoints.len() >= 4;
+            // The first segments cover every kind of motion once (a pan first, so even a
+            // short sequence moves; the revisit after five); then they are random.
+            let scripted = [
+                Move::Pan,
+                Move::Insert,
+                Move::Roll,
+                Move::Still,
+                Move::Pan,
+                Move::Revisit,
+            ];
+            let kind = match scripted.get(waypoints.len() - 1) {
+                Some(&k) => k,
+                None if can_revisit && roll_dice < 0.1 => Move::Revisit,
+                None if roll_dice < 0.45 => Move::Pan,
+                None if roll_dice < 0.65 => Move::Insert,
+                None if roll_dice < 0.82 => Move::Roll,
+                None => Move::Still,
+            };
+            let span = match kind {
+                Move::Revisit => rng.uniform(1.5, 2.5),
+                Move::Pan => rng.uniform(1.2, 2.5),
+                Move::Insert | Move::Roll => rng.uniform(1.0, 2.0),
+                Move::Still | Move::Start => rng.uniform(0.8, 1.5),
             };
             let mut next = None;
             for _ in 0..50 {
@@ -203,7 +213,7 @@ impl Trajectory {
                         fit(q, target)
                     }
                     Move::Roll => {
-                        q[3] += rng.uniform(0.3, 0.8) * if rng.chance(0.5) { 1.0 } else { -1.0 };
+                        q[3] += rng.uniform(0.2, 0.5) * if rng.chance(0.5) { 1.0 } else { -1.0 };
                         let d = arm.centre_depth(&q, field).unwrap_or(0.08);
                         fit(q, d.clamp(0.045, 0.11))
                     }
@@ -225,9 +235,11 @@ impl Trajectory {
                 }
             }
             let q = next.unwrap_or(last.q);
-            if kind == Move::Revisit {
-                revisited = true;
-            }
+            // Slow enough for an endoscope: a minimum-jerk segment peaks at 1.875·Δ/T.
+            const MAX_SPEED: [f64; 4] = [0.35, 0.35, 0.03, 0.5];
+            let span = (0..4).fold(span, |s, k| {
+                s.max(1.875 * (q[k] - last.q[k]).abs() / MAX_SPEED[k])
+            });
             waypoints.push(Waypoint {
                 t: last.t + span,
                 q,

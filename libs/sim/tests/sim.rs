@@ -96,3 +96,45 @@ fn bad_settings_are_named() {
     .expect_err("0 frames accepted");
     assert!(e.to_string().contains("frames"), "{e}");
 }
+
+#[test]
+fn trajectories_cover_every_kind_of_motion() {
+    use metriscope_sim::Move;
+    for seed in 0..3 {
+        let s = sim(Scenario::Abdomen, seed, 300);
+        let kinds: Vec<Move> = s.trajectory.waypoints.iter().map(|w| w.kind).collect();
+        for k in [
+            Move::Pan,
+            Move::Insert,
+            Move::Roll,
+            Move::Still,
+            Move::Revisit,
+        ] {
+            assert!(kinds.contains(&k), "seed {seed}: no {k:?} in {kinds:?}");
+        }
+        // The revisit returns to an earlier waypoint's joints exactly.
+        let w = &s.trajectory.waypoints;
+        let r = w
+            .iter()
+            .position(|x| x.kind == Move::Revisit)
+            .expect("revisit");
+        assert!(
+            w[1..r].iter().any(|x| x.q == w[r].q),
+            "revisit is not an earlier view"
+        );
+        // Smooth: joint steps between frames stay small.
+        let lim = s.arm.limits();
+        let mut prev = s.trajectory.at(0.0);
+        for i in 1..300 {
+            let q = s.trajectory.at(i as f64 / 25.0);
+            for k in 0..4 {
+                assert!(
+                    (q[k] - prev[k]).abs() < 0.03,
+                    "jump in joint {k} at frame {i}"
+                );
+                assert!(q[k] >= lim[k].0 && q[k] <= lim[k].1);
+            }
+            prev = q;
+        }
+    }
+}
