@@ -12,7 +12,9 @@ use metriscope_eval::poses::{self, Alignment};
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::image_convert;
 use metriscope_msgs::sensor_msgs::{Image, PointCloud2};
-use nalgebra::{Isometry3, Translation3, Vector3};
+use nalgebra::Vector3;
+
+use crate::ros_convert::isometry as iso;
 use serde::Serialize;
 
 #[derive(Debug, clap::Subcommand)]
@@ -97,14 +99,13 @@ fn write_json<T: Serialize>(path: &Option<PathBuf>, value: &T) -> anyhow::Result
     Ok(())
 }
 
-/// Messages of one topic, decoded, keyed by header stamp. Errors name the bag and topic.
-fn read_topic<T: metriscope_msgs::RosMessage>(
+/// Streams the messages of one topic, decoded, to `f`. Errors name the bag and topic.
+fn for_each_on_topic<T: metriscope_msgs::RosMessage>(
     bag: &Path,
     topic: &str,
-    stamp: impl Fn(&T) -> i64,
-) -> anyhow::Result<BTreeMap<i64, T>> {
-    let mut out = BTreeMap::new();
-    let mut seen_type = None;
+    mut f: impl FnMut(T) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let mut seen = false;
     for m in BagReader::open(bag)? {
         let m = m?;
         if m.topic.name != topic {
@@ -118,15 +119,29 @@ fn read_topic<T: metriscope_msgs::RosMessage>(
                 T::type_name()
             );
         }
-        seen_type = Some(());
+        seen = true;
         let msg: T = m
             .decode()
             .with_context(|| format!("{}: {topic}", bag.display()))?;
-        out.insert(stamp(&msg), msg);
+        f(msg)?;
     }
-    if seen_type.is_none() {
+    if !seen {
         bail!("{}: no messages on topic {topic}", bag.display());
     }
+    Ok(())
+}
+
+/// Messages of one topic keyed by header stamp.
+fn read_topic<T: metriscope_msgs::RosMessage>(
+    bag: &Path,
+    topic: &str,
+    stamp: impl Fn(&T) -> i64,
+) -> anyhow::Result<BTreeMap<i64, T>> {
+    let mut out = BTreeMap::new();
+    for_each_on_topic(bag, topic, |m: T| {
+        out.insert(stamp(&m), m);
+        Ok(())
+    })?;
     Ok(out)
 }
 
@@ -145,16 +160,20 @@ struct DepthReport {
 }
 
 fn eval_depth(a: &DepthArgs) -> anyhow::Result<()> {
-    let st = |m: &Image| m.header.stamp.to_nanos();
-    let pred = read_topic::<Image>(&a.pred_bag, &a.pred_topic, st)?;
-    let gt = read_topic::<Image>(&a.gt_bag, &a.gt_topic, st)?;
+    // Predictions are held (by stamp); the ground truth is streamed past them.
+    let pred = read_topic::<Image>(&a.pred_bag, &a.pred_topic, |m| m.header.stamp.to_nanos())?;
     let mut frames = Vec::new();
-    for (stamp, g) in &gt {
-        let Some(p) = pred.get(stamp) else { continue };
+    let mut gt_count = 0;
+    for_each_on_topic::<Image>(&a.gt_bag, &a.gt_topic, |g| {
+        gt_count += 1;
+        let stamp = &g.header.stamp.to_nanos();
+        let Some(p) = pred.get(stamp) else {
+            return Ok(());
+        };
         let gmap = DepthMap {
             width: g.width as usize,
             height: g.height as usize,
-            mm: image_convert::depth_mm(g).with_context(|| format!("GT depth at {stamp}"))?,
+            mm: image_convert::depth_mm(&g).with_context(|| format!("GT depth at {stamp}"))?,
         };
         let pmap = DepthMap {
             width: p.width as usize,
@@ -167,7 +186,8 @@ fn eval_depth(a: &DepthArgs) -> anyhow::Result<()> {
             Ok(f) => frames.push(f),
             Err(e) => log::warn!("frame {stamp}: {e}; skipped"),
         }
-    }
+        Ok(())
+    })?;
     if frames.is_empty() {
         bail!(
             "no frame of {} on {} matches a stamp of {} on {}",
@@ -209,7 +229,7 @@ fn eval_depth(a: &DepthArgs) -> anyhow::Result<()> {
         gt_bag: a.gt_bag.display().to_string(),
         median_scaling: a.median_scaling,
         frames: matched,
-        unmatched_gt: gt.len() - matched,
+        unmatched_gt: gt_count - matched,
         unmatched_pred: pred.len().saturating_sub(matched),
         mean,
         ratio_mean,
@@ -233,15 +253,6 @@ fn eval_depth(a: &DepthArgs) -> anyhow::Result<()> {
         println!("wrote {}", p.display());
     }
     Ok(())
-}
-
-fn iso(p: &PoseStamped) -> Isometry3<f64> {
-    let o = p.pose.orientation;
-    let t = p.pose.position;
-    Isometry3::from_parts(
-        Translation3::new(t.x, t.y, t.z),
-        poses::quaternion(o.x, o.y, o.z, o.w),
-    )
 }
 
 #[derive(Debug, Serialize)]

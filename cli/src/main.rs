@@ -5,6 +5,7 @@ mod bench_dds;
 mod dyn_topics;
 mod eval_cmd;
 mod plot;
+mod ros_convert;
 mod scared_cmd;
 mod sim_cmd;
 

@@ -16,7 +16,7 @@ use metriscope_scared::frames::{self, FrameData};
 use metriscope_scared::points::{self, PointSource};
 use metriscope_scared::video::{RgbFrame, VideoSource};
 
-use crate::sim_cmd::{CAMERA_FRAME, pose_msg};
+use crate::ros_convert::{CAMERA_FRAME, pose_msg};
 
 #[derive(Debug, clap::Subcommand)]
 pub enum ScaredCommand {

@@ -6,14 +6,13 @@ use anyhow::Context as _;
 use kinematics::{Config as KinConfig, Kinematics, RobotModel};
 use metriscope_bag::{BagWriter, OfferedQos};
 use metriscope_msgs::builtin_interfaces::Time;
-use metriscope_msgs::geometry_msgs::{
-    Point, Pose, PoseStamped, Quaternion, Transform, TransformStamped, Vector3,
-};
+use metriscope_msgs::geometry_msgs::{Transform, TransformStamped, Vector3};
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image, JointState, RegionOfInterest};
 use metriscope_msgs::std_msgs::Header;
 use metriscope_msgs::tf2_msgs::TFMessage;
 use metriscope_sim::{JOINTS, Scenario, SimConfig, Simulation};
-use nalgebra::Isometry3;
+
+use crate::ros_convert::{BASE_FRAME, CAMERA_FRAME, pose_msg, quat};
 
 /// Options of `metriscope sim`.
 #[derive(Debug, clap::Args)]
@@ -47,36 +46,6 @@ pub struct SimArgs {
 /// Ground-truth depth is rounded to multiples of 2^-16 m (15 µm, far below any error we
 /// report): the low mantissa bits become zero and the depth stream compresses ~9×.
 pub const DEPTH_QUANTUM_M: f32 = 1.0 / 65536.0;
-
-pub const CAMERA_FRAME: &str = "camera_optical_frame";
-pub const BASE_FRAME: &str = "base_link";
-
-fn quat(iso: &Isometry3<f64>) -> Quaternion {
-    let q = iso.rotation.quaternion();
-    Quaternion {
-        x: q.i,
-        y: q.j,
-        z: q.k,
-        w: q.w,
-    }
-}
-
-pub fn pose_msg(stamp: Time, frame: &str, iso: &Isometry3<f64>) -> PoseStamped {
-    PoseStamped {
-        header: Header {
-            stamp,
-            frame_id: frame.into(),
-        },
-        pose: Pose {
-            position: Point {
-                x: iso.translation.x,
-                y: iso.translation.y,
-                z: iso.translation.z,
-            },
-            orientation: quat(iso),
-        },
-    }
-}
 
 /// The PLY path beside a bag.
 pub fn surface_path(bag: &Path) -> PathBuf {

@@ -34,7 +34,7 @@ pub struct BagMessage {
 }
 
 impl BagMessage {
-    /// Decodes the payload as `T`, with an error naming the topic.
+    /// Decodes the payload as `T` (the error names the type; callers add the topic).
     pub fn decode<T: metriscope_msgs::RosMessage>(&self) -> Result<T, metriscope_msgs::CdrError> {
         metriscope_msgs::from_cdr(&self.data)
     }

@@ -1,7 +1,7 @@
 //! Trajectory metrics: Umeyama alignment (SE(3) or Sim(3)), ATE RMSE, and RTE / RRE as the
 //! mean translation / rotation error of consecutive relative motions (TUM RPE, Δ = 1).
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, Vector3};
 use serde::Serialize;
 
 /// How the estimate is aligned to the ground truth before ATE.
@@ -163,9 +163,4 @@ pub fn evaluate(
         },
         sim,
     ))
-}
-
-/// Unit quaternion from ROS (x, y, z, w) components, normalised.
-pub fn quaternion(x: f64, y: f64, z: f64, w: f64) -> UnitQuaternion<f64> {
-    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
 }
