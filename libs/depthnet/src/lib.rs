@@ -1,0 +1,8 @@
+//! Self-supervised monocular depth in candle (AF-SfMLearner / Monodepth2 method): the
+//! differentiable pieces candle lacks (bilinear sampling, reflection padding, SSIM's 3×3
+//! box filter), the photometric and smoothness losses, and the networks.
+//!
+//! Work in progress for issue 5: this module holds the verified building blocks.
+
+pub mod losses;
+pub mod sampler;

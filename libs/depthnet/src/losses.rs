@@ -1,0 +1,74 @@
+//! Photometric and smoothness losses (AF-SfMLearner `layers.py`): SSIM with a 3×3 box
+//! window and reflection padding, `0.85·(1 − SSIM)/2 + 0.15·L1`, and the edge-aware
+//! smoothness of mean-normalised disparity. candle has no reflection padding or stride-1
+//! average pooling with a correct backward, so both are composed from `narrow` and `cat`.
+
+use candle_core::{D, Result, Tensor};
+
+/// Reflection padding by one pixel on H and W (PyTorch `ReflectionPad2d(1)`).
+pub fn reflect_pad1(x: &Tensor) -> Result<Tensor> {
+    let (_, _, h, w) = x.dims4()?;
+    let top = x.narrow(2, 1, 1)?;
+    let bottom = x.narrow(2, h - 2, 1)?;
+    let x = Tensor::cat(&[&top, x, &bottom], 2)?;
+    let left = x.narrow(3, 1, 1)?;
+    let right = x.narrow(3, w - 2, 1)?;
+    Tensor::cat(&[&left, &x, &right], 3)
+}
+
+/// 3×3 mean of an already padded tensor (output is 2 smaller in H and W).
+pub fn box3(x: &Tensor) -> Result<Tensor> {
+    let (_, _, hp, wp) = x.dims4()?;
+    let (h, w) = (hp - 2, wp - 2);
+    let rows = (x.narrow(2, 0, h)? + x.narrow(2, 1, h)?)?.add(&x.narrow(2, 2, h)?)?;
+    let cols = (rows.narrow(3, 0, w)? + rows.narrow(3, 1, w)?)?.add(&rows.narrow(3, 2, w)?)?;
+    cols.affine(1.0 / 9.0, 0.0)
+}
+
+/// Per-pixel (1 − SSIM)/2 clamped to [0, 1], as Monodepth2's `SSIM` module.
+pub fn ssim_loss(x: &Tensor, y: &Tensor) -> Result<Tensor> {
+    const C1: f64 = 0.01 * 0.01;
+    const C2: f64 = 0.03 * 0.03;
+    let xp = reflect_pad1(x)?;
+    let yp = reflect_pad1(y)?;
+    let mu_x = box3(&xp)?;
+    let mu_y = box3(&yp)?;
+    let sigma_x = (box3(&xp.sqr()?)? - mu_x.sqr()?)?;
+    let sigma_y = (box3(&yp.sqr()?)? - mu_y.sqr()?)?;
+    let sigma_xy = (box3(&(&xp * &yp)?)? - (&mu_x * &mu_y)?)?;
+    let n = ((&mu_x * &mu_y)?.affine(2.0, C1)? * sigma_xy.affine(2.0, C2)?)?;
+    let d =
+        ((mu_x.sqr()? + mu_y.sqr()?)?.affine(1.0, C1)? * (sigma_x + sigma_y)?.affine(1.0, C2)?)?;
+    (1.0 - (n / d)?)?.affine(0.5, 0.0)?.clamp(0.0, 1.0)
+}
+
+/// Photometric error per pixel `[B, 1, H, W]`: 0.85·(1 − SSIM)/2 + 0.15·|x − y|, channel mean.
+pub fn photometric(pred: &Tensor, target: &Tensor) -> Result<Tensor> {
+    let l1 = (pred - target)?.abs()?.mean_keepdim(1)?;
+    let ssim = ssim_loss(pred, target)?.mean_keepdim(1)?;
+    ssim.affine(0.85, 0.0)? + l1.affine(0.15, 0.0)?
+}
+
+/// Edge-aware smoothness of disparity `[B, 1, H, W]` (normalise by its mean first, as
+/// Monodepth2) guided by the image `[B, 3, H, W]`.
+pub fn edge_aware_smoothness(disp: &Tensor, image: &Tensor) -> Result<Tensor> {
+    let (_, _, h, w) = disp.dims4()?;
+    let mean = disp.mean_keepdim(2)?.mean_keepdim(3)?;
+    let d = disp.broadcast_div(&(mean + 1e-7)?)?;
+    let dx = (d.narrow(3, 0, w - 1)? - d.narrow(3, 1, w - 1)?)?.abs()?;
+    let dy = (d.narrow(2, 0, h - 1)? - d.narrow(2, 1, h - 1)?)?.abs()?;
+    let ix = (image.narrow(3, 0, w - 1)? - image.narrow(3, 1, w - 1)?)?
+        .abs()?
+        .mean_keepdim(1)?;
+    let iy = (image.narrow(2, 0, h - 1)? - image.narrow(2, 1, h - 1)?)?
+        .abs()?
+        .mean_keepdim(1)?;
+    let gx = (dx * ix.neg()?.exp()?)?.mean_all()?;
+    let gy = (dy * iy.neg()?.exp()?)?.mean_all()?;
+    gx + gy
+}
+
+/// Mean over all dimensions but the batch (helper for per-sample terms).
+pub fn mean_per_sample(x: &Tensor) -> Result<Tensor> {
+    x.flatten_from(1)?.mean(D::Minus1)
+}
