@@ -4,5 +4,6 @@
 //!
 //! Work in progress for issue 5: this module holds the verified building blocks.
 
+pub mod layers;
 pub mod losses;
 pub mod sampler;

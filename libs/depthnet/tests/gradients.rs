@@ -177,3 +177,25 @@ fn photometric_loss_gradient_and_values() {
         .expect("s");
     assert!(same.abs() < 1e-9, "{same}");
 }
+
+#[test]
+fn pixel_shuffles_invert_each_other_and_match_pytorch_layout() {
+    use metriscope_depthnet::layers::{disp_to_depth, pixel_shuffle, pixel_unshuffle};
+    let (b, c, h, w, r) = (2, 3, 8, 12, 4);
+    let x: Vec<f64> = (0..b * c * h * w).map(|i| i as f64).collect();
+    let xt = t(&x, &[b, c, h, w]);
+    let down = pixel_unshuffle(&xt, r).expect("unshuffle");
+    assert_eq!(down.dims(), &[b, c * r * r, h / r, w / r]);
+    // PyTorch layout: out[b, c·r² + i·r + j, y, x] = in[b, c, y·r + i, x·r + j].
+    let d = values(&down);
+    let (hh, ww) = (h / r, w / r);
+    for (bi, ci, i, j, y, xx) in [(1, 2, 3, 1, 1, 2), (0, 0, 0, 0, 0, 0), (0, 1, 2, 3, 1, 0)] {
+        let o = ((bi * c * r * r + ci * r * r + i * r + j) * hh + y) * ww + xx;
+        let src = ((bi * c + ci) * h + y * r + i) * w + xx * r + j;
+        assert_eq!(d[o], x[src]);
+    }
+    let back = pixel_shuffle(&down, r).expect("shuffle");
+    assert_eq!(values(&back), x);
+    let depth = values(&disp_to_depth(&t(&[0.0, 1.0, 0.5], &[3]), 0.1, 150.0).expect("depth"));
+    assert!((depth[0] - 150.0).abs() < 1e-9 && (depth[1] - 0.1).abs() < 1e-12);
+}

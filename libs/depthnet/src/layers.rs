@@ -1,0 +1,34 @@
+//! Small layers composed from candle ops that have correct backward passes.
+
+use candle_core::{Result, Tensor};
+
+/// Space-to-depth: `[B, C, H, W]` → `[B, C·r², H/r, W/r]` (PyTorch `pixel_unshuffle`).
+/// Lets a network run its convolutions at low resolution with many channels, where
+/// candle's CPU convolution is fast, without discarding input pixels.
+pub fn pixel_unshuffle(x: &Tensor, r: usize) -> Result<Tensor> {
+    let (b, c, h, w) = x.dims4()?;
+    if h % r != 0 || w % r != 0 {
+        candle_core::bail!("pixel_unshuffle: {h}x{w} is not divisible by {r}");
+    }
+    x.reshape((b, c, h / r, r, w / r, r))?
+        .permute((0, 1, 3, 5, 2, 4))?
+        .reshape((b, c * r * r, h / r, w / r))
+}
+
+/// Depth-to-space: `[B, C·r², H, W]` → `[B, C, H·r, W·r]` (PyTorch `pixel_shuffle`).
+pub fn pixel_shuffle(x: &Tensor, r: usize) -> Result<Tensor> {
+    let (b, cr, h, w) = x.dims4()?;
+    if cr % (r * r) != 0 {
+        candle_core::bail!("pixel_shuffle: {cr} channels are not divisible by {r}²");
+    }
+    let c = cr / (r * r);
+    x.reshape((b, c, r, r, h, w))?
+        .permute((0, 1, 4, 2, 5, 3))?
+        .reshape((b, c, h * r, w * r))
+}
+
+/// Monodepth2's `disp_to_depth`: sigmoid output σ → depth = 1 / (1/max + (1/min − 1/max)·σ).
+pub fn disp_to_depth(sigmoid: &Tensor, min_depth: f64, max_depth: f64) -> Result<Tensor> {
+    let (min_disp, max_disp) = (1.0 / max_depth, 1.0 / min_depth);
+    sigmoid.affine(max_disp - min_disp, min_disp)?.recip()
+}
