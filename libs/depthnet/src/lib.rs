@@ -4,6 +4,8 @@
 //!
 //! Work in progress for issue 5: this module holds the verified building blocks.
 
+pub mod depth_net;
+pub mod geometry;
 pub mod layers;
 pub mod losses;
 pub mod sampler;
