@@ -8,4 +8,5 @@ pub mod depth_net;
 pub mod geometry;
 pub mod layers;
 pub mod losses;
+pub mod pose_net;
 pub mod sampler;

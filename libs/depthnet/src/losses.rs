@@ -72,3 +72,35 @@ pub fn edge_aware_smoothness(disp: &Tensor, image: &Tensor) -> Result<Tensor> {
 pub fn mean_per_sample(x: &Tensor) -> Result<Tensor> {
     x.flatten_from(1)?.mean(D::Minus1)
 }
+
+/// Monodepth2's per-pixel minimum reprojection with auto-masking: for every pixel, the
+/// smallest photometric error over the warped sources and the *unwarped* sources; pixels
+/// where an unwarped source wins (static scene, camera still, or moving with the camera)
+/// contribute that smaller error and are reported as masked out. Identity errors get a
+/// +1e-5 tie-break (Monodepth2 adds random noise of that size; a constant keeps training
+/// deterministic). Returns (mean loss, fraction of pixels kept).
+pub fn min_reprojection_automask(
+    target: &Tensor,
+    warped: &[Tensor],
+    sources: &[Tensor],
+) -> Result<(Tensor, Tensor)> {
+    if warped.is_empty() || warped.len() != sources.len() {
+        candle_core::bail!("min_reprojection_automask: need one warped image per source");
+    }
+    let mut errors = Vec::new();
+    for s in sources {
+        errors.push((photometric(s, target)? + 1e-5)?);
+    }
+    let n_identity = errors.len();
+    for w in warped {
+        errors.push(photometric(w, target)?);
+    }
+    let all = Tensor::cat(&errors, 1)?; // [B, 2S, H, W]
+    let min = all.min_keepdim(1)?;
+    let best = all.argmin_keepdim(1)?;
+    let kept = best
+        .ge(n_identity as u32)?
+        .to_dtype(target.dtype())?
+        .mean_all()?;
+    Ok((min.mean_all()?, kept))
+}

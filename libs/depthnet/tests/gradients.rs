@@ -199,3 +199,21 @@ fn pixel_shuffles_invert_each_other_and_match_pytorch_layout() {
     let depth = values(&disp_to_depth(&t(&[0.0, 1.0, 0.5], &[3]), 0.1, 150.0).expect("depth"));
     assert!((depth[0] - 150.0).abs() < 1e-9 && (depth[1] - 0.1).abs() < 1e-12);
 }
+
+#[test]
+fn automask_prefers_the_better_of_warped_and_identity() {
+    use metriscope_depthnet::losses::min_reprojection_automask;
+    let (b, c, h, w) = (1, 3, 6, 8);
+    let mut rng = Lcg(5);
+    let target = t(&rng.vec(b * c * h * w, 0.0, 1.0), &[b, c, h, w]);
+    let other = t(&rng.vec(b * c * h * w, 0.0, 1.0), &[b, c, h, w]);
+    // A perfect warp: loss 0, every pixel kept.
+    let (loss, kept) =
+        min_reprojection_automask(&target, &[target.clone()], &[other.clone()]).expect("loss");
+    assert!(loss.to_scalar::<f64>().expect("s").abs() < 1e-9);
+    assert_eq!(kept.to_scalar::<f64>().expect("s"), 1.0);
+    // A source identical to the target (camera still) masks every pixel out.
+    let (_, kept) =
+        min_reprojection_automask(&target, &[other.clone()], &[target.clone()]).expect("loss");
+    assert_eq!(kept.to_scalar::<f64>().expect("s"), 0.0);
+}

@@ -77,3 +77,35 @@ fn upsample2_is_nearest_and_its_gradient_sums() {
         .expect("v");
     assert_eq!(gx, vec![5.0; 4]);
 }
+
+#[test]
+fn pose_net_outputs_small_motions_with_gradients() {
+    use metriscope_depthnet::pose_net::{PoseNet, PoseNetConfig};
+    let dev = Device::Cpu;
+    let map = VarMap::new();
+    let net = PoseNet::new(
+        &PoseNetConfig::small(),
+        VarBuilder::from_varmap(&map, DType::F32, &dev),
+    )
+    .expect("net");
+    let a = Tensor::rand(0f32, 1.0, (2, 3, 128, 192), &dev).expect("a");
+    let b = Tensor::rand(0f32, 1.0, (2, 3, 128, 192), &dev).expect("b");
+    let odd = Tensor::rand(0f32, 1.0, (2, 3, 128, 160), &dev).expect("odd");
+    let err = net.forward(&odd, &odd).expect_err("160 wide accepted");
+    assert!(err.to_string().contains("multiple of 64"), "{err}");
+    let (aa, t) = net.forward(&a, &b).expect("forward");
+    assert_eq!(aa.dims(), &[2, 3]);
+    assert_eq!(t.dims(), &[2, 3]);
+    // Scaled by 0.01: motions start small.
+    let m = aa
+        .abs()
+        .expect("a")
+        .max_all()
+        .expect("m")
+        .to_scalar::<f32>()
+        .expect("s");
+    assert!(m < 0.1, "{m}");
+    let loss = (aa.sum_all().expect("s") + t.sum_all().expect("s")).expect("+");
+    let g = loss.backward().expect("backward");
+    assert!(map.all_vars().iter().all(|v| g.get(v).is_some()));
+}
