@@ -208,12 +208,20 @@ fn automask_prefers_the_better_of_warped_and_identity() {
     let target = t(&rng.vec(b * c * h * w, 0.0, 1.0), &[b, c, h, w]);
     let other = t(&rng.vec(b * c * h * w, 0.0, 1.0), &[b, c, h, w]);
     // A perfect warp: loss 0, every pixel kept.
-    let (loss, kept) =
-        min_reprojection_automask(&target, &[target.clone()], &[other.clone()]).expect("loss");
+    let (loss, kept) = min_reprojection_automask(
+        &target,
+        std::slice::from_ref(&target),
+        std::slice::from_ref(&other),
+    )
+    .expect("loss");
     assert!(loss.to_scalar::<f64>().expect("s").abs() < 1e-9);
     assert_eq!(kept.to_scalar::<f64>().expect("s"), 1.0);
     // A source identical to the target (camera still) masks every pixel out.
-    let (_, kept) =
-        min_reprojection_automask(&target, &[other.clone()], &[target.clone()]).expect("loss");
+    let (_, kept) = min_reprojection_automask(
+        &target,
+        std::slice::from_ref(&other),
+        std::slice::from_ref(&target),
+    )
+    .expect("loss");
     assert_eq!(kept.to_scalar::<f64>().expect("s"), 0.0);
 }
