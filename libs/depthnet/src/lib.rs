@@ -10,3 +10,4 @@ pub mod layers;
 pub mod losses;
 pub mod pose_net;
 pub mod sampler;
+pub mod train;

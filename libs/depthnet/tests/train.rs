@@ -1,0 +1,95 @@
+//! The trainer on simulated frames: deterministic per seed, the loss falls, and weights
+//! survive a safetensors round trip exactly.
+
+use metriscope_depthnet::depth_net::DepthNetConfig;
+use metriscope_depthnet::geometry::Intrinsics;
+use metriscope_depthnet::pose_net::PoseNetConfig;
+use metriscope_depthnet::train::{Snippet, TrainConfig, Trainer};
+use metriscope_sim::{Scenario, SimConfig, Simulation};
+
+fn snippets(n: usize) -> Vec<Snippet> {
+    let mut sim = Simulation::new(SimConfig {
+        scenario: Scenario::Folds,
+        seed: 3,
+        frames: n + 2,
+        width: 64,
+        height: 64,
+        ..SimConfig::default()
+    })
+    .expect("sim");
+    let c = *sim.camera();
+    let k = Intrinsics {
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+    };
+    let frames: Vec<Vec<u8>> = (0..n + 2).map(|i| sim.render(i).rgb).collect();
+    (1..=n)
+        .map(|i| Snippet {
+            frames: [
+                frames[i - 1].clone(),
+                frames[i].clone(),
+                frames[i + 1].clone(),
+            ],
+            k,
+        })
+        .collect()
+}
+
+fn trainer(seed: u64) -> Trainer {
+    Trainer::new(
+        TrainConfig {
+            width: 64,
+            height: 64,
+            learning_rate: 1e-3,
+            seed,
+            ..TrainConfig::default()
+        },
+        &DepthNetConfig::small(),
+        &PoseNetConfig::small(),
+    )
+    .expect("trainer")
+}
+
+#[test]
+fn training_is_deterministic_and_reduces_the_loss() {
+    let data = snippets(6);
+    let run = |seed: u64| -> Vec<f64> {
+        let mut t = trainer(seed);
+        (0..24)
+            .map(|s| {
+                t.train_step(&data[s % data.len()..s % data.len() + 1], 24)
+                    .expect("step")
+                    .loss
+            })
+            .collect()
+    };
+    let a = run(1);
+    let b = run(1);
+    assert_eq!(a, b, "same seed, different losses");
+    let first: f64 = a[..6].iter().sum::<f64>() / 6.0;
+    let last: f64 = a[18..].iter().sum::<f64>() / 6.0;
+    assert!(last < first, "loss did not fall: {first} → {last} ({a:?})");
+}
+
+#[test]
+fn weights_round_trip_through_safetensors() {
+    let data = snippets(2);
+    let mut t = trainer(2);
+    t.train_step(&data[..1], 10).expect("step");
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = dir.path().join("w.safetensors");
+    t.save(&path).expect("save");
+    let before = t.predict_disparity(&data[1].frames[1]).expect("predict");
+    let mut u = trainer(99);
+    assert_ne!(
+        u.predict_disparity(&data[1].frames[1]).expect("predict"),
+        before
+    );
+    u.load(&path).expect("load");
+    assert_eq!(
+        u.predict_disparity(&data[1].frames[1]).expect("predict"),
+        before
+    );
+}
