@@ -140,7 +140,7 @@ impl DepthNet {
     pub fn forward(&self, image: &Tensor) -> Result<Vec<Tensor>> {
         let (_, _, h, w) = image.dims4()?;
         let m = self.cfg.size_multiple();
-        if h % m != 0 || w % m != 0 {
+        if !h.is_multiple_of(m) || !w.is_multiple_of(m) {
             candle_core::bail!("DepthNet: input {w}x{h} must be a multiple of {m} in both sides");
         }
         let mut x = pixel_unshuffle(image, self.cfg.fold)?;

@@ -7,7 +7,7 @@ use candle_core::{Result, Tensor};
 /// candle's CPU convolution is fast, without discarding input pixels.
 pub fn pixel_unshuffle(x: &Tensor, r: usize) -> Result<Tensor> {
     let (b, c, h, w) = x.dims4()?;
-    if h % r != 0 || w % r != 0 {
+    if !h.is_multiple_of(r) || !w.is_multiple_of(r) {
         candle_core::bail!("pixel_unshuffle: {h}x{w} is not divisible by {r}");
     }
     x.reshape((b, c, h / r, r, w / r, r))?
@@ -18,7 +18,7 @@ pub fn pixel_unshuffle(x: &Tensor, r: usize) -> Result<Tensor> {
 /// Depth-to-space: `[B, C·r², H, W]` → `[B, C, H·r, W·r]` (PyTorch `pixel_shuffle`).
 pub fn pixel_shuffle(x: &Tensor, r: usize) -> Result<Tensor> {
     let (b, cr, h, w) = x.dims4()?;
-    if cr % (r * r) != 0 {
+    if !cr.is_multiple_of(r * r) {
         candle_core::bail!("pixel_shuffle: {cr} channels are not divisible by {r}²");
     }
     let c = cr / (r * r);

@@ -71,7 +71,7 @@ impl PoseNet {
         // fails when H and W need different output padding (CANDLE_NOTES).
         let (_, _, h, w) = target.dims4()?;
         let m = self.cfg.fold << (self.cfg.channels.len() - 1);
-        if h % m != 0 || w % m != 0 {
+        if !h.is_multiple_of(m) || !w.is_multiple_of(m) {
             candle_core::bail!("PoseNet: input {w}x{h} must be a multiple of {m} in both sides");
         }
         let x = Tensor::cat(&[target, source], 1)?;

@@ -111,7 +111,7 @@ impl Trainer {
         let m = depth_cfg
             .size_multiple()
             .max(pose_cfg.fold << (pose_cfg.channels.len() - 1));
-        if cfg.width % m != 0 || cfg.height % m != 0 {
+        if !cfg.width.is_multiple_of(m) || !cfg.height.is_multiple_of(m) {
             candle_core::bail!(
                 "training size {}x{} must be a multiple of {m}",
                 cfg.width,
