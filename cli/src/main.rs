@@ -8,6 +8,7 @@ mod plot;
 mod ros_convert;
 mod scared_cmd;
 mod sim_cmd;
+mod train_cmd;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,6 +36,9 @@ enum Command {
     /// The SCARED dataset: convert a keyframe directory into a bag.
     #[command(subcommand)]
     Scared(scared_cmd::ScaredCommand),
+    /// Train the networks (self-supervised, from bags).
+    #[command(subcommand)]
+    Train(train_cmd::TrainCommand),
     /// Evaluate depth, poses or a reconstruction against ground truth.
     #[command(subcommand)]
     Eval(eval_cmd::EvalCommand),
@@ -79,6 +83,7 @@ fn main() -> ExitCode {
         Command::Sim(a) => sim_cmd::run(a),
         Command::Eval(c) => eval_cmd::run(c),
         Command::Scared(c) => scared_cmd::run(c),
+        Command::Train(c) => train_cmd::run(c),
         Command::Bench(BenchCommand::Dds(a)) => bench_dds::run(a),
         Command::Bench(BenchCommand::DdsPeer(a)) => bench_dds::peer(a, &shutdown),
     };

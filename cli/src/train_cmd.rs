@@ -1,0 +1,328 @@
+//! `metriscope train depth`: self-supervised training of the depth and pose networks on
+//! any bags with images and camera_info (no ground truth), with checkpoints, resume,
+//! fine-tuning from given weights, and per-epoch plots.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context as _, bail};
+use metriscope_bag::BagReader;
+use metriscope_depthnet::depth_net::DepthNetConfig;
+use metriscope_depthnet::geometry::Intrinsics;
+use metriscope_depthnet::pose_net::PoseNetConfig;
+use metriscope_depthnet::train::{Snippet, TrainConfig, Trainer};
+use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, clap::Subcommand)]
+pub enum TrainCommand {
+    /// Train DepthNet + PoseNet self-supervised on 3-frame snippets of the bags.
+    Depth(DepthArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct DepthArgs {
+    /// Bags with images and camera_info (ground truth is not used).
+    #[arg(long, num_args = 1.., required = true)]
+    pub bags: Vec<PathBuf>,
+    /// Output directory: checkpoints, state.json, loss and validation plots.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 320)]
+    pub width: usize,
+    #[arg(long, default_value_t = 256)]
+    pub height: usize,
+    #[arg(long, default_value_t = 20)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 1)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Start from these weights (fine-tuning).
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Continue from OUT/last.safetensors and OUT/state.json.
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(long, default_value = "/camera/image_raw")]
+    pub image_topic: String,
+    #[arg(long, default_value = "/camera/camera_info")]
+    pub info_topic: String,
+}
+
+#[derive(Debug, Default, Serialize, Deserialize)]
+struct State {
+    epoch: usize,
+    step: usize,
+    epoch_losses: Vec<f64>,
+    seconds: f64,
+}
+
+fn rgb_of(img: &Image) -> anyhow::Result<Vec<u8>> {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let swap = match img.encoding.as_str() {
+        "rgb8" => false,
+        "bgr8" => true,
+        other => bail!("image encoding {other} is not supported for training (rgb8 or bgr8)"),
+    };
+    let step = img.step as usize;
+    if step < 3 * w || img.data.len() < step * h {
+        bail!(
+            "image {w}x{h}: step {step} or data length {} is inconsistent",
+            img.data.len()
+        );
+    }
+    let mut out = Vec::with_capacity(3 * w * h);
+    for y in 0..h {
+        let row = &img.data[y * step..y * step + 3 * w];
+        for p in row.chunks(3) {
+            if swap {
+                out.extend_from_slice(&[p[2], p[1], p[0]]);
+            } else {
+                out.extend_from_slice(p);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Frames of one bag at the training size, in stamp order, with the camera (from the
+/// camera_info nearest in stamp; its size must be the image's).
+fn load_bag(path: &Path, args: &DepthArgs) -> anyhow::Result<(Vec<Vec<u8>>, Intrinsics)> {
+    let mut infos: Vec<(i64, CameraInfo)> = Vec::new();
+    // (stamp, original size, rgb at the training size)
+    let mut frames: Vec<(i64, (u32, u32), Vec<u8>)> = Vec::new();
+    for m in BagReader::open(path)? {
+        let m = m?;
+        if m.topic.name == args.info_topic {
+            let ci: CameraInfo = m
+                .decode()
+                .with_context(|| format!("{}: {}", path.display(), args.info_topic))?;
+            infos.push((ci.header.stamp.to_nanos(), ci));
+        } else if m.topic.name == args.image_topic {
+            let img: Image = m
+                .decode()
+                .with_context(|| format!("{}: {}", path.display(), args.image_topic))?;
+            let rgb = rgb_of(&img).with_context(|| format!("{}", path.display()))?;
+            let rgb = if (img.width as usize, img.height as usize) == (args.width, args.height) {
+                rgb
+            } else {
+                let im =
+                    image::RgbImage::from_raw(img.width, img.height, rgb).context("image size")?;
+                image::imageops::resize(
+                    &im,
+                    args.width as u32,
+                    args.height as u32,
+                    image::imageops::FilterType::Triangle,
+                )
+                .into_raw()
+            };
+            frames.push((img.header.stamp.to_nanos(), (img.width, img.height), rgb));
+        }
+    }
+    let Some((stamp, size, _)) = frames.first() else {
+        bail!("{}: no images on {}", path.display(), args.image_topic);
+    };
+    let ci = infos
+        .iter()
+        .min_by_key(|(t, _)| (t - stamp).abs())
+        .map(|(_, c)| c)
+        .with_context(|| format!("{}: no camera_info on {}", path.display(), args.info_topic))?;
+    if (ci.width, ci.height) != *size {
+        bail!(
+            "{}: camera_info is {}x{} but the images are {}x{}",
+            path.display(),
+            ci.width,
+            ci.height,
+            size.0,
+            size.1
+        );
+    }
+    if ci.k[0] <= 0.0 {
+        bail!("{}: camera_info is uncalibrated (K[0] = 0)", path.display());
+    }
+    if frames.iter().any(|f| f.1 != *size) {
+        bail!("{}: the image size changes within the bag", path.display());
+    }
+    let sx = args.width as f64 / f64::from(size.0);
+    let sy = args.height as f64 / f64::from(size.1);
+    let k = Intrinsics {
+        fx: ci.k[0] * sx,
+        fy: ci.k[4] * sy,
+        cx: (ci.k[2] + 0.5) * sx - 0.5,
+        cy: (ci.k[5] + 0.5) * sy - 0.5,
+    };
+    frames.sort_by_key(|f| f.0);
+    Ok((frames.into_iter().map(|f| f.2).collect(), k))
+}
+
+pub fn run(cmd: &TrainCommand) -> anyhow::Result<()> {
+    match cmd {
+        TrainCommand::Depth(a) => train_depth(a),
+    }
+}
+
+fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let mut snippets = Vec::new();
+    let mut preview = None;
+    for b in &a.bags {
+        let (frames, k) = load_bag(b, a)?;
+        if frames.len() < 3 {
+            log::warn!("{}: fewer than 3 frames; skipped", b.display());
+            continue;
+        }
+        if preview.is_none() {
+            preview = Some(frames[frames.len() / 2].clone());
+        }
+        for i in 1..frames.len() - 1 {
+            snippets.push(Snippet {
+                frames: [
+                    frames[i - 1].clone(),
+                    frames[i].clone(),
+                    frames[i + 1].clone(),
+                ],
+                k,
+            });
+        }
+    }
+    if snippets.is_empty() {
+        bail!("no 3-frame snippets in the bags");
+    }
+    let cfg = TrainConfig {
+        width: a.width,
+        height: a.height,
+        learning_rate: a.lr,
+        seed: a.seed,
+        ..TrainConfig::default()
+    };
+    let mut trainer = Trainer::new(cfg, &DepthNetConfig::small(), &PoseNetConfig::small())?;
+    let state_path = a.out.join("state.json");
+    let last = a.out.join("last.safetensors");
+    let mut state = State::default();
+    if a.resume {
+        trainer
+            .load(&last)
+            .with_context(|| format!("resuming from {}", last.display()))?;
+        state = serde_json::from_str(&std::fs::read_to_string(&state_path)?)?;
+        trainer.step = state.step;
+        println!(
+            "resumed at epoch {}, step {} (Adam moments restart)",
+            state.epoch, state.step
+        );
+    } else if let Some(init) = &a.init {
+        trainer
+            .load(init)
+            .with_context(|| format!("--init {}", init.display()))?;
+    }
+    let steps_per_epoch = snippets.len().div_ceil(a.batch);
+    let total = steps_per_epoch * a.epochs;
+    println!(
+        "{} snippets, {steps_per_epoch} steps per epoch, {} epochs, {}x{}",
+        snippets.len(),
+        a.epochs,
+        a.width,
+        a.height
+    );
+    let bar = indicatif::ProgressBar::new(total as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} steps {msg} [{elapsed_precise}, eta {eta}]",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_position(state.step as u64);
+    // A fixed shuffle per epoch from the seed.
+    let mut order: Vec<usize> = (0..snippets.len()).collect();
+    let t0 = Instant::now();
+    let start_step = state.step;
+    for epoch in state.epoch..a.epochs {
+        let epoch_start = Instant::now();
+        let mut h = a.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        for i in (1..order.len()).rev() {
+            h = h
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            order.swap(i, (h >> 33) as usize % (i + 1));
+        }
+        let mut sum = 0.0;
+        for chunk in order.chunks(a.batch) {
+            let batch: Vec<Snippet> = chunk.iter().map(|&i| snippets[i].clone()).collect();
+            let s = trainer.train_step(&batch, total)?;
+            sum += s.loss;
+            let rate = (trainer.step - start_step) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+            bar.set_message(format!(
+                "loss {:.4} kept {:.2} {:.2} it/s",
+                s.loss, s.kept, rate
+            ));
+            bar.inc(1);
+        }
+        state.epoch = epoch + 1;
+        state.step = trainer.step;
+        state.epoch_losses.push(sum / steps_per_epoch as f64);
+        state.seconds += epoch_start.elapsed().as_secs_f64();
+        trainer.save(&a.out.join(format!("epoch_{:03}.safetensors", epoch + 1)))?;
+        trainer.save(&last)?;
+        std::fs::write(&state_path, serde_json::to_string_pretty(&state)?)?;
+        let curve: Vec<(f64, f64)> = state
+            .epoch_losses
+            .iter()
+            .enumerate()
+            .map(|(i, l)| ((i + 1) as f64, *l))
+            .collect();
+        crate::plot::line_plot(
+            &a.out.join("loss.png"),
+            "Training loss",
+            "epoch",
+            "loss",
+            &[("loss", &curve)],
+        )?;
+        if let Some(p) = &preview {
+            let d = trainer.predict_disparity(p)?;
+            let (lo, hi) = d
+                .iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
+                    (l.min(v), h.max(v))
+                });
+            let mut img = image::RgbImage::new(2 * a.width as u32, a.height as u32);
+            for y in 0..a.height {
+                for x in 0..a.width {
+                    let i = y * a.width + x;
+                    img.put_pixel(
+                        x as u32,
+                        y as u32,
+                        image::Rgb([p[3 * i], p[3 * i + 1], p[3 * i + 2]]),
+                    );
+                    let t = if hi > lo {
+                        (d[i] - lo) / (hi - lo)
+                    } else {
+                        0.0
+                    };
+                    // Near (high disparity) = warm.
+                    let c = [
+                        (255.0 * t) as u8,
+                        (255.0 * (1.0 - (2.0 * t - 1.0).abs())) as u8,
+                        (255.0 * (1.0 - t)) as u8,
+                    ];
+                    img.put_pixel((a.width + x) as u32, y as u32, image::Rgb(c));
+                }
+            }
+            img.save(a.out.join(format!("val_epoch_{:03}.png", epoch + 1)))?;
+        }
+        bar.println(format!(
+            "epoch {}: mean loss {:.5}",
+            epoch + 1,
+            state.epoch_losses[epoch]
+        ));
+    }
+    bar.finish_and_clear();
+    println!(
+        "trained {} steps in {:.0} s; weights in {}",
+        trainer.step,
+        state.seconds,
+        last.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,96 @@
+//! `metriscope train depth` end to end on a small simulated bag: checkpoints, state,
+//! plots, resume, fine-tuning, and clear errors for unusable bags.
+
+mod common;
+
+use common::*;
+
+#[test]
+fn train_resume_and_finetune() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = dir.path().join("sim.mcap");
+    let o = metriscope()
+        .args([
+            "sim",
+            "--scenario",
+            "abdomen",
+            "--seed",
+            "4",
+            "--frames",
+            "6",
+            "--width",
+            "64",
+            "--height",
+            "64",
+            "--out",
+        ])
+        .arg(&bag)
+        .output()
+        .expect("sim");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let out = dir.path().join("run");
+    let train = |epochs: &str, extra: &[&str]| {
+        let o = metriscope()
+            .args(["train", "depth", "--bags"])
+            .arg(&bag)
+            .arg("--out")
+            .arg(&out)
+            .args(["--width", "64", "--height", "64", "--epochs", epochs])
+            .args(extra)
+            .output()
+            .expect("train");
+        assert!(
+            o.status.success(),
+            "{}\n{}",
+            text(&o.stdout),
+            text(&o.stderr)
+        );
+        text(&o.stdout)
+    };
+    let first = train("1", &[]);
+    assert!(first.contains("4 snippets"), "{first}");
+    for f in [
+        "epoch_001.safetensors",
+        "last.safetensors",
+        "state.json",
+        "loss.png",
+        "val_epoch_001.png",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let resumed = train("2", &["--resume"]);
+    assert!(resumed.contains("resumed at epoch 1, step 4"), "{resumed}");
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("state.json")).expect("state"))
+            .expect("json");
+    assert_eq!(state["epoch"], 2);
+    assert_eq!(state["step"], 8);
+    assert_eq!(state["epoch_losses"].as_array().map(Vec::len), Some(2));
+    // Fine-tuning from the weights into a fresh directory.
+    let init = out.join("last.safetensors");
+    let out2 = dir.path().join("ft");
+    let o = metriscope()
+        .args(["train", "depth", "--bags"])
+        .arg(&bag)
+        .arg("--out")
+        .arg(&out2)
+        .args(["--width", "64", "--height", "64", "--epochs", "1", "--init"])
+        .arg(&init)
+        .output()
+        .expect("finetune");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    // A bag without images is a clear error.
+    let o = metriscope()
+        .args(["train", "depth", "--bags"])
+        .arg(repo_root().join("bags/samples.mcap"))
+        .arg("--out")
+        .arg(dir.path().join("bad"))
+        .output()
+        .expect("bad");
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("camera_info"),
+        "{}",
+        text(&o.stderr)
+    );
+}
