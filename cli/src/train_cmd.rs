@@ -46,6 +46,9 @@ pub struct DepthArgs {
     /// Continue from OUT/last.safetensors and OUT/state.json.
     #[arg(long)]
     pub resume: bool,
+    /// Held-out bag with /ground_truth/depth: median-scaled Abs Rel after every epoch.
+    #[arg(long)]
+    pub val_bag: Option<PathBuf>,
     #[arg(long, default_value = "/camera/image_raw")]
     pub image_topic: String,
     #[arg(long, default_value = "/camera/camera_info")]
@@ -57,7 +60,84 @@ struct State {
     epoch: usize,
     step: usize,
     epoch_losses: Vec<f64>,
+    /// Median-scaled Abs Rel on --val-bag after each epoch.
+    val_abs_rel: Vec<f64>,
     seconds: f64,
+}
+
+/// Frames of the validation bag at the training size and their GT depth (mm), by stamp.
+fn load_val(
+    path: &Path,
+    args: &DepthArgs,
+) -> anyhow::Result<Vec<(Vec<u8>, metriscope_eval::depth::DepthMap)>> {
+    let mut gt = std::collections::BTreeMap::new();
+    for m in BagReader::open(path)? {
+        let m = m?;
+        if m.topic.name == "/ground_truth/depth" {
+            let d: Image = m.decode()?;
+            let map = metriscope_eval::depth::DepthMap {
+                width: d.width as usize,
+                height: d.height as usize,
+                mm: metriscope_msgs::image_convert::depth_mm(&d)?,
+            };
+            gt.insert(d.header.stamp.to_nanos(), map);
+        }
+    }
+    let mut out = Vec::new();
+    for m in BagReader::open(path)? {
+        let m = m?;
+        if m.topic.name != args.image_topic {
+            continue;
+        }
+        let img: Image = m.decode()?;
+        let Some(g) = gt.remove(&img.header.stamp.to_nanos()) else {
+            continue;
+        };
+        let rgb = rgb_of(&img)?;
+        let im = image::RgbImage::from_raw(img.width, img.height, rgb).context("image size")?;
+        let rgb = image::imageops::resize(
+            &im,
+            args.width as u32,
+            args.height as u32,
+            image::imageops::FilterType::Triangle,
+        )
+        .into_raw();
+        out.push((rgb, g));
+    }
+    if out.is_empty() {
+        bail!(
+            "{}: no image with /ground_truth/depth at its stamp",
+            path.display()
+        );
+    }
+    Ok(out)
+}
+
+/// Mean median-scaled Abs Rel of the network's depth on the validation frames.
+fn validate(
+    trainer: &Trainer,
+    val: &[(Vec<u8>, metriscope_eval::depth::DepthMap)],
+    w: usize,
+    h: usize,
+) -> anyhow::Result<f64> {
+    let mut frames = Vec::new();
+    for (rgb, gt) in val {
+        let disp = trainer.predict_disparity(rgb)?;
+        let (lo, hi) = (1.0 / trainer.cfg.max_depth, 1.0 / trainer.cfg.min_depth);
+        let pred = metriscope_eval::depth::DepthMap {
+            width: w,
+            height: h,
+            mm: disp
+                .iter()
+                .map(|&s| 1.0 / (lo + (hi - lo) * f64::from(s)))
+                .collect(),
+        }
+        .resized(gt.width, gt.height);
+        if let Ok(f) = metriscope_eval::depth::evaluate_frame(&pred, gt, true, 0) {
+            frames.push(f);
+        }
+    }
+    Ok(metriscope_eval::depth::mean(&frames).abs_rel)
 }
 
 fn rgb_of(img: &Image) -> anyhow::Result<Vec<u8>> {
@@ -191,6 +271,10 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
     if snippets.is_empty() {
         bail!("no 3-frame snippets in the bags");
     }
+    let val = match &a.val_bag {
+        Some(v) => Some(load_val(v, a)?),
+        None => None,
+    };
     let cfg = TrainConfig {
         width: a.width,
         height: a.height,
@@ -311,11 +395,20 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
             }
             img.save(a.out.join(format!("val_epoch_{:03}.png", epoch + 1)))?;
         }
-        bar.println(format!(
+        let mut line = format!(
             "epoch {}: mean loss {:.5}",
             epoch + 1,
             state.epoch_losses[epoch]
-        ));
+        );
+        if let Some(v) = &val {
+            let abs_rel = validate(&trainer, v, a.width, a.height)?;
+            state.val_abs_rel.push(abs_rel);
+            std::fs::write(&state_path, serde_json::to_string_pretty(&state)?)?;
+            line.push_str(&format!(
+                ", validation Abs Rel (median-scaled) {abs_rel:.4}"
+            ));
+        }
+        bar.println(line);
     }
     bar.finish_and_clear();
     println!(
