@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context as _, anyhow, bail};
+use anyhow::{Context as _, bail};
 use metriscope_bag::{BagReader, BagWriter, OfferedQos, TopicId, bag_info};
 use metriscope_msgs::RosMessage;
 use metriscope_msgs::rosgraph_msgs::Clock;
@@ -121,13 +121,11 @@ pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     };
     let dds = DdsConfig::from_env()?;
     let context = dds.context()?;
-    let mut node = context
-        .new_node(
-            ros2_client::NodeName::new("/", &format!("metriscope_player_{}", std::process::id()))
-                .map_err(|e| anyhow!("{e:?}"))?,
-            ros2_client::NodeOptions::new().enable_rosout(false),
-        )
-        .map_err(|e| anyhow!("creating node: {e:?}"))?;
+    let mut node = metriscope_node_kit::new_node(
+        &context,
+        "/",
+        &format!("metriscope_player_{}", std::process::id()),
+    )?;
 
     // One publisher per topic, with the recorded QoS (first offered profile).
     let mut publishers: HashMap<String, Box<dyn dyn_topics::DynPublisher>> = HashMap::new();
@@ -173,12 +171,7 @@ pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     };
 
     let executor = smol::LocalExecutor::new();
-    let spinner = node.spinner().map_err(|e| anyhow!("{e:?}"))?;
-    executor
-        .spawn(async move {
-            let _ = spinner.spin().await;
-        })
-        .detach();
+    metriscope_node_kit::spawn_spinner(&mut node, &executor)?;
 
     let offset_ns = (args.start_offset * 1e9) as u64;
     let play_start = bag_start + offset_ns;
@@ -286,21 +279,14 @@ pub fn record(args: &RecordArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     let wanted: BTreeSet<String> = args.topics.iter().cloned().collect();
     let dds = DdsConfig::from_env()?;
     let context = dds.context()?;
-    let mut node = context
-        .new_node(
-            ros2_client::NodeName::new("/", &format!("metriscope_recorder_{}", std::process::id()))
-                .map_err(|e| anyhow!("{e:?}"))?,
-            ros2_client::NodeOptions::new().enable_rosout(false),
-        )
-        .map_err(|e| anyhow!("creating node: {e:?}"))?;
+    let mut node = metriscope_node_kit::new_node(
+        &context,
+        "/",
+        &format!("metriscope_recorder_{}", std::process::id()),
+    )?;
     let mut writer = BagWriter::create(&args.output)?;
     let executor = smol::LocalExecutor::new();
-    let spinner = node.spinner().map_err(|e| anyhow!("{e:?}"))?;
-    executor
-        .spawn(async move {
-            let _ = spinner.spin().await;
-        })
-        .detach();
+    metriscope_node_kit::spawn_spinner(&mut node, &executor)?;
     let (tx, rx) = smol::channel::unbounded::<dyn_topics::Received>();
     let mut recording: HashMap<String, Recording> = HashMap::new();
     let mut reported: BTreeSet<String> = BTreeSet::new();

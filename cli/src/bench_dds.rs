@@ -186,13 +186,7 @@ fn run_one(
     let frames = (args.seconds * sc.hz).round().max(1.0) as u64;
     let q = qos(best_effort);
     let context = context(args.domain, args.socket_buffer)?;
-    let mut node = context
-        .new_node(
-            ros2_client::NodeName::new("/", "metriscope_bench_pub")
-                .map_err(|e| anyhow!("{e:?}"))?,
-            ros2_client::NodeOptions::new().enable_rosout(false),
-        )
-        .map_err(|e| anyhow!("{e:?}"))?;
+    let mut node = metriscope_node_kit::new_node(&context, "/", "metriscope_bench_pub")?;
     let mut pubs = Vec::new();
     for s in &sc.streams {
         let t = image_topic(&node, s.topic, &q)?;
@@ -223,12 +217,7 @@ fn run_one(
     let mut lines = std::io::BufReader::new(stdout).lines();
 
     let executor = smol::LocalExecutor::new();
-    let spinner = node.spinner().map_err(|e| anyhow!("{e:?}"))?;
-    executor
-        .spawn(async move {
-            let _ = spinner.spin().await;
-        })
-        .detach();
+    metriscope_node_kit::spawn_spinner(&mut node, &executor)?;
 
     // Wait until the peer says it is ready and its readers are matched.
     match lines.next() {
@@ -328,13 +317,7 @@ fn run_one(
 pub fn peer(args: &PeerArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     let domain = DdsConfig::from_env()?.domain_id;
     let context = context(domain, args.socket_buffer)?;
-    let mut node = context
-        .new_node(
-            ros2_client::NodeName::new("/", "metriscope_bench_sub")
-                .map_err(|e| anyhow!("{e:?}"))?,
-            ros2_client::NodeOptions::new().enable_rosout(false),
-        )
-        .map_err(|e| anyhow!("{e:?}"))?;
+    let mut node = metriscope_node_kit::new_node(&context, "/", "metriscope_bench_sub")?;
     let q = qos(args.best_effort);
     let mut expected = 0u64;
     let mut subs = Vec::new();
@@ -350,12 +333,7 @@ pub fn peer(args: &PeerArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
         );
     }
     let executor = smol::LocalExecutor::new();
-    let spinner = node.spinner().map_err(|e| anyhow!("{e:?}"))?;
-    executor
-        .spawn(async move {
-            let _ = spinner.spin().await;
-        })
-        .detach();
+    metriscope_node_kit::spawn_spinner(&mut node, &executor)?;
     println!("ready");
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
     let latencies = std::cell::RefCell::new(Vec::<i64>::new());

@@ -131,6 +131,41 @@ impl DdsConfig {
     }
 }
 
+/// A ROS node `namespace/name` on `context`, without rosout.
+pub fn new_node(
+    context: &Context,
+    namespace: &str,
+    name: &str,
+) -> anyhow::Result<ros2_client::Node> {
+    let node_name = ros2_client::NodeName::new(namespace, name)
+        .map_err(|e| anyhow::anyhow!("node name {namespace}/{name}: {e:?}"))?;
+    context
+        .new_node(
+            node_name,
+            ros2_client::NodeOptions::new().enable_rosout(false),
+        )
+        .map_err(|e| anyhow::anyhow!("creating node {namespace}/{name}: {e:?}"))
+}
+
+/// Runs the node's spinner (discovery, parameter services) on `executor`. Drop the node
+/// before the executor, and both before the context, so RustDDS can announce the exit.
+pub fn spawn_spinner(
+    node: &mut ros2_client::Node,
+    executor: &smol::LocalExecutor<'_>,
+) -> anyhow::Result<()> {
+    let spinner = node
+        .spinner()
+        .map_err(|e| anyhow::anyhow!("starting the node spinner: {e:?}"))?;
+    executor
+        .spawn(async move {
+            if let Err(e) = spinner.spin().await {
+                log::error!("spinner stopped: {e:?}");
+            }
+        })
+        .detach();
+    Ok(())
+}
+
 /// A QoS preset: the DDS profile and what a bag records for it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Qos {

@@ -10,7 +10,7 @@ pub mod params;
 pub mod ros_args;
 pub mod shutdown;
 
-pub use dds::{DdsConfig, DiscoveryRange, Qos};
+pub use dds::{DdsConfig, DiscoveryRange, Qos, new_node, spawn_spinner};
 pub use node::{
     Clock, ErrorCounter, Node, Publisher, RunSummary, init_logging, run_main, run_with_args,
     run_with_config, run_with_shutdown,

@@ -537,14 +537,7 @@ where
     F: FnOnce(&mut Node) -> anyhow::Result<()>,
 {
     let context = dds.context()?;
-    let node_name = ros2_client::NodeName::new(&namespace, &name)
-        .map_err(|e| anyhow!("node name {namespace}/{name}: {e:?}"))?;
-    let ros_node = context
-        .new_node(
-            node_name,
-            ros2_client::NodeOptions::new().enable_rosout(false),
-        )
-        .map_err(|e| anyhow!("creating node: {e:?}"))?;
+    let ros_node = crate::dds::new_node(&context, &namespace, &name)?;
     let mut node = Node {
         name,
         namespace,
@@ -570,16 +563,7 @@ where
     };
     // A local executor, dropped before the context, lets RustDDS announce our departure.
     let executor = smol::LocalExecutor::new();
-    let spinner = ros_node
-        .spinner()
-        .map_err(|e| anyhow!("starting the node spinner: {e:?}"))?;
-    executor
-        .spawn(async move {
-            if let Err(e) = spinner.spin().await {
-                log::error!("spinner stopped: {e:?}");
-            }
-        })
-        .detach();
+    crate::dds::spawn_spinner(&mut ros_node, &executor)?;
     for spawn in spawns {
         spawn(&executor);
     }
