@@ -1,14 +1,15 @@
 //! DepthNet: a U-Net that runs every convolution at ≤ 1/4 resolution with many channels
 //! (where candle's CPU convolution is fast, ADR 0005): the input is folded by
 //! `pixel_unshuffle` ×4, the encoder halves the resolution four more times, the decoder
-//! climbs back with skip connections, and each decoder level predicts 16 sub-pixel
-//! disparities that `pixel_shuffle` unfolds ×4 — sigmoid disparity at four scales
-//! (full, 1/2, 1/4, 1/8), converted to depth as Monodepth2 does.
+//! climbs back with skip connections, and each decoder level predicts one sigmoid
+//! disparity that is upsampled bilinearly ×4 (a sub-pixel `pixel_shuffle` head gave
+//! checkerboard artefacts, ADR 0005) — disparity at four scales (full, 1/2, 1/4, 1/8),
+//! converted to depth as Monodepth2 does.
 
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
 
-use crate::layers::{pixel_shuffle, pixel_unshuffle};
+use crate::layers::{pixel_unshuffle, upsample_bilinear};
 
 /// Architecture hyper-parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -108,7 +109,6 @@ impl DepthNet {
         }
         let mut decoder = Vec::new();
         let mut heads = Vec::new();
-        let sub = cfg.fold * cfg.fold;
         for (i, &c) in cfg.decoder.iter().enumerate() {
             // Level i takes the upsampled level i+1 (decoder or, deepest, encoder) + skip.
             let below = if i + 1 < cfg.decoder.len() {
@@ -121,7 +121,7 @@ impl DepthNet {
                 a: conv(v.pp("a"), below + e[i], c, 1)?,
                 b: conv(v.pp("b"), c, c, 1)?,
             });
-            heads.push(conv(vb.pp(format!("head.{i}")), c, sub, 1)?);
+            heads.push(conv(vb.pp(format!("head.{i}")), c, 1, 1)?);
         }
         Ok(Self {
             cfg: cfg.clone(),
@@ -156,11 +156,8 @@ impl DepthNet {
         for i in (0..self.decoder.len()).rev() {
             let up = upsample2(&y)?;
             y = self.decoder[i].forward(&Tensor::cat(&[&up, &skips[i]], 1)?)?;
-            let sub = self.heads[i].forward(&y)?;
-            outs[i] = Some(candle_nn::ops::sigmoid(&pixel_shuffle(
-                &sub,
-                self.cfg.fold,
-            )?)?);
+            let disp = candle_nn::ops::sigmoid(&self.heads[i].forward(&y)?)?;
+            outs[i] = Some(upsample_bilinear(&disp, self.cfg.fold)?);
         }
         outs.into_iter()
             .map(|o| o.ok_or_else(|| candle_core::Error::msg("missing scale")))

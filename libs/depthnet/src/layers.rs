@@ -32,3 +32,24 @@ pub fn disp_to_depth(sigmoid: &Tensor, min_depth: f64, max_depth: f64) -> Result
     let (min_disp, max_disp) = (1.0 / max_depth, 1.0 / min_depth);
     sigmoid.affine(max_disp - min_disp, min_disp)?.recip()
 }
+
+/// Bilinear ×r upsampling with pixel-centre alignment (OpenCV / PyTorch
+/// `align_corners=False` sampling positions, border clamped), through the differentiable
+/// sampler: candle's `upsample_bilinear2d` has no backward.
+pub fn upsample_bilinear(x: &Tensor, r: usize) -> Result<Tensor> {
+    let (b, _, h, w) = x.dims4()?;
+    let (ho, wo) = (h * r, w * r);
+    let mut grid = Vec::with_capacity(ho * wo * 2);
+    for v in 0..ho {
+        let sy = (v as f64 + 0.5) / r as f64 - 0.5;
+        for u in 0..wo {
+            grid.push((u as f64 + 0.5) / r as f64 - 0.5);
+            grid.push(sy);
+        }
+    }
+    let coords = Tensor::from_vec(grid, (1, ho, wo, 2), x.device())?
+        .to_dtype(x.dtype())?
+        .broadcast_as((b, ho, wo, 2))?
+        .contiguous()?;
+    crate::sampler::bilinear_sample(x, &coords)
+}

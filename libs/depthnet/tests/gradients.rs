@@ -225,3 +225,14 @@ fn automask_prefers_the_better_of_warped_and_identity() {
     .expect("loss");
     assert_eq!(kept.to_scalar::<f64>().expect("s"), 0.0);
 }
+
+#[test]
+fn bilinear_upsampling_matches_pixel_centre_interpolation() {
+    use metriscope_depthnet::layers::upsample_bilinear;
+    let x = t(&[0.0, 1.0, 2.0, 3.0], &[1, 1, 2, 2]);
+    let y = values(&upsample_bilinear(&x, 2).expect("up"));
+    // Row 0 of a 2×2 → 4×4 resize (OpenCV INTER_LINEAR): 0, 0.25, 0.75, 1.
+    assert_eq!(&y[..4], &[0.0, 0.25, 0.75, 1.0]);
+    // Row 1 samples y = 0.25: 0.5, 0.75, 1.25, 1.5.
+    assert_eq!(&y[4..8], &[0.5, 0.75, 1.25, 1.5]);
+}
