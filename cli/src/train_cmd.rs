@@ -36,6 +36,9 @@ pub struct DepthArgs {
     pub epochs: usize,
     #[arg(long, default_value_t = 1)]
     pub batch: usize,
+    /// Snippets are frames (t − k, t, t + k): a larger k gives more parallax per snippet.
+    #[arg(long, default_value_t = 1)]
+    pub frame_stride: usize,
     #[arg(long, default_value_t = 1e-4)]
     pub lr: f64,
     #[arg(long, default_value_t = 0)]
@@ -249,22 +252,23 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
     let mut snippets = Vec::new();
     let mut preview = None;
     for b in &a.bags {
-        let (frames, k) = load_bag(b, a)?;
-        if frames.len() < 3 {
-            log::warn!("{}: fewer than 3 frames; skipped", b.display());
+        let (frames, cam) = load_bag(b, a)?;
+        let k = a.frame_stride.max(1);
+        if frames.len() < 2 * k + 1 {
+            log::warn!("{}: fewer than {} frames; skipped", b.display(), 2 * k + 1);
             continue;
         }
         if preview.is_none() {
             preview = Some(frames[frames.len() / 2].clone());
         }
-        for i in 1..frames.len() - 1 {
+        for i in k..frames.len() - k {
             snippets.push(Snippet {
                 frames: [
-                    frames[i - 1].clone(),
+                    frames[i - k].clone(),
                     frames[i].clone(),
-                    frames[i + 1].clone(),
+                    frames[i + k].clone(),
                 ],
-                k,
+                k: cam,
             });
         }
     }

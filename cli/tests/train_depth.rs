@@ -66,6 +66,30 @@ fn train_resume_and_finetune() {
     assert_eq!(state["epoch"], 2);
     assert_eq!(state["step"], 8);
     assert_eq!(state["epoch_losses"].as_array().map(Vec::len), Some(2));
+    // A frame stride of 2 makes snippets (t−2, t, t+2): 2 of them in 6 frames.
+    let o = metriscope()
+        .args(["train", "depth", "--bags"])
+        .arg(&bag)
+        .arg("--out")
+        .arg(dir.path().join("stride"))
+        .args([
+            "--width",
+            "64",
+            "--height",
+            "64",
+            "--epochs",
+            "1",
+            "--frame-stride",
+            "2",
+        ])
+        .output()
+        .expect("stride");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stdout).contains("2 snippets"),
+        "{}",
+        text(&o.stdout)
+    );
     // Fine-tuning from the weights into a fresh directory.
     let init = out.join("last.safetensors");
     let out2 = dir.path().join("ft");
