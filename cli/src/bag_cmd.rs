@@ -130,30 +130,18 @@ pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     // One publisher per topic, with the recorded QoS (first offered profile).
     let mut publishers: HashMap<String, Box<dyn dyn_topics::DynPublisher>> = HashMap::new();
     let reader = BagReader::open(&args.bag)?;
-    let mut topics_qos: BTreeMap<String, (String, OfferedQos)> = BTreeMap::new();
-    for m in BagReader::open(&args.bag)?
-        .take_while(Result::is_ok)
-        .flatten()
-    {
-        topics_qos.entry(m.topic.name.clone()).or_insert_with(|| {
-            (
-                m.topic.type_name.clone(),
-                m.topic
-                    .offered_qos
-                    .first()
-                    .copied()
-                    .unwrap_or(OfferedQos::DEFAULT),
-            )
-        });
-        if topics_qos.len() == info.topics.len() {
-            break;
-        }
-    }
-    for (name, (type_name, qos)) in &topics_qos {
+    // The info pass already read every topic's type and recorded QoS (first profile).
+    for (name, stats) in &info.topics {
         if !wanted.is_empty() && !wanted.contains(name.as_str()) {
             continue;
         }
-        match dyn_topics::publisher(&mut node, name, type_name, Qos::profile_of(qos))? {
+        let type_name = &stats.type_name;
+        let qos = stats
+            .offered_qos
+            .first()
+            .copied()
+            .unwrap_or(OfferedQos::DEFAULT);
+        match dyn_topics::publisher(&mut node, name, type_name, Qos::profile_of(&qos))? {
             Some(p) => {
                 publishers.insert(name.clone(), p);
             }

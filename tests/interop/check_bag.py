@@ -18,6 +18,22 @@ def mcap_files(path: Path):
     return sorted(path.glob("*.mcap")) if path.is_dir() else [path]
 
 
+def compare(reader, expected, seen):
+    """Prints one line per expected topic; returns the number of mismatches."""
+    failures = 0
+    for topic, (typename, value) in expected.items():
+        got = seen.get(topic)
+        if got is None:
+            print(f"FAIL {reader}: {topic} missing")
+            failures += 1
+        elif got != (typename, value):
+            print(f"FAIL {reader}: {topic}: {got} != {(typename, value)}")
+            failures += 1
+        else:
+            print(f"ok {reader} {topic}")
+    return failures
+
+
 def main() -> int:
     bag = Path(sys.argv[1])
     ts = typestore()
@@ -41,28 +57,14 @@ def main() -> int:
                     print(f"FAIL mcap: {channel.topic} has no offered_qos_profiles")
                     failures += 1
                 seen[channel.topic] = (schema.name, plain(decoded))
-    for topic, (typename, value) in expected.items():
-        got = seen.get(topic)
-        if got is None:
-            print(f"FAIL mcap_ros2: {topic} missing"); failures += 1
-        elif got != (typename, value):
-            print(f"FAIL mcap_ros2: {topic}: {got} != {(typename, value)}"); failures += 1
-        else:
-            print(f"ok mcap_ros2 {topic}")
+    failures += compare("mcap_ros2", expected, seen)
 
     # 2. rosbags: its own CDR decoder, types registered from the bag's schema text.
     seen = {}
     with AnyReader([bag], default_typestore=ts) as reader:
         for conn, _t, raw in reader.messages():
             seen[conn.topic] = (conn.msgtype, plain(reader.deserialize(raw, conn.msgtype)))
-    for topic, (typename, value) in expected.items():
-        got = seen.get(topic)
-        if got is None:
-            print(f"FAIL rosbags: {topic} missing"); failures += 1
-        elif got != (typename, value):
-            print(f"FAIL rosbags: {topic}: {got} != {(typename, value)}"); failures += 1
-        else:
-            print(f"ok rosbags {topic}")
+    failures += compare("rosbags", expected, seen)
     print(f"{failures} failures")
     return 1 if failures else 0
 

@@ -13,6 +13,8 @@ pub struct TopicStats {
     pub count: u64,
     pub first_log_time: u64,
     pub last_log_time: u64,
+    /// The publishers' QoS as recorded (`offered_qos_profiles`).
+    pub offered_qos: Vec<crate::OfferedQos>,
 }
 
 /// Contents of a bag. `damage` is set when the bag could be read only up to some point;
@@ -77,6 +79,7 @@ pub fn bag_info(path: impl AsRef<Path>) -> Result<BagInfo, BagError> {
                 count: 0,
                 first_log_time: msg.log_time,
                 last_log_time: msg.log_time,
+                offered_qos: msg.topic.offered_qos.clone(),
             });
         stats.count += 1;
         stats.first_log_time = stats.first_log_time.min(msg.log_time);
