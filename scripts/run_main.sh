@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
 # The main job (README). With the nodes that exist so far it runs the kinematics node over
-# the shipped simulated bag (joint states -> camera poses), scores those poses against the
-# simulator's ground truth, scores the ground-truth depth through the evaluation tool as a
-# sanity line, and replays a bag over DDS (localhost only) while recording it, comparing
-# what came back. Outputs go to out/main/. Later issues add the perception nodes here.
+# the shipped simulated bag (joint states -> camera poses) and scores those poses against
+# the simulator's ground truth, runs the mono_depth node (shipped weights) over both
+# shipped bags and scores its relative depth (median-scaled), and replays a bag over DDS
+# (localhost only) while recording it, comparing what came back. Outputs go to out/main/.
+# Later issues add the tracker, scale and fusion nodes here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --locked -p metriscope -p kinematics
+cargo build --locked -p metriscope -p kinematics -p mono_depth
 bin=target/debug
 bag=bags/sim_abdomen_s11.mcap
 mkdir -p out/main
-rm -rf out/main/replayed.mcap out/main/kinematics.mcap
+rm -rf out/main/replayed.mcap out/main/kinematics.mcap out/main/mono_depth_*.mcap
 
 echo "== shipped bag"
 $bin/metriscope bag info $bag
@@ -23,8 +24,14 @@ echo "== kinematic camera poses vs ground truth (encoder noise + 10 ms joint lat
 $bin/metriscope eval poses out/main/kinematics.mcap $bag --pred-topic /kinematics/camera_pose \
   --align se3 --json out/main/kinematics_poses.json --plot out/main/kinematics_poses.png
 
-echo "== evaluation sanity: ground-truth depth scored against itself"
-$bin/metriscope eval depth $bag $bag --pred-topic /ground_truth/depth --json out/main/gt_depth.json
+echo "== mono_depth node, offline: /camera/image_raw -> /depth/relative (weights/mono_depth_sim.safetensors)"
+for b in bags/sim_abdomen_s11.mcap bags/sim_folds_s22.mcap; do
+  name=$(basename "$b" .mcap)
+  time $bin/mono_depth --input "$b" --output "out/main/mono_depth_$name.mcap"
+  echo "-- $name: relative depth vs ground truth, median-scaled (held-out seed)"
+  $bin/metriscope eval depth "out/main/mono_depth_$name.mcap" "$b" --pred-topic /depth/relative \
+    --median-scaling --json "out/main/mono_depth_$name.json"
+done
 
 echo "== replay bags/samples.mcap over DDS and record it"
 ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh bash -c '

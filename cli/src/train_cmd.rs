@@ -9,8 +9,9 @@ use anyhow::{Context as _, bail};
 use metriscope_bag::BagReader;
 use metriscope_depthnet::depth_net::DepthNetConfig;
 use metriscope_depthnet::geometry::Intrinsics;
+use metriscope_depthnet::inference::export_depth_weights;
 use metriscope_depthnet::pose_net::PoseNetConfig;
-use metriscope_depthnet::train::{Snippet, TrainConfig, Trainer};
+use metriscope_depthnet::train::{DepthSample, Snippet, TrainConfig, Trainer};
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +29,10 @@ pub struct DepthArgs {
     /// Output directory: checkpoints, state.json, loss and validation plots.
     #[arg(long)]
     pub out: PathBuf,
+    /// Depth network architecture: `fast` (every convolution at ≤ 1/8 resolution; 50 fps
+    /// at 320×256 on 2 cores) or `small` (≤ 1/4; finer disparity, 23 fps).
+    #[arg(long, value_enum, default_value_t = Arch::Fast)]
+    pub arch: Arch,
     #[arg(long, default_value_t = 320)]
     pub width: usize,
     #[arg(long, default_value_t = 256)]
@@ -52,10 +57,34 @@ pub struct DepthArgs {
     /// Held-out bag with /ground_truth/depth: median-scaled Abs Rel after every epoch.
     #[arg(long)]
     pub val_bag: Option<PathBuf>,
+    /// What the depth network learns from: `photometric` (self-supervised view synthesis
+    /// of t from t ± k, no ground truth) or `depth` (scale-invariant log loss against the
+    /// bags' reference depth on --depth-topic, e.g. the simulator's ground truth).
+    #[arg(long, value_enum, default_value_t = Supervision::Photometric)]
+    pub supervision: Supervision,
+    /// With --supervision photometric: also train AFNet (appearance flow) and compare the
+    /// warped sources with the brightness-refined target, as AF-SfMLearner.
+    #[arg(long)]
+    pub appearance_flow: bool,
+    /// Reference depth for --supervision depth and --val-bag (16UC1 mm or 32FC1 m).
+    #[arg(long, default_value = "/ground_truth/depth")]
+    pub depth_topic: String,
     #[arg(long, default_value = "/camera/image_raw")]
     pub image_topic: String,
     #[arg(long, default_value = "/camera/camera_info")]
     pub info_topic: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Arch {
+    Fast,
+    Small,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Supervision {
+    Photometric,
+    Depth,
 }
 
 #[derive(Debug, Default, Serialize, Deserialize)]
@@ -68,15 +97,15 @@ struct State {
     seconds: f64,
 }
 
-/// Frames of the validation bag at the training size and their GT depth (mm), by stamp.
-fn load_val(
+/// Frames of a bag at the training size with the reference depth (mm) of the same stamp.
+fn load_with_depth(
     path: &Path,
     args: &DepthArgs,
 ) -> anyhow::Result<Vec<(Vec<u8>, metriscope_eval::depth::DepthMap)>> {
     let mut gt = std::collections::BTreeMap::new();
     for m in BagReader::open(path)? {
         let m = m?;
-        if m.topic.name == "/ground_truth/depth" {
+        if m.topic.name == args.depth_topic {
             let d: Image = m.decode()?;
             let map = metriscope_eval::depth::DepthMap {
                 width: d.width as usize,
@@ -109,8 +138,9 @@ fn load_val(
     }
     if out.is_empty() {
         bail!(
-            "{}: no image with /ground_truth/depth at its stamp",
-            path.display()
+            "{}: no image with {} at its stamp",
+            path.display(),
+            args.depth_topic
         );
     }
     Ok(out)
@@ -236,9 +266,33 @@ fn load_bag(path: &Path, args: &DepthArgs) -> anyhow::Result<(Vec<Vec<u8>>, Intr
         fy: ci.k[4] * sy,
         cx: (ci.k[2] + 0.5) * sx - 0.5,
         cy: (ci.k[5] + 0.5) * sy - 0.5,
+        dist: plumb_bob(ci).with_context(|| format!("{}", path.display()))?,
     };
     frames.sort_by_key(|f| f.0);
     Ok((frames.into_iter().map(|f| f.2).collect(), k))
+}
+
+/// The distortion coefficients of a camera_info (plumb_bob or none).
+fn plumb_bob(ci: &CameraInfo) -> anyhow::Result<[f64; 5]> {
+    let mut d = [0.0; 5];
+    match ci.distortion_model.as_str() {
+        "" if ci.d.iter().all(|&v| v == 0.0) => {}
+        "plumb_bob" | "rational_polynomial" if ci.d.len() <= 5 => {
+            d[..ci.d.len()].copy_from_slice(&ci.d);
+        }
+        other => bail!(
+            "camera_info distortion model {other:?} with {} coefficients is not supported \
+             (plumb_bob with ≤ 5 coefficients)",
+            ci.d.len()
+        ),
+    }
+    if d.iter().any(|v| !v.is_finite()) {
+        bail!(
+            "camera_info distortion coefficients are not finite: {:?}",
+            ci.d
+        );
+    }
+    Ok(d)
 }
 
 pub fn run(cmd: &TrainCommand) -> anyhow::Result<()> {
@@ -250,8 +304,27 @@ pub fn run(cmd: &TrainCommand) -> anyhow::Result<()> {
 fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let mut snippets = Vec::new();
+    let mut samples = Vec::new();
     let mut preview = None;
-    for b in &a.bags {
+    if a.supervision == Supervision::Depth {
+        for b in &a.bags {
+            for (rgb, gt) in load_with_depth(b, a)? {
+                let d = gt.resized(a.width, a.height);
+                if preview.is_none() {
+                    preview = Some(rgb.clone());
+                }
+                samples.push(DepthSample {
+                    rgb,
+                    depth: d.mm.iter().map(|&v| v as f32).collect(),
+                });
+            }
+        }
+    }
+    for b in a
+        .bags
+        .iter()
+        .filter(|_| a.supervision == Supervision::Photometric)
+    {
         let (frames, cam) = load_bag(b, a)?;
         let k = a.frame_stride.max(1);
         if frames.len() < 2 * k + 1 {
@@ -272,11 +345,15 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
             });
         }
     }
-    if snippets.is_empty() {
-        bail!("no 3-frame snippets in the bags");
+    let n_items = match a.supervision {
+        Supervision::Photometric => snippets.len(),
+        Supervision::Depth => samples.len(),
+    };
+    if n_items == 0 {
+        bail!("no training items in the bags (3-frame snippets or frames with depth)");
     }
     let val = match &a.val_bag {
-        Some(v) => Some(load_val(v, a)?),
+        Some(v) => Some(load_with_depth(v, a)?),
         None => None,
     };
     let cfg = TrainConfig {
@@ -284,9 +361,14 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         height: a.height,
         learning_rate: a.lr,
         seed: a.seed,
+        appearance_flow: a.appearance_flow,
         ..TrainConfig::default()
     };
-    let mut trainer = Trainer::new(cfg, &DepthNetConfig::small(), &PoseNetConfig::small())?;
+    let arch = match a.arch {
+        Arch::Fast => DepthNetConfig::fast(),
+        Arch::Small => DepthNetConfig::small(),
+    };
+    let mut trainer = Trainer::new(cfg, &arch, &PoseNetConfig::small())?;
     let state_path = a.out.join("state.json");
     let last = a.out.join("last.safetensors");
     let mut state = State::default();
@@ -305,11 +387,14 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
             .load(init)
             .with_context(|| format!("--init {}", init.display()))?;
     }
-    let steps_per_epoch = snippets.len().div_ceil(a.batch);
+    let steps_per_epoch = n_items.div_ceil(a.batch);
     let total = steps_per_epoch * a.epochs;
     println!(
-        "{} snippets, {steps_per_epoch} steps per epoch, {} epochs, {}x{}",
-        snippets.len(),
+        "{n_items} {}, {steps_per_epoch} steps per epoch, {} epochs, {}x{}",
+        match a.supervision {
+            Supervision::Photometric => "snippets",
+            Supervision::Depth => "frames with depth",
+        },
         a.epochs,
         a.width,
         a.height
@@ -323,7 +408,7 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
     );
     bar.set_position(state.step as u64);
     // A fixed shuffle per epoch from the seed.
-    let mut order: Vec<usize> = (0..snippets.len()).collect();
+    let mut order: Vec<usize> = (0..n_items).collect();
     let t0 = Instant::now();
     let start_step = state.step;
     for epoch in state.epoch..a.epochs {
@@ -337,8 +422,17 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         }
         let mut sum = 0.0;
         for chunk in order.chunks(a.batch) {
-            let batch: Vec<Snippet> = chunk.iter().map(|&i| snippets[i].clone()).collect();
-            let s = trainer.train_step(&batch, total)?;
+            let s = match a.supervision {
+                Supervision::Photometric => {
+                    let batch: Vec<Snippet> = chunk.iter().map(|&i| snippets[i].clone()).collect();
+                    trainer.train_step(&batch, total)?
+                }
+                Supervision::Depth => {
+                    let batch: Vec<DepthSample> =
+                        chunk.iter().map(|&i| samples[i].clone()).collect();
+                    trainer.train_step_depth(&batch, total)?
+                }
+            };
             sum += s.loss;
             let rate = (trainer.step - start_step) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
             bar.set_message(format!(
@@ -346,6 +440,13 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
                 s.loss, s.kept, rate
             ));
             bar.inc(1);
+            // Without a terminal the bar is hidden: a line every 100 steps instead.
+            if bar.is_hidden() && trainer.step.is_multiple_of(100) {
+                println!(
+                    "step {}/{total}: loss {:.4}, {:.2} it/s",
+                    trainer.step, s.loss, rate
+                );
+            }
         }
         state.epoch = epoch + 1;
         state.step = trainer.step;
@@ -353,6 +454,15 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         state.seconds += epoch_start.elapsed().as_secs_f64();
         trainer.save(&a.out.join(format!("epoch_{:03}.safetensors", epoch + 1)))?;
         trainer.save(&last)?;
+        // The depth network alone with its input size: what `mono_depth` loads.
+        export_depth_weights(
+            &trainer.varmap,
+            &a.out.join("depth.safetensors"),
+            a.width,
+            a.height,
+            trainer.cfg.min_depth,
+            trainer.cfg.max_depth,
+        )?;
         std::fs::write(&state_path, serde_json::to_string_pretty(&state)?)?;
         let curve: Vec<(f64, f64)> = state
             .epoch_losses
@@ -412,14 +522,19 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
                 ", validation Abs Rel (median-scaled) {abs_rel:.4}"
             ));
         }
-        bar.println(line);
+        if bar.is_hidden() {
+            println!("{line}");
+        } else {
+            bar.println(line);
+        }
     }
     bar.finish_and_clear();
     println!(
-        "trained {} steps in {:.0} s; weights in {}",
+        "trained {} steps in {:.0} s; checkpoint {}, depth network {}",
         trainer.step,
         state.seconds,
-        last.display()
+        last.display(),
+        a.out.join("depth.safetensors").display()
     );
     Ok(())
 }

@@ -109,6 +109,53 @@ pub fn depth_mm(img: &Image) -> Result<Vec<f64>, PayloadError> {
     Ok(out)
 }
 
+/// A colour image (`rgb8`, `bgr8`, `rgba8`, `bgra8` or `mono8`) as tightly packed rgb8,
+/// row major.
+pub fn rgb8(img: &Image) -> Result<Vec<u8>, PayloadError> {
+    // (bytes per pixel, index of r, g, b within a pixel)
+    let (bpp, idx) = match img.encoding.as_str() {
+        "rgb8" => (3, [0, 1, 2]),
+        "bgr8" => (3, [2, 1, 0]),
+        "rgba8" => (4, [0, 1, 2]),
+        "bgra8" => (4, [2, 1, 0]),
+        "mono8" => (1, [0, 0, 0]),
+        other => {
+            return Err(PayloadError::Encoding {
+                got: other.to_owned(),
+                expected: "rgb8, bgr8, rgba8, bgra8 or mono8",
+            });
+        }
+    };
+    check(img, bpp)?;
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+    let mut out = Vec::with_capacity(3 * w * h);
+    for v in 0..h {
+        let row = &img.data[v * step..v * step + bpp as usize * w];
+        for p in row.chunks_exact(bpp as usize) {
+            out.extend(idx.iter().map(|&i| p[i]));
+        }
+    }
+    Ok(out)
+}
+
+/// A `32FC1` image (little endian, tightly packed) of `width × height` values.
+pub fn float_image(
+    header: crate::std_msgs::Header,
+    width: u32,
+    height: u32,
+    values: &[f32],
+) -> Image {
+    Image {
+        header,
+        height,
+        width,
+        encoding: "32FC1".into(),
+        is_bigendian: 0,
+        step: 4 * width,
+        data: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+    }
+}
+
 /// The x, y, z of every finite point of a cloud (FLOAT32 fields, any point layout).
 pub fn cloud_xyz(cloud: &PointCloud2) -> Result<Vec<[f64; 3]>, PayloadError> {
     let field = |name: &'static str| -> Result<usize, PayloadError> {

@@ -8,6 +8,7 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use metriscope_depthnet::depth_net::{DepthNet, DepthNetConfig};
 use metriscope_depthnet::geometry::{Intrinsics, pixel_rays, project_to_source, rodrigues};
+use metriscope_depthnet::inference::{DepthEstimator, export_depth_weights};
 use metriscope_depthnet::layers::disp_to_depth;
 use metriscope_depthnet::losses::{edge_aware_smoothness, min_reprojection_automask};
 use metriscope_depthnet::pose_net::{PoseNet, PoseNetConfig};
@@ -36,11 +37,54 @@ fn main() -> candle_core::Result<()> {
         1e3 / ms
     );
 
+    // What the mono_depth node runs: a 320×256 rgb8 frame → relative depth at 320×256,
+    // weights as plain tensors, finest scale only, resizing included, per architecture
+    // and network input size.
+    let frame: Vec<u8> = (0..3 * w * h).map(|i| (i * 7 % 251) as u8).collect();
+    let dir = std::env::temp_dir().join(format!("metriscope_nets_bench_{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let variants = [
+        ("small", DepthNetConfig::small(), (320, 256)),
+        ("small", DepthNetConfig::small(), (192, 128)),
+        ("fast", DepthNetConfig::fast(), (320, 256)),
+        ("fast", DepthNetConfig::fast(), (256, 192)),
+    ];
+    for (name, cfg, (nw, nh)) in variants {
+        let vmap = VarMap::new();
+        let _net = DepthNet::new(
+            &cfg,
+            VarBuilder::from_varmap(&vmap, DType::F32, &dev).pp("depth"),
+        )?;
+        let n_params: usize = vmap.all_vars().iter().map(|v| v.elem_count()).sum();
+        let path = dir.join(format!("depth_{name}_{nw}x{nh}.safetensors"));
+        export_depth_weights(&vmap, &path, nw, nh, 0.1, 150.0)?;
+        let est = DepthEstimator::load(&path, None).map_err(candle_core::Error::wrap)?;
+        let _ = est
+            .predict(&frame, w, h)
+            .map_err(candle_core::Error::wrap)?;
+        let n = 20;
+        let t = Instant::now();
+        for _ in 0..n {
+            std::hint::black_box(
+                est.predict(&frame, w, h)
+                    .map_err(candle_core::Error::wrap)?,
+            );
+        }
+        let ms = t.elapsed().as_secs_f64() * 1e3 / n as f64;
+        println!(
+            "| mono_depth inference: {w}x{h} frame, DepthNet `{name}` ({:.2} M params) at {nw}x{nh}, plain tensors, resize in and out | {ms:.1} | {:.1} fps |",
+            n_params as f64 / 1e6,
+            1e3 / ms
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+
     let k = Intrinsics {
         fx: 262.4,
         fy: 261.1,
         cx: 159.5,
         cy: 127.5,
+        dist: [0.0; 5],
     };
     let rays = pixel_rays(&k, h, w, DType::F32, &dev)?;
     let frames: Vec<Tensor> = (0..3)

@@ -9,7 +9,7 @@
 use candle_core::{Module, Result, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
 
-use crate::layers::{pixel_unshuffle, upsample_bilinear};
+use crate::layers::{conv3x3_forward, pixel_unshuffle, upsample_bilinear};
 
 /// Architecture hyper-parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,6 +29,17 @@ impl DepthNetConfig {
             fold: 4,
             encoder: vec![32, 48, 96, 128, 192],
             decoder: vec![32, 48, 96, 128],
+        }
+    }
+
+    /// Every convolution at ≤ 1/8 resolution (fold 8): candle's CPU convolution is slow
+    /// for few channels at high resolution, and this is what reaches 30 fps at 320×256
+    /// on 2 cores (ADR 0005). Disparity is predicted at 1/8 and upsampled bilinearly.
+    pub fn fast() -> Self {
+        Self {
+            fold: 8,
+            encoder: vec![48, 64, 96, 128],
+            decoder: vec![48, 64, 96],
         }
     }
 
@@ -71,15 +82,31 @@ pub fn upsample2(x: &Tensor) -> Result<Tensor> {
         .reshape((b, c, 2 * h, 2 * w))
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    Training,
+    Inference,
+}
+
 #[derive(Debug, Clone)]
 struct Block {
     a: Conv2d,
     b: Conv2d,
 }
 
+/// A convolution of the network: candle's (with backward) for training, the forward-only
+/// im2col + matmul kernel for inference.
+fn apply(c: &Conv2d, x: &Tensor, inference: bool) -> Result<Tensor> {
+    if inference {
+        conv3x3_forward(x, c.weight(), c.bias(), c.config().stride)
+    } else {
+        c.forward(x)
+    }
+}
+
 impl Block {
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.b.forward(&self.a.forward(x)?.relu()?)?.relu()
+    fn forward(&self, x: &Tensor, inference: bool) -> Result<Tensor> {
+        apply(&self.b, &apply(&self.a, x, inference)?.relu()?, inference)?.relu()
     }
 }
 
@@ -135,9 +162,28 @@ impl DepthNet {
         &self.cfg
     }
 
+    /// Inference: the finest sigmoid disparity at 1/fold resolution, before its bilinear
+    /// upsampling (the caller resizes it straight to the frame size); the coarser heads
+    /// are skipped and the convolutions use the forward-only kernel. No gradient.
+    pub fn infer_low_res(&self, image: &Tensor) -> Result<Tensor> {
+        let y = self.decode(image, Mode::Inference)?;
+        y.into_iter()
+            .next()
+            .flatten()
+            .ok_or_else(|| candle_core::Error::msg("missing scale"))
+    }
+
     /// Sigmoid disparities for `image` `[B, 3, H, W]` in [0, 1]: scale 0 at H×W, then
     /// H/2, H/4, H/8 (as many scales as decoder levels).
     pub fn forward(&self, image: &Tensor) -> Result<Vec<Tensor>> {
+        self.decode(image, Mode::Training)?
+            .into_iter()
+            .map(|o| o.ok_or_else(|| candle_core::Error::msg("missing scale")))
+            .collect()
+    }
+
+    fn decode(&self, image: &Tensor, mode: Mode) -> Result<Vec<Option<Tensor>>> {
+        let inference = mode == Mode::Inference;
         let (_, _, h, w) = image.dims4()?;
         let m = self.cfg.size_multiple();
         if !h.is_multiple_of(m) || !w.is_multiple_of(m) {
@@ -146,7 +192,7 @@ impl DepthNet {
         let mut x = pixel_unshuffle(image, self.cfg.fold)?;
         let mut skips = Vec::new();
         for block in &self.encoder {
-            x = block.forward(&x)?;
+            x = block.forward(&x, inference)?;
             skips.push(x.clone());
         }
         let mut outs = vec![None; self.decoder.len()];
@@ -155,12 +201,14 @@ impl DepthNet {
             .ok_or_else(|| candle_core::Error::msg("empty encoder"))?;
         for i in (0..self.decoder.len()).rev() {
             let up = upsample2(&y)?;
-            y = self.decoder[i].forward(&Tensor::cat(&[&up, &skips[i]], 1)?)?;
-            let disp = candle_nn::ops::sigmoid(&self.heads[i].forward(&y)?)?;
-            outs[i] = Some(upsample_bilinear(&disp, self.cfg.fold)?);
+            y = self.decoder[i].forward(&Tensor::cat(&[&up, &skips[i]], 1)?, inference)?;
+            if !inference {
+                let disp = candle_nn::ops::sigmoid(&self.heads[i].forward(&y)?)?;
+                outs[i] = Some(upsample_bilinear(&disp, self.cfg.fold)?);
+            } else if i == 0 {
+                outs[i] = Some(candle_nn::ops::sigmoid(&apply(&self.heads[i], &y, true)?)?);
+            }
         }
-        outs.into_iter()
-            .map(|o| o.ok_or_else(|| candle_core::Error::msg("missing scale")))
-            .collect()
+        Ok(outs)
     }
 }

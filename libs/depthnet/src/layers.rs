@@ -53,3 +53,77 @@ pub fn upsample_bilinear(x: &Tensor, r: usize) -> Result<Tensor> {
         .contiguous()?;
     crate::sampler::bilinear_sample(x, &coords)
 }
+
+/// Forward-only 3×3 convolution (padding 1, stride 1 or 2) for inference: im2col in
+/// plain loops (row-wise copies) into one contiguous matrix and one candle `matmul`.
+/// candle's CPU `conv2d` spends most of its time in strided copies at the channel counts
+/// of a small depth network (10–20 GFLOP/s where its matmul reaches ~150, ADR 0005);
+/// composing im2col from candle's `narrow`/`stack` is no faster for the same reason.
+/// Training keeps candle's `conv2d`, whose backward is verified; this has no gradient.
+/// `weight` `[out, in, 3, 3]`, `bias` `[out]` (the layout of `candle_nn::Conv2d`).
+pub fn conv3x3_forward(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: Option<&Tensor>,
+    stride: usize,
+) -> Result<Tensor> {
+    let (b, c, h, w) = x.dims4()?;
+    let (cout, cin, kh, kw) = weight.dims4()?;
+    if c != cin || kh != 3 || kw != 3 {
+        candle_core::bail!(
+            "conv3x3_forward: input {:?} does not fit weights {:?}",
+            x.dims(),
+            weight.dims()
+        );
+    }
+    if stride != 1 && stride != 2 {
+        candle_core::bail!("conv3x3_forward: stride {stride} (1 or 2)");
+    }
+    let (ho, wo) = (h.div_ceil(stride), w.div_ceil(stride));
+    let data = x.flatten_all()?.to_vec1::<f32>()?;
+    let mut outs = Vec::with_capacity(b);
+    let wm = weight.reshape((cout, cin * 9))?;
+    for n in 0..b {
+        let img = &data[n * c * h * w..(n + 1) * c * h * w];
+        // cols[(ci·9 + ky·3 + kx), oy·wo + ox] = img[ci, s·oy + ky − 1, s·ox + kx − 1] or 0.
+        let mut cols = vec![0f32; c * 9 * ho * wo];
+        for ci in 0..c {
+            let plane = &img[ci * h * w..(ci + 1) * h * w];
+            for ky in 0..3 {
+                for kx in 0..3 {
+                    let row0 = ((ci * 9 + ky * 3 + kx) * ho) * wo;
+                    for oy in 0..ho {
+                        let iy = (stride * oy + ky) as isize - 1;
+                        if iy < 0 || iy >= h as isize {
+                            continue;
+                        }
+                        let src = &plane[iy as usize * w..(iy as usize + 1) * w];
+                        let dst = &mut cols[row0 + oy * wo..row0 + (oy + 1) * wo];
+                        if stride == 1 {
+                            // dst[ox] = src[ox + kx − 1] where inside.
+                            match kx {
+                                0 => dst[1..].copy_from_slice(&src[..w - 1]),
+                                1 => dst.copy_from_slice(src),
+                                _ => dst[..w - 1].copy_from_slice(&src[1..]),
+                            }
+                        } else {
+                            for (ox, d) in dst.iter_mut().enumerate() {
+                                let ix = (stride * ox + kx) as isize - 1;
+                                if ix >= 0 && (ix as usize) < w {
+                                    *d = src[ix as usize];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let cols = Tensor::from_vec(cols, (c * 9, ho * wo), x.device())?;
+        let mut y = wm.matmul(&cols)?;
+        if let Some(bias) = bias {
+            y = y.broadcast_add(&bias.reshape((cout, 1))?)?;
+        }
+        outs.push(y.reshape((1, cout, ho, wo))?);
+    }
+    Tensor::cat(&outs, 0)
+}

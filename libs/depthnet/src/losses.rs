@@ -84,16 +84,31 @@ pub fn min_reprojection_automask(
     warped: &[Tensor],
     sources: &[Tensor],
 ) -> Result<(Tensor, Tensor)> {
-    if warped.is_empty() || warped.len() != sources.len() {
-        candle_core::bail!("min_reprojection_automask: need one warped image per source");
+    let refined: Vec<Tensor> = warped.iter().map(|_| target.clone()).collect();
+    min_reprojection_automask_refined(target, &refined, warped, sources)
+}
+
+/// As [`min_reprojection_automask`], with each warped source compared with its own
+/// refined target (the target corrected by that source's appearance flow); the identity
+/// errors that decide the auto-mask still use the raw target.
+pub fn min_reprojection_automask_refined(
+    target: &Tensor,
+    refined: &[Tensor],
+    warped: &[Tensor],
+    sources: &[Tensor],
+) -> Result<(Tensor, Tensor)> {
+    if warped.is_empty() || warped.len() != sources.len() || refined.len() != warped.len() {
+        candle_core::bail!(
+            "min_reprojection_automask: need one warped image and one refined target per source"
+        );
     }
     let mut errors = Vec::new();
     for s in sources {
         errors.push((photometric(s, target)? + 1e-5)?);
     }
     let n_identity = errors.len();
-    for w in warped {
-        errors.push(photometric(w, target)?);
+    for (w, r) in warped.iter().zip(refined) {
+        errors.push(photometric(w, r)?);
     }
     let all = Tensor::cat(&errors, 1)?; // [B, 2S, H, W]
     let min = all.min_keepdim(1)?;
@@ -103,4 +118,26 @@ pub fn min_reprojection_automask(
         .to_dtype(target.dtype())?
         .mean_all()?;
     Ok((min.mean_all()?, kept))
+}
+
+/// AF-SfMLearner's `get_smooth_bright`: the first differences of the appearance flow
+/// `[B, 3, H, W]`, down-weighted at image edges (no mean normalisation: the flow is an
+/// offset, not a scale-free quantity).
+pub fn appearance_flow_smoothness(flow: &Tensor, image: &Tensor) -> Result<Tensor> {
+    let (_, _, h, w) = flow.dims4()?;
+    let dx = (flow.narrow(3, 0, w - 1)? - flow.narrow(3, 1, w - 1)?)?
+        .abs()?
+        .mean_keepdim(1)?;
+    let dy = (flow.narrow(2, 0, h - 1)? - flow.narrow(2, 1, h - 1)?)?
+        .abs()?
+        .mean_keepdim(1)?;
+    let ix = (image.narrow(3, 0, w - 1)? - image.narrow(3, 1, w - 1)?)?
+        .abs()?
+        .mean_keepdim(1)?;
+    let iy = (image.narrow(2, 0, h - 1)? - image.narrow(2, 1, h - 1)?)?
+        .abs()?
+        .mean_keepdim(1)?;
+    let gx = (dx * ix.neg()?.exp()?)?.mean_all()?;
+    let gy = (dy * iy.neg()?.exp()?)?.mean_all()?;
+    gx + gy
 }

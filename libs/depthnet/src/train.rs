@@ -6,10 +6,14 @@
 use candle_core::{DType, Device, Result, Tensor, Var};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 
+use crate::appearance_flow::{AppearanceFlowConfig, AppearanceFlowNet};
 use crate::depth_net::{DepthNet, DepthNetConfig};
 use crate::geometry::{Intrinsics, pixel_rays, project_to_source, rodrigues};
 use crate::layers::disp_to_depth;
-use crate::losses::{edge_aware_smoothness, min_reprojection_automask};
+use crate::losses::{
+    appearance_flow_smoothness, edge_aware_smoothness, min_reprojection_automask,
+    min_reprojection_automask_refined,
+};
 use crate::pose_net::{PoseNet, PoseNetConfig};
 use crate::sampler::bilinear_sample;
 
@@ -28,6 +32,11 @@ pub struct TrainConfig {
     pub flip: f64,
     pub jitter: f64,
     pub seed: u64,
+    /// Train AFNet and compare warped sources with the refined target (AF-SfMLearner).
+    pub appearance_flow: bool,
+    /// Weights of the appearance-flow constraint and smoothness (AF-SfMLearner: 0.01).
+    pub af_constraint: f64,
+    pub af_smoothness: f64,
 }
 
 impl Default for TrainConfig {
@@ -43,6 +52,9 @@ impl Default for TrainConfig {
             flip: 0.5,
             jitter: 0.5,
             seed: 0,
+            appearance_flow: false,
+            af_constraint: 0.01,
+            af_smoothness: 0.01,
         }
     }
 }
@@ -53,6 +65,14 @@ pub struct Snippet {
     /// t−1, t, t+1; each `3 · width · height` bytes, row major.
     pub frames: [Vec<u8>; 3],
     pub k: Intrinsics,
+}
+
+/// One rgb8 frame at the training size and its reference depth (`width · height`
+/// values, any unit, NaN = none), for training from simulated ground truth.
+#[derive(Debug, Clone)]
+pub struct DepthSample {
+    pub rgb: Vec<u8>,
+    pub depth: Vec<f32>,
 }
 
 /// A small deterministic generator for augmentation draws.
@@ -77,6 +97,7 @@ pub struct Trainer {
     pub varmap: VarMap,
     pub depth: DepthNet,
     pub pose: PoseNet,
+    pub appearance: Option<AppearanceFlowNet>,
     opt: AdamW,
     rng: Rng,
     pub step: usize,
@@ -108,9 +129,16 @@ impl Trainer {
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
         let depth = DepthNet::new(depth_cfg, vb.pp("depth"))?;
         let pose = PoseNet::new(pose_cfg, vb.pp("pose"))?;
+        let af_cfg = AppearanceFlowConfig::small();
+        let appearance = if cfg.appearance_flow {
+            Some(AppearanceFlowNet::new(&af_cfg, vb.pp("af"))?)
+        } else {
+            None
+        };
         let m = depth_cfg
             .size_multiple()
-            .max(pose_cfg.fold << (pose_cfg.channels.len() - 1));
+            .max(pose_cfg.fold << (pose_cfg.channels.len() - 1))
+            .max(af_cfg.size_multiple());
         if !cfg.width.is_multiple_of(m) || !cfg.height.is_multiple_of(m) {
             candle_core::bail!(
                 "training size {}x{} must be a multiple of {m}",
@@ -140,7 +168,8 @@ impl Trainer {
             for name in names {
                 let var = &data[name];
                 let dims = var.dims().to_vec();
-                let values: Vec<f32> = if dims.len() == 4 {
+                // AFNet's output layer starts at zero: no brightness correction at first.
+                let values: Vec<f32> = if dims.len() == 4 && !name.starts_with("af.out") {
                     let fan_in = (dims[1] * dims[2] * dims[3]) as f64;
                     let bound = (6.0 / fan_in).sqrt();
                     (0..var.elem_count())
@@ -158,6 +187,7 @@ impl Trainer {
             varmap,
             depth,
             pose,
+            appearance,
             opt,
             rng,
             step: 0,
@@ -175,8 +205,25 @@ impl Trainer {
     }
 
     /// The snippet as `[1, 3, H, W]` tensors in [0, 1], augmented (same flip and colour
-    /// change for all three frames) and its camera (cx mirrored on a flip).
+    /// change for all three frames) and its camera (cx and p2 mirrored on a flip).
     fn tensors(&mut self, s: &Snippet) -> Result<([Tensor; 3], Intrinsics)> {
+        let (out, flip) = self.augment(&[&s.frames[0], &s.frames[1], &s.frames[2]])?;
+        let mut k = s.k;
+        if flip {
+            // x → w − 1 − x: the principal point mirrors and the tangential term p2
+            // (the one odd in x) changes sign.
+            k.cx = (self.cfg.width - 1) as f64 - k.cx;
+            k.dist[3] = -k.dist[3];
+        }
+        let [a, b, c]: [Tensor; 3] = out
+            .try_into()
+            .map_err(|_| candle_core::Error::msg("3 frames"))?;
+        Ok(([a, b, c], k))
+    }
+
+    /// rgb8 frames at the training size as `[1, 3, H, W]` tensors in [0, 1], with one
+    /// random flip and colour change for all of them; returns whether they were flipped.
+    fn augment(&mut self, frames: &[&[u8]]) -> Result<(Vec<Tensor>, bool)> {
         let (w, h) = (self.cfg.width, self.cfg.height);
         let flip = self.rng.next() < self.cfg.flip;
         let jitter = self.rng.next() < self.cfg.jitter;
@@ -189,18 +236,10 @@ impl Trainer {
         } else {
             (1.0, 1.0, 1.0)
         };
-        let mut k = s.k;
-        if flip {
-            k.cx = (w - 1) as f64 - k.cx;
-        }
-        let mut out = Vec::with_capacity(3);
-        for f in &s.frames {
+        let mut out = Vec::with_capacity(frames.len());
+        for f in frames {
             if f.len() != 3 * w * h {
-                candle_core::bail!(
-                    "snippet frame has {} bytes, expected {}",
-                    f.len(),
-                    3 * w * h
-                );
+                candle_core::bail!("frame has {} bytes, expected {}", f.len(), 3 * w * h);
             }
             let mut planes = vec![0f32; 3 * w * h];
             let mut mean = 0.0f64;
@@ -227,10 +266,109 @@ impl Trainer {
             }
             out.push(Tensor::from_vec(planes, (1, 3, h, w), &self.device)?);
         }
-        let [a, b, c]: [Tensor; 3] = out
-            .try_into()
-            .map_err(|_| candle_core::Error::msg("3 frames"))?;
-        Ok(([a, b, c], k))
+        Ok((out, flip))
+    }
+
+    /// Scale-invariant log-depth loss of one frame against reference depth (any unit;
+    /// NaN, ∞ or ≤ 0 = no reference): at every scale the variance over valid pixels of
+    /// log(predicted) − log(reference) (Eigen et al.'s SILog with λ = 1), so only the
+    /// depth's shape is learnt, never its unit — the network stays a relative-depth
+    /// network, as the self-supervised one. Returns the loss and the valid fraction.
+    pub fn depth_loss(&mut self, s: &DepthSample) -> Result<(Tensor, f64)> {
+        let (w, h) = (self.cfg.width, self.cfg.height);
+        if s.depth.len() != w * h {
+            candle_core::bail!(
+                "reference depth has {} values, expected {}",
+                s.depth.len(),
+                w * h
+            );
+        }
+        let (img, flip) = self.augment(&[&s.rgb])?;
+        let mut log_ref = vec![0f32; w * h];
+        let mut valid = vec![0f32; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let sx = if flip { w - 1 - x } else { x };
+                let d = s.depth[y * w + sx];
+                if d.is_finite() && d > 0.0 {
+                    log_ref[y * w + x] = d.ln();
+                    valid[y * w + x] = 1.0;
+                }
+            }
+        }
+        let n_valid = valid.iter().sum::<f32>() as f64;
+        if n_valid < 16.0 {
+            candle_core::bail!("reference depth has only {n_valid} valid pixels");
+        }
+        let log_ref = Tensor::from_vec(log_ref, (1, 1, h, w), &self.device)?;
+        let valid = Tensor::from_vec(valid, (1, 1, h, w), &self.device)?;
+        let disps = self.depth.forward(&img[0])?;
+        let mut total: Option<Tensor> = None;
+        for (scale, disp) in disps.iter().enumerate() {
+            let f = 1usize << scale;
+            // Reference at this scale: masked average of log depth.
+            let (lr, m) = if f == 1 {
+                (log_ref.clone(), valid.clone())
+            } else {
+                let m = valid.avg_pool2d(f)?;
+                let lr = (&log_ref * &valid)?.avg_pool2d(f)?.div(&(&m + 1e-12)?)?;
+                (lr, m.ge(0.999)?.to_dtype(DType::F32)?)
+            };
+            let depth = disp_to_depth(disp, self.cfg.min_depth, self.cfg.max_depth)?;
+            let n = m.sum_all()?.to_scalar::<f32>()? as f64;
+            if n < 4.0 {
+                continue;
+            }
+            let diff = ((depth.log()? - lr)? * &m)?;
+            let mean = (diff.sum_all()? / n)?;
+            let var = ((diff.sqr()?.sum_all()? / n)? - mean.sqr()?)?;
+            // Smoothness only where the image has no edge keeps noise out of flat regions.
+            let smooth = edge_aware_smoothness(disp, &img[0].avg_pool2d(f)?)?
+                .affine(self.cfg.smoothness / f as f64, 0.0)?;
+            let term = (var + smooth)?;
+            total = Some(match total {
+                None => term,
+                Some(t) => (t + term)?,
+            });
+        }
+        let total = total.ok_or_else(|| candle_core::Error::msg("no scale has reference depth"))?;
+        Ok(((total / disps.len() as f64)?, n_valid / (w * h) as f64))
+    }
+
+    /// One optimisation step on a batch of frames with reference depth.
+    pub fn train_step_depth(
+        &mut self,
+        batch: &[DepthSample],
+        total_steps: usize,
+    ) -> Result<StepStats> {
+        self.set_lr(total_steps);
+        let mut loss: Option<Tensor> = None;
+        let mut kept = 0.0;
+        for s in batch {
+            let (l, k) = self.depth_loss(s)?;
+            kept += k / batch.len() as f64;
+            loss = Some(match loss {
+                None => l,
+                Some(t) => (t + l)?,
+            });
+        }
+        let loss =
+            (loss.ok_or_else(|| candle_core::Error::msg("empty batch"))? / batch.len() as f64)?;
+        self.opt.backward_step(&loss)?;
+        self.step += 1;
+        Ok(StepStats {
+            loss: loss.to_scalar::<f32>()? as f64,
+            kept,
+        })
+    }
+
+    fn set_lr(&mut self, total_steps: usize) {
+        let lr = if (self.step as f64) < self.cfg.decay_at * total_steps as f64 {
+            self.cfg.learning_rate
+        } else {
+            self.cfg.learning_rate * 0.1
+        };
+        self.opt.set_learning_rate(lr);
     }
 
     /// The loss of one snippet (a graph to differentiate) and its auto-mask fraction.
@@ -242,6 +380,27 @@ impl Trainer {
             let (aa, t) = self.pose.forward(&target, src)?;
             motions.push((rodrigues(&aa)?, t));
         }
+        // Appearance flow of each source, predicted once at full resolution from the
+        // full-resolution rigid warp (then pooled per scale).
+        let flows = match &self.appearance {
+            None => None,
+            Some(af) => {
+                let rays0 = pixel_rays(
+                    &k,
+                    self.cfg.height,
+                    self.cfg.width,
+                    DType::F32,
+                    &self.device,
+                )?;
+                let depth0 = disp_to_depth(&disps[0], self.cfg.min_depth, self.cfg.max_depth)?;
+                let mut f = Vec::new();
+                for ((r, t), src) in motions.iter().zip([&prev, &next]) {
+                    let c = project_to_source(&depth0, &k, &rays0, r, t)?;
+                    f.push(af.forward(&bilinear_sample(src, &c)?, &target)?);
+                }
+                Some(f)
+            }
+        };
         let mut total: Option<Tensor> = None;
         let mut kept0 = 0.0;
         for (scale, disp) in disps.iter().enumerate() {
@@ -263,7 +422,33 @@ impl Trainer {
                 let c = project_to_source(&depth, &ks, &rays, r, t)?;
                 warped.push(bilinear_sample(src, &c)?);
             }
-            let (photo, kept) = min_reprojection_automask(&tgt, &warped, &srcs)?;
+            let (photo, kept) = match &flows {
+                None => min_reprojection_automask(&tgt, &warped, &srcs)?,
+                Some(flows) => {
+                    // Each warped source is compared with the target refined by its own
+                    // appearance flow; the flow is held to the (detached) warped source
+                    // and kept smooth. AF-SfMLearner takes the optical-flow registration
+                    // here; without OFNet the rigid warp stands in for it.
+                    let mut refined = Vec::new();
+                    let mut af_terms: Option<Tensor> = None;
+                    for (flow, w) in flows.iter().zip(&warped) {
+                        let flow = down(flow)?;
+                        let r = (&tgt + &flow)?.clamp(0.0, 1.0)?;
+                        let constraint = (&r - w.detach())?.abs()?.mean_all()?;
+                        let smooth = appearance_flow_smoothness(&flow, &tgt)?;
+                        let t = (constraint.affine(self.cfg.af_constraint, 0.0)?
+                            + smooth.affine(self.cfg.af_smoothness, 0.0)?)?;
+                        af_terms = Some(match af_terms {
+                            None => t,
+                            Some(a) => (a + t)?,
+                        });
+                        refined.push(r);
+                    }
+                    let (p, k) = min_reprojection_automask_refined(&tgt, &refined, &warped, &srcs)?;
+                    let af = af_terms.ok_or_else(|| candle_core::Error::msg("no sources"))?;
+                    ((p + (af / flows.len() as f64)?)?, k)
+                }
+            };
             if scale == 0 {
                 kept0 = kept.to_scalar::<f32>()? as f64;
             }
@@ -281,12 +466,7 @@ impl Trainer {
 
     /// One optimisation step on a batch of snippets (gradients averaged).
     pub fn train_step(&mut self, batch: &[Snippet], total_steps: usize) -> Result<StepStats> {
-        let lr = if (self.step as f64) < self.cfg.decay_at * total_steps as f64 {
-            self.cfg.learning_rate
-        } else {
-            self.cfg.learning_rate * 0.1
-        };
-        self.opt.set_learning_rate(lr);
+        self.set_lr(total_steps);
         let mut loss: Option<Tensor> = None;
         let mut kept = 0.0;
         for s in batch {

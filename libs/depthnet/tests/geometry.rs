@@ -11,6 +11,7 @@ const K: Intrinsics = Intrinsics {
     fy: 21.0,
     cx: 5.5,
     cy: 3.75,
+    dist: [0.0; 5],
 };
 
 fn v(x: &Tensor) -> Vec<f64> {

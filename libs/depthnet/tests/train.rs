@@ -23,6 +23,7 @@ fn snippets(n: usize) -> Vec<Snippet> {
         fy: c.fy,
         cx: c.cx,
         cy: c.cy,
+        dist: c.dist,
     };
     let frames: Vec<Vec<u8>> = (0..n + 2).map(|i| sim.render(i).rgb).collect();
     (1..=n)
@@ -92,4 +93,58 @@ fn weights_round_trip_through_safetensors() {
         u.predict_disparity(&data[1].frames[1]).expect("predict"),
         before
     );
+}
+
+#[test]
+fn appearance_flow_trains_with_the_rest() {
+    let data = snippets(3);
+    let mut t = Trainer::new(
+        TrainConfig {
+            width: 64,
+            height: 64,
+            learning_rate: 1e-3,
+            seed: 5,
+            appearance_flow: true,
+            ..TrainConfig::default()
+        },
+        &DepthNetConfig::small(),
+        &PoseNetConfig::small(),
+    )
+    .expect("trainer");
+    let af_vars = |t: &Trainer| -> Vec<Vec<f32>> {
+        let data = t.varmap.data().lock().expect("lock");
+        let mut names: Vec<&String> = data.keys().filter(|k| k.starts_with("af.")).collect();
+        names.sort();
+        names
+            .iter()
+            .map(|n| {
+                data[*n]
+                    .flatten_all()
+                    .expect("f")
+                    .to_vec1::<f32>()
+                    .expect("v")
+            })
+            .collect()
+    };
+    let before = af_vars(&t);
+    assert!(!before.is_empty(), "no AFNet weights");
+    // The output layer starts at zero: no correction before training.
+    let out_w = {
+        let data = t.varmap.data().lock().expect("lock");
+        data["af.out.weight"]
+            .flatten_all()
+            .expect("f")
+            .to_vec1::<f32>()
+            .expect("v")
+    };
+    assert!(out_w.iter().all(|&v| v == 0.0));
+    for s in 0..4 {
+        let st = t.train_step(&data[s % 3..s % 3 + 1], 4).expect("step");
+        assert!(st.loss.is_finite());
+    }
+    let after = af_vars(&t);
+    // Every AFNet tensor moved: the gradient reaches the whole network.
+    for (i, (a, b)) in before.iter().zip(&after).enumerate() {
+        assert!(a != b, "AFNet tensor {i} did not change");
+    }
 }

@@ -199,7 +199,10 @@ pub struct Node {
     params: Params,
     clock: Clock,
     backend: Backend,
+    finish: Vec<FinishHook>,
 }
+
+type FinishHook = Box<dyn FnOnce() -> anyhow::Result<()>>;
 
 impl std::fmt::Debug for Node {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -211,6 +214,12 @@ impl std::fmt::Debug for Node {
 }
 
 impl Node {
+    /// Registers work for the end of the run — after the last input message offline,
+    /// at shutdown live — while publishers still work (e.g. a smoother's last outputs).
+    pub fn on_finish<F: FnOnce() -> anyhow::Result<()> + 'static>(&mut self, f: F) {
+        self.finish.push(Box::new(f));
+    }
+
     /// Node name (after `__node` remapping).
     pub fn name(&self) -> &str {
         &self.name
@@ -549,10 +558,12 @@ where
             spawns: Vec::new(),
             stats: Rc::new(LiveStats::default()),
         },
+        finish: Vec::new(),
     };
     setup(&mut node)?;
     warn_unused(&node.params, &node.fully_qualified_name());
     let fqn = node.fully_qualified_name();
+    let finish = std::mem::take(&mut node.finish);
     let Backend::Live {
         node: mut ros_node,
         spawns,
@@ -574,6 +585,7 @@ where
     );
     smol::block_on(executor.run(shutdown.wait()));
     log::info!("{fqn}: shutting down");
+    run_finish(&fqn, finish);
     // Node first (its drop tells the spinner to stop), then the executor, then the
     // context, whose drop lets RustDDS announce that we leave.
     drop(ros_node);
@@ -584,6 +596,14 @@ where
         messages_out: stats.messages_out.get(),
         rejected: stats.rejected.get(),
     })
+}
+
+fn run_finish(fqn: &str, hooks: Vec<FinishHook>) {
+    for hook in hooks {
+        if let Err(e) = hook() {
+            log::error!("{fqn}: at the end of the run: {e:#}");
+        }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -622,9 +642,11 @@ where
             sink: sink.clone(),
             subs: Vec::new(),
         },
+        finish: Vec::new(),
     };
     setup(&mut node)?;
     let fqn = node.fully_qualified_name();
+    let finish = std::mem::take(&mut node.finish);
     warn_unused(&node.params, &fqn);
     let Backend::Offline {
         inputs, mut subs, ..
@@ -693,6 +715,8 @@ where
         }
     }
     summary.rejected = subs.iter().map(|s| s.errors.count()).sum();
+    sink.borrow_mut().start(now.get())?;
+    run_finish(&fqn, finish);
     // Setup may have published (e.g. static transforms) with no input at all.
     let first = now.get();
     sink.borrow_mut().start(first)?;

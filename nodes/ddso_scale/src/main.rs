@@ -1,0 +1,231 @@
+//! `ddso_scale` node: `/kinematics/camera_pose` + `/tracker/pose` → `/scale`
+//! (`metriscope_msgs/ScaleEstimate`: raw ratio, filtered scale, window used, confidence,
+//! valid). `mode: online` (default) publishes one causal estimate per tracked frame as
+//! soon as the kinematics cover its stamp; `mode: offline` publishes centred-window
+//! estimates for the whole sequence at the end of the run. With `estimate_time_offset`,
+//! the offset between kinematics and video is found by correlating motion magnitudes —
+//! over the first `offset_warmup` frames online, over the whole sequence offline — and
+//! logged; otherwise `time_offset` (s, added to image stamps) is used.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use anyhow::{Context as _, bail};
+use ddso_scale::{
+    DdsoConfig, Estimate, OnlineFilter, PoseHistory, StampedPose, estimate_time_offset, isometry,
+    offline, pair_ratios,
+};
+use metriscope_msgs::geometry_msgs::PoseStamped;
+use metriscope_msgs::metriscope_msgs::ScaleEstimate;
+use metriscope_msgs::std_msgs::Header;
+use metriscope_node_kit::{Node, Publisher, Qos};
+
+fn stamped(msg: &PoseStamped) -> anyhow::Result<StampedPose> {
+    let p = &msg.pose;
+    let pose = isometry(
+        [p.position.x, p.position.y, p.position.z],
+        [
+            p.orientation.x,
+            p.orientation.y,
+            p.orientation.z,
+            p.orientation.w,
+        ],
+    )
+    .context("pose is not finite or its quaternion is zero")?;
+    Ok(StampedPose {
+        stamp_ns: msg.header.stamp.to_nanos(),
+        pose,
+    })
+}
+
+fn message(e: &Estimate, frame_id: &str) -> ScaleEstimate {
+    ScaleEstimate {
+        header: Header::new(e.stamp_ns, frame_id),
+        raw_ratio: e.raw_ratio,
+        scale: e.scale,
+        window: e.window,
+        confidence: e.confidence,
+        valid: e.valid,
+    }
+}
+
+struct Online {
+    filter: OnlineFilter,
+    offset_ns: i64,
+    /// Estimate the offset before the first output.
+    find_offset: bool,
+    warmup: usize,
+    max_offset_ns: i64,
+    /// Tracked poses not yet turned into estimates (the first is the previous pair end).
+    pending: Vec<StampedPose>,
+}
+
+struct State {
+    kinematics: PoseHistory,
+    tracked: Vec<StampedPose>,
+    online: Option<Online>,
+    out: Publisher<ScaleEstimate>,
+    frame_id: String,
+}
+
+impl State {
+    /// Online: emit every pending pair the kinematics now cover.
+    fn drain(&mut self) -> anyhow::Result<()> {
+        let Some(on) = &mut self.online else {
+            return Ok(());
+        };
+        let Some(latest) = self.kinematics.latest() else {
+            return Ok(());
+        };
+        if on.find_offset {
+            if on.pending.len() < on.warmup {
+                return Ok(());
+            }
+            match estimate_time_offset(&on.pending, &self.kinematics, on.max_offset_ns, 2_000_000) {
+                Some((off, c)) => {
+                    log::info!(
+                        "time offset kinematics − video: {:.1} ms (motion correlation {c:.2})",
+                        off as f64 / 1e6
+                    );
+                    on.offset_ns = off;
+                }
+                None => log::warn!(
+                    "the first {} frames do not show enough motion to estimate the time offset; using {:.1} ms",
+                    on.warmup,
+                    on.offset_ns as f64 / 1e6
+                ),
+            }
+            on.find_offset = false;
+        }
+        while on.pending.len() >= 2 && on.pending[1].stamp_ns + on.offset_ns <= latest {
+            let pairs = pair_ratios(&on.pending[..2], &self.kinematics, on.offset_ns);
+            on.pending.remove(0);
+            match pairs.first() {
+                Some(p) => {
+                    let e = on.filter.push(p);
+                    self.out.publish(message(&e, &self.frame_id))?;
+                }
+                None => bail!(
+                    "kinematics do not cover the frame stamped {} ns (history starts later)",
+                    on.pending[0].stamp_ns
+                ),
+            }
+        }
+        Ok(())
+    }
+}
+
+fn setup(node: &mut Node) -> anyhow::Result<()> {
+    let d = DdsoConfig::default();
+    let offset_s: f64 = node.param("time_offset", 0.0)?;
+    if !offset_s.is_finite() {
+        bail!("time_offset must be finite");
+    }
+    let cfg = DdsoConfig {
+        window: node.param("window", d.window)?,
+        min_translation_m: node.param("min_translation", d.min_translation_m)?,
+        outlier_sigmas: node.param("outlier_sigmas", d.outlier_sigmas)?,
+        min_ratios: node.param("min_ratios", d.min_ratios)?,
+        time_offset_ns: (offset_s * 1e9).round() as i64,
+    };
+    cfg.validate()?;
+    let mode: String = node.param("mode", "online".to_owned())?;
+    let find_offset: bool = node.param("estimate_time_offset", false)?;
+    let max_offset_s: f64 = node.param("max_time_offset", 0.2)?;
+    if !(max_offset_s.is_finite() && max_offset_s >= 0.0) {
+        bail!("max_time_offset must be ≥ 0 s");
+    }
+    let max_offset_ns = (max_offset_s * 1e9) as i64;
+    let warmup: usize = node.param("offset_warmup", 60usize)?;
+    let out = node.publisher::<ScaleEstimate>("/scale", Qos::RELIABLE)?;
+    let online = match mode.as_str() {
+        "online" => Some(Online {
+            filter: OnlineFilter::new(cfg.clone())?,
+            offset_ns: cfg.time_offset_ns,
+            find_offset,
+            warmup: warmup.max(8),
+            max_offset_ns,
+            pending: Vec::new(),
+        }),
+        "offline" => None,
+        other => bail!("mode must be online or offline, not {other:?}"),
+    };
+    // Online, kinematics must cover the offset search plus the nodes' latency; offline,
+    // the whole sequence is kept.
+    let capacity = if online.is_some() { 20_000 } else { usize::MAX };
+    let state = Rc::new(RefCell::new(State {
+        kinematics: PoseHistory::new(capacity),
+        tracked: Vec::new(),
+        online,
+        out,
+        frame_id: node.param("frame_id", "camera_optical_frame".to_owned())?,
+    }));
+
+    let s = state.clone();
+    node.subscribe::<PoseStamped, _>(
+        "/kinematics/camera_pose",
+        Qos::RELIABLE.with_depth(200),
+        move |msg| {
+            let p = stamped(&msg).context("/kinematics/camera_pose")?;
+            let mut st = s.borrow_mut();
+            st.kinematics.push(p)?;
+            st.drain()
+        },
+    )?;
+    let s = state.clone();
+    node.subscribe::<PoseStamped, _>("/tracker/pose", Qos::RELIABLE.with_depth(50), move |msg| {
+        let p = stamped(&msg).context("/tracker/pose")?;
+        let mut st = s.borrow_mut();
+        if let Some(last) = st.tracked.last()
+            && p.stamp_ns <= last.stamp_ns
+        {
+            bail!(
+                "tracker pose stamped {} ns is not after the previous one",
+                p.stamp_ns
+            );
+        }
+        if let Some(on) = &mut st.online {
+            on.pending.push(p);
+        } else {
+            st.tracked.push(p);
+        }
+        st.drain()
+    })?;
+    let s = state;
+    node.on_finish(move || {
+        let st = s.borrow();
+        if st.online.is_some() {
+            return Ok(());
+        }
+        let mut offset = cfg.time_offset_ns;
+        if find_offset {
+            match estimate_time_offset(&st.tracked, &st.kinematics, max_offset_ns, 1_000_000) {
+                Some((off, c)) => {
+                    log::info!(
+                        "time offset kinematics − video: {:.1} ms (motion correlation {c:.2})",
+                        off as f64 / 1e6
+                    );
+                    offset = off;
+                }
+                None => log::warn!("not enough motion to estimate the time offset"),
+            }
+        }
+        let pairs = pair_ratios(&st.tracked, &st.kinematics, offset);
+        if pairs.len() + 1 < st.tracked.len() {
+            log::warn!(
+                "kinematics cover {} of {} frame pairs",
+                pairs.len(),
+                st.tracked.len().saturating_sub(1)
+            );
+        }
+        for e in offline(&pairs, &cfg)? {
+            st.out.publish(message(&e, &st.frame_id))?;
+        }
+        Ok(())
+    });
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    metriscope_node_kit::run_main("ddso_scale", setup)
+}

@@ -1,0 +1,60 @@
+//! Tracker speed at 320×256 on simulated frames (release, one thread):
+//! `cargo bench -p rgbd_tracker --bench track` prints a table. Per pair: building the new
+//! frame's pyramid (done once per frame) plus tracking it against the previous frame.
+
+use std::time::Instant;
+
+use metriscope_sim::{Scenario, SimConfig, Simulation};
+use nalgebra::Isometry3;
+use rgbd_tracker::{Camera, Frame, Tracker};
+
+fn main() {
+    println!("| scenario | size | pairs | pyramid ms | track ms | pairs/s |");
+    println!("|---|---|---|---|---|---|");
+    for scenario in [Scenario::Abdomen, Scenario::Folds, Scenario::Cavity] {
+        let n = 41;
+        let mut sim = Simulation::new(SimConfig {
+            scenario,
+            seed: 7,
+            frames: n,
+            ..SimConfig::default()
+        })
+        .expect("sim");
+        let c = *sim.camera();
+        let cam = Camera {
+            width: c.width as usize,
+            height: c.height as usize,
+            fx: c.fx,
+            fy: c.fy,
+            cx: c.cx,
+            cy: c.cy,
+            dist: c.dist,
+        };
+        let frames: Vec<_> = (0..n).map(|i| sim.render(i)).collect();
+        let tracker = Tracker::default();
+        let (mut t_pyr, mut t_track) = (0.0, 0.0);
+        let mut prev = Frame::new(&cam, &frames[0].rgb, &frames[0].depth, 3).expect("frame");
+        let mut v = Isometry3::identity();
+        for f in &frames[1..] {
+            let t0 = Instant::now();
+            let cur = Frame::new(&cam, &f.rgb, &f.depth, 3).expect("frame");
+            let t1 = Instant::now();
+            let m = tracker.track(&prev, &cur, &v).expect("track");
+            t_pyr += (t1 - t0).as_secs_f64();
+            t_track += t1.elapsed().as_secs_f64();
+            v = m.transform;
+            prev = cur;
+        }
+        let pairs = (n - 1) as f64;
+        println!(
+            "| {} | {}x{} | {} | {:.2} | {:.2} | {:.0} |",
+            scenario.name(),
+            cam.width,
+            cam.height,
+            n - 1,
+            t_pyr * 1e3 / pairs,
+            t_track * 1e3 / pairs,
+            pairs / (t_pyr + t_track)
+        );
+    }
+}

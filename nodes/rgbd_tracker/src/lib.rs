@@ -1,0 +1,770 @@
+//! RGB-D frame-to-frame tracking in the depth's own (unknown) scale (paper §II.B,
+//! eq. 6–8): the motion `T` taking points of frame i into camera i+1 minimises
+//!
+//! - the geometric residual `D_{i+1}(W(p, T)) − [T · π⁻¹(p, D_i(p))]_z` (eq. 6), and
+//! - the photometric residual `I_{i+1}(W(p, T)) − (α·I_i(p) + β)` (eq. 8 with a per-frame
+//!   affine brightness change: the light moves with the scope and exposure drifts),
+//!
+//! by Gauss–Newton over 6 + 2 parameters, coarse to fine on an image pyramid, with Huber
+//! weights on residuals whitened by their robust (MAD) spread. Every threshold is relative
+//! to the reference frame's median depth, because that depth's unit is unknown. The result
+//! carries its covariance; a failure is reported with its reason instead of a pose.
+
+use std::sync::{Arc, Mutex};
+
+use nalgebra::{Isometry3, Matrix6, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
+
+/// Pinhole camera with plumb_bob distortion (CameraInfo's k1, k2, p1, p2, k3), pixel
+/// centres at integers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Camera {
+    pub width: usize,
+    pub height: usize,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub dist: [f64; 5],
+}
+
+impl Camera {
+    fn distorted(&self) -> bool {
+        self.dist.iter().any(|&d| d != 0.0)
+    }
+
+    /// Normalised undistorted → distorted, and the 2×2 Jacobian [[∂xd/∂x, ∂xd/∂y],
+    /// [∂yd/∂x, ∂yd/∂y]].
+    fn distort(&self, x: f64, y: f64) -> ((f64, f64), [f64; 4]) {
+        let [k1, k2, p1, p2, k3] = self.dist;
+        let r2 = x * x + y * y;
+        let rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2); // ∂rad/∂(r²)
+        let xd = x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        let j = [
+            rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x,
+            2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y,
+            2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y,
+            rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x,
+        ];
+        ((xd, yd), j)
+    }
+
+    fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..20 {
+            let ((dx, dy), _) = self.distort(x, y);
+            x -= dx - xd;
+            y -= dy - yd;
+        }
+        (x, y)
+    }
+
+    /// The same camera for an image downsampled by 2 (2×2 block means).
+    fn half(&self) -> Self {
+        Self {
+            width: self.width / 2,
+            height: self.height / 2,
+            fx: self.fx / 2.0,
+            fy: self.fy / 2.0,
+            cx: (self.cx + 0.5) / 2.0 - 0.5,
+            cy: (self.cy + 0.5) / 2.0 - 0.5,
+            dist: self.dist,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = [self.fx, self.fy, self.cx, self.cy]
+            .iter()
+            .chain(&self.dist)
+            .all(|v| v.is_finite());
+        if !finite || self.fx <= 0.0 || self.fy <= 0.0 {
+            return Err(format!(
+                "camera fx {} fy {} cx {} cy {} dist {:?} is not a valid calibration",
+                self.fx, self.fy, self.cx, self.cy, self.dist
+            ));
+        }
+        if self.width < 16 || self.height < 16 {
+            return Err(format!(
+                "camera {}x{} is too small to track",
+                self.width, self.height
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Tracker settings. Scale-dependent ones are fractions of the reference's median depth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackerConfig {
+    /// Pyramid levels (each half the previous size).
+    pub levels: usize,
+    /// Gauss–Newton iterations per level, coarsest first.
+    pub iterations: Vec<usize>,
+    /// Use every n-th pixel (in x and y) of the finest level, and every (n − 1)-th of the
+    /// next one (the coarser levels use all pixels).
+    pub finest_stride: usize,
+    /// Huber threshold in units of the robust residual spread.
+    pub huber: f64,
+    /// Relative weight of the photometric term against the geometric one (both whitened).
+    pub photometric_weight: f64,
+    /// Fail when fewer than this fraction of the reference's valid pixels have a match.
+    pub min_overlap: f64,
+    /// Fail when fewer than this fraction of the matches are inliers (|r| < 3 σ).
+    pub min_inliers: f64,
+    /// Largest plausible motion between consecutive frames: translation as a fraction of
+    /// the median depth, and rotation (rad).
+    pub max_translation: f64,
+    pub max_rotation: f64,
+    /// Fail when the final robust spread of the geometric residuals exceeds this fraction
+    /// of the median depth (the two depth maps do not agree: wrong match or bad depth),
+    /// or that of the photometric residuals exceeds this many grey levels / 255.
+    pub max_geometric_sigma: f64,
+    pub max_photometric_sigma: f64,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            levels: 3,
+            iterations: vec![10, 8, 5],
+            finest_stride: 3,
+            huber: 1.345,
+            photometric_weight: 1.0,
+            min_overlap: 0.3,
+            min_inliers: 0.5,
+            max_translation: 0.25,
+            max_rotation: 0.35,
+            max_geometric_sigma: 0.02,
+            max_photometric_sigma: 0.05,
+        }
+    }
+}
+
+/// One pyramid level of a frame.
+#[derive(Debug, Clone)]
+struct Level {
+    cam: Camera,
+    gray: Vec<f32>,
+    depth: Vec<f32>,
+    /// Unit-depth undistorted ray (x, y) of every pixel (shared by all frames of a camera).
+    rays: Arc<Vec<(f32, f32)>>,
+}
+
+/// A frame ready for tracking: grey image and depth (any unit, NaN/≤ 0 = none) with
+/// their pyramids.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    levels: Vec<Level>,
+    /// Median of the valid depths (the scale every gate is relative to).
+    pub median_depth: f64,
+}
+
+/// Why a frame could not be built or a pair not tracked.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TrackError {
+    #[error("{0}")]
+    Input(String),
+    #[error("tracking failed: {0}")]
+    Failed(String),
+}
+
+impl Frame {
+    /// From rgb8 (or grey when `rgb.len() == w·h`) and depth of the camera's size.
+    pub fn new(cam: &Camera, rgb: &[u8], depth: &[f32], levels: usize) -> Result<Self, TrackError> {
+        cam.validate().map_err(TrackError::Input)?;
+        let n = cam.width * cam.height;
+        if depth.len() != n {
+            return Err(TrackError::Input(format!(
+                "depth has {} values, the camera is {}x{}",
+                depth.len(),
+                cam.width,
+                cam.height
+            )));
+        }
+        let gray: Vec<f32> = if rgb.len() == 3 * n {
+            rgb.chunks_exact(3)
+                .map(|p| {
+                    (0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2]))
+                        / 255.0
+                })
+                .collect()
+        } else if rgb.len() == n {
+            rgb.iter().map(|&v| f32::from(v) / 255.0).collect()
+        } else {
+            return Err(TrackError::Input(format!(
+                "image has {} bytes, expected {} (rgb8) or {n} (mono8) for {}x{}",
+                rgb.len(),
+                3 * n,
+                cam.width,
+                cam.height
+            )));
+        };
+        let depth: Vec<f32> = depth
+            .iter()
+            .map(|&d| {
+                if d.is_finite() && d > 0.0 {
+                    d
+                } else {
+                    f32::NAN
+                }
+            })
+            .collect();
+        let mut valid: Vec<f32> = depth.iter().copied().filter(|d| d.is_finite()).collect();
+        if valid.len() < n / 10 {
+            return Err(TrackError::Input(format!(
+                "only {} of {n} depth values are valid",
+                valid.len()
+            )));
+        }
+        let mid = valid.len() / 2;
+        let median_depth = f64::from(*valid.select_nth_unstable_by(mid, f32::total_cmp).1);
+        let levels = levels.max(1);
+        let mut out = Vec::with_capacity(levels);
+        let mut level = Level {
+            cam: *cam,
+            rays: rays(cam),
+            gray,
+            depth,
+        };
+        for l in 0..levels {
+            let next = if l + 1 < levels && level.cam.width >= 32 && level.cam.height >= 32 {
+                Some(level.downsample())
+            } else {
+                None
+            };
+            out.push(level);
+            match next {
+                Some(n) => level = n,
+                None => break,
+            }
+        }
+        Ok(Self {
+            levels: out,
+            median_depth,
+        })
+    }
+}
+
+/// The rays of a camera, computed once per calibration (undistorting every pixel costs
+/// more than tracking a frame) and shared.
+fn rays(cam: &Camera) -> Arc<Vec<(f32, f32)>> {
+    static CACHE: Mutex<Vec<(Camera, Arc<Vec<(f32, f32)>>)>> = Mutex::new(Vec::new());
+    let mut cache = CACHE.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some((_, r)) = cache.iter().find(|(c, _)| c == cam) {
+        return r.clone();
+    }
+    let r = Arc::new(compute_rays(cam));
+    // A handful of calibrations × pyramid levels; a changing camera_info must not grow it.
+    if cache.len() >= 16 {
+        cache.remove(0);
+    }
+    cache.push((*cam, r.clone()));
+    r
+}
+
+fn compute_rays(cam: &Camera) -> Vec<(f32, f32)> {
+    let mut r = Vec::with_capacity(cam.width * cam.height);
+    for v in 0..cam.height {
+        for u in 0..cam.width {
+            let (xd, yd) = ((u as f64 - cam.cx) / cam.fx, (v as f64 - cam.cy) / cam.fy);
+            let (x, y) = if cam.distorted() {
+                cam.undistort(xd, yd)
+            } else {
+                (xd, yd)
+            };
+            r.push((x as f32, y as f32));
+        }
+    }
+    r
+}
+
+impl Level {
+    /// 2×2 block means; depth averages the valid values of a block (NaN if none).
+    fn downsample(&self) -> Level {
+        let cam = self.cam.half();
+        let (w, h, sw) = (cam.width, cam.height, self.cam.width);
+        let mut gray = vec![0f32; w * h];
+        let mut depth = vec![f32::NAN; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let idx = [
+                    2 * y * sw + 2 * x,
+                    2 * y * sw + 2 * x + 1,
+                    (2 * y + 1) * sw + 2 * x,
+                    (2 * y + 1) * sw + 2 * x + 1,
+                ];
+                gray[y * w + x] = idx.iter().map(|&i| self.gray[i]).sum::<f32>() / 4.0;
+                let (s, c) = idx
+                    .iter()
+                    .map(|&i| self.depth[i])
+                    .filter(|d| d.is_finite())
+                    .fold((0.0, 0), |(s, c), d| (s + d, c + 1));
+                // A block straddling a depth edge would invent a surface between the two.
+                if c == 4 {
+                    depth[y * w + x] = s / 4.0;
+                }
+            }
+        }
+        Level {
+            rays: rays(&cam),
+            cam,
+            gray,
+            depth,
+        }
+    }
+
+    /// Bilinear value and gradient (∂/∂u, ∂/∂v) of `img` at (u, v); None when a needed
+    /// sample is missing (outside or NaN).
+    #[inline]
+    fn sample(&self, img: &[f32], u: f64, v: f64) -> Option<(f64, f64, f64)> {
+        let (w, h) = (self.cam.width, self.cam.height);
+        if !(u >= 0.0 && v >= 0.0) || u > (w - 2) as f64 || v > (h - 2) as f64 {
+            return None;
+        }
+        let (x0, y0) = (u as usize, v as usize);
+        let (a, b) = (u - x0 as f64, v - y0 as f64);
+        let i = y0 * w + x0;
+        let (p00, p10, p01, p11) = (
+            f64::from(img[i]),
+            f64::from(img[i + 1]),
+            f64::from(img[i + w]),
+            f64::from(img[i + w + 1]),
+        );
+        let val = (p00 * (1.0 - a) + p10 * a) * (1.0 - b) + (p01 * (1.0 - a) + p11 * a) * b;
+        if !val.is_finite() {
+            return None;
+        }
+        let du = (p10 - p00) * (1.0 - b) + (p11 - p01) * b;
+        let dv = (p01 - p00) * (1.0 - a) + (p11 - p10) * a;
+        Some((val, du, dv))
+    }
+}
+
+/// A tracked pair.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Motion {
+    /// Takes points of the reference camera into the current camera (ᴵT^{i+1}_i), in the
+    /// depth's unit.
+    pub transform: Isometry3<f64>,
+    /// Covariance of the twist (translation, rotation) at the solution, in the depth's
+    /// unit and radians (inverse Gauss–Newton Hessian of the whitened residuals).
+    pub covariance: Matrix6<f64>,
+    /// Brightness change: current ≈ gain · reference + bias.
+    pub gain: f64,
+    pub bias: f64,
+    /// Fraction of the reference's valid pixels that matched, and of those, inliers.
+    pub overlap: f64,
+    pub inliers: f64,
+    pub iterations: usize,
+    /// Robust spread (1.4826·MAD) of the final residuals: geometric as a fraction of the
+    /// median depth, photometric in grey levels / 255.
+    pub geometric_sigma: f64,
+    pub photometric_sigma: f64,
+}
+
+/// Exponential map of a twist (v, ω) as an isometry (SE(3), exact).
+pub fn exp_se3(v: &Vector3<f64>, w: &Vector3<f64>) -> Isometry3<f64> {
+    let rot = UnitQuaternion::from_scaled_axis(*w);
+    let theta = w.norm();
+    let t = if theta < 1e-9 {
+        *v + 0.5 * w.cross(v)
+    } else {
+        let k = nalgebra::Matrix3::new(0.0, -w.z, w.y, w.z, 0.0, -w.x, -w.y, w.x, 0.0);
+        let a = (1.0 - theta.cos()) / (theta * theta);
+        let b = (theta - theta.sin()) / (theta * theta * theta);
+        (nalgebra::Matrix3::identity() + k * a + k * k * b) * v
+    };
+    Isometry3::from_parts(Translation3::from(t), rot)
+}
+
+type M8 = SMatrix<f64, 8, 8>;
+type V8 = SVector<f64, 8>;
+
+/// The pose tracker.
+#[derive(Debug, Clone, Default)]
+pub struct Tracker {
+    pub cfg: TrackerConfig,
+}
+
+struct Residual {
+    geo: f64,
+    photo: f64,
+    jg: [f64; 8],
+    jp: [f64; 8],
+}
+
+fn median_abs(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    v.select_nth_unstable_by(mid, |a, b| a.abs().total_cmp(&b.abs()));
+    v[mid].abs()
+}
+
+impl Tracker {
+    pub fn new(cfg: TrackerConfig) -> Self {
+        Self { cfg }
+    }
+
+    /// Residuals and Jacobians (twist v, ω, then gain, bias) of every usable pixel of
+    /// `level` under `t` (and the brightness `gain`, `bias`).
+    fn residuals(
+        &self,
+        r: &Level,
+        c: &Level,
+        t: &Isometry3<f64>,
+        gain: f64,
+        bias: f64,
+        stride: usize,
+        scale: f64,
+        out: &mut Vec<Residual>,
+    ) -> usize {
+        out.clear();
+        let cam = c.cam;
+        let rot = t.rotation.to_rotation_matrix();
+        let rm = rot.matrix();
+        let tr = t.translation.vector;
+        let mut candidates = 0;
+        for v in (1..r.cam.height - 1).step_by(stride) {
+            for u in (1..r.cam.width - 1).step_by(stride) {
+                let i = v * r.cam.width + u;
+                let d = f64::from(r.depth[i]);
+                if !d.is_finite() {
+                    continue;
+                }
+                candidates += 1;
+                let (rx, ry) = r.rays[i];
+                let p = Vector3::new(f64::from(rx) * d, f64::from(ry) * d, d);
+                let q = rm * p + tr;
+                if q.z <= 1e-3 * scale {
+                    continue;
+                }
+                let (x, y) = (q.x / q.z, q.y / q.z);
+                let ((xd, yd), jd) = if cam.distorted() {
+                    cam.distort(x, y)
+                } else {
+                    ((x, y), [1.0, 0.0, 0.0, 1.0])
+                };
+                let (pu, pv) = (cam.fx * xd + cam.cx, cam.fy * yd + cam.cy);
+                let Some((ic, igu, igv)) = c.sample(&c.gray, pu, pv) else {
+                    continue;
+                };
+                let Some((dc, dgu, dgv)) = c.sample(&c.depth, pu, pv) else {
+                    continue;
+                };
+                // ∂(u, v)/∂q through the normalised coordinates and the distortion.
+                let iz = 1.0 / q.z;
+                let dn = [[iz, 0.0, -x * iz], [0.0, iz, -y * iz]]; // ∂(x, y)/∂q
+                let mut duv = [[0.0; 3]; 2];
+                for k in 0..3 {
+                    let dxd = jd[0] * dn[0][k] + jd[1] * dn[1][k];
+                    let dyd = jd[2] * dn[0][k] + jd[3] * dn[1][k];
+                    duv[0][k] = cam.fx * dxd;
+                    duv[1][k] = cam.fy * dyd;
+                }
+                // ∂q/∂ξ for a left perturbation: [I | −[q]×].
+                let dq = |k: usize| -> [f64; 6] {
+                    match k {
+                        0 => [1.0, 0.0, 0.0, 0.0, q.z, -q.y],
+                        1 => [0.0, 1.0, 0.0, -q.z, 0.0, q.x],
+                        _ => [0.0, 0.0, 1.0, q.y, -q.x, 0.0],
+                    }
+                };
+                let rows = [dq(0), dq(1), dq(2)];
+                let mut jp = [0.0; 8];
+                let mut jg = [0.0; 8];
+                for k in 0..3 {
+                    let gi = igu * duv[0][k] + igv * duv[1][k];
+                    let gd = dgu * duv[0][k] + dgv * duv[1][k] - if k == 2 { 1.0 } else { 0.0 };
+                    for j in 0..6 {
+                        jp[j] += gi * rows[k][j];
+                        jg[j] += gd * rows[k][j] / scale;
+                    }
+                }
+                let iref = f64::from(r.gray[i]);
+                jp[6] = -iref;
+                jp[7] = -1.0;
+                out.push(Residual {
+                    geo: (dc - q.z) / scale,
+                    photo: ic - (gain * iref + bias),
+                    jg,
+                    jp,
+                });
+            }
+        }
+        candidates
+    }
+
+    /// The motion from `reference` to `current` starting from `initial` (e.g. identity,
+    /// or the previous motion for a constant-velocity guess).
+    pub fn track(
+        &self,
+        reference: &Frame,
+        current: &Frame,
+        initial: &Isometry3<f64>,
+    ) -> Result<Motion, TrackError> {
+        let cfg = &self.cfg;
+        let nl = reference.levels.len().min(current.levels.len());
+        if nl == 0 || reference.levels[0].cam != current.levels[0].cam {
+            return Err(TrackError::Input(
+                "reference and current frames have different cameras".into(),
+            ));
+        }
+        let scale = reference.median_depth;
+        let mut t = *initial;
+        let (mut gain, mut bias) = (1.0, 0.0);
+        let mut res = Vec::new();
+        let mut iterations = 0;
+        let mut last_h = M8::identity();
+        let (mut overlap, mut inliers) = (0.0, 0.0);
+        let (mut sigma_g, mut sigma_p) = (0.0, 0.0);
+        for l in (0..nl).rev() {
+            let (r, c) = (&reference.levels[l], &current.levels[l]);
+            let stride = match l {
+                0 => cfg.finest_stride.max(1),
+                1 => cfg.finest_stride.saturating_sub(1).max(1),
+                _ => 1,
+            };
+            let iters = cfg
+                .iterations
+                .get(nl - 1 - l)
+                .or(cfg.iterations.last())
+                .copied()
+                .unwrap_or(5);
+            for _ in 0..iters {
+                iterations += 1;
+                let candidates = self.residuals(r, c, &t, gain, bias, stride, scale, &mut res);
+                if res.len() < 64 {
+                    return Err(TrackError::Failed(format!(
+                        "only {} of {candidates} pixels overlap at pyramid level {l}",
+                        res.len()
+                    )));
+                }
+                // Robust spreads (MAD), floored so a perfect match does not divide by 0.
+                let mut g: Vec<f64> = res.iter().map(|x| x.geo).collect();
+                let mut p: Vec<f64> = res.iter().map(|x| x.photo).collect();
+                let sg = (1.4826 * median_abs(&mut g)).max(1e-5);
+                let sp = (1.4826 * median_abs(&mut p)).max(1e-4);
+                // Upper triangle of JᵀWJ and JᵀWr, accumulated by hand (the hot loop).
+                let mut hu = [0.0f64; 36];
+                let mut bv = [0.0f64; 8];
+                let mut n_in = 0usize;
+                for x in &res {
+                    let (zg, zp) = (x.geo / sg, x.photo / sp);
+                    if zg.abs() < 3.0 && zp.abs() < 3.0 {
+                        n_in += 1;
+                    }
+                    let wg = huber_weight(zg, cfg.huber) / (sg * sg);
+                    let wp = cfg.photometric_weight * huber_weight(zp, cfg.huber) / (sp * sp);
+                    let mut k = 0;
+                    for i in 0..8 {
+                        let (gi, pi) = (wg * x.jg[i], wp * x.jp[i]);
+                        bv[i] += gi * x.geo + pi * x.photo;
+                        for j in i..8 {
+                            hu[k] += gi * x.jg[j] + pi * x.jp[j];
+                            k += 1;
+                        }
+                    }
+                }
+                let mut h = M8::zeros();
+                let mut k = 0;
+                for i in 0..8 {
+                    for j in i..8 {
+                        h[(i, j)] = hu[k];
+                        h[(j, i)] = hu[k];
+                        k += 1;
+                    }
+                }
+                let b = V8::from_column_slice(&bv);
+                overlap = res.len() as f64 / candidates.max(1) as f64;
+                (sigma_g, sigma_p) = (sg, sp);
+                inliers = n_in as f64 / res.len() as f64;
+                // Levenberg damping keeps the first coarse steps sane.
+                let mut hd = h;
+                for k in 0..8 {
+                    hd[(k, k)] *= 1.0 + 1e-4;
+                }
+                let Some(delta) = hd.cholesky().map(|ch| ch.solve(&(-b))) else {
+                    return Err(TrackError::Failed(format!(
+                        "the problem is degenerate at pyramid level {l} (textureless, flat or no overlap)"
+                    )));
+                };
+                last_h = h;
+                let v = Vector3::new(delta[0], delta[1], delta[2]);
+                let w = Vector3::new(delta[3], delta[4], delta[5]);
+                t = exp_se3(&v, &w) * t;
+                gain += delta[6];
+                bias += delta[7];
+                if !(t.translation.vector.iter().all(|x| x.is_finite()) && gain.is_finite()) {
+                    return Err(TrackError::Failed("the solution diverged (NaN)".into()));
+                }
+                if v.norm() < 1e-5 * scale && w.norm() < 1e-5 {
+                    break;
+                }
+            }
+        }
+        let moved = t.translation.vector.norm() / scale;
+        let turned = t.rotation.angle();
+        if moved > cfg.max_translation || turned > cfg.max_rotation {
+            return Err(TrackError::Failed(format!(
+                "implausible motion between consecutive frames: {:.3} × the median depth, {:.1}°",
+                moved,
+                turned.to_degrees()
+            )));
+        }
+        if overlap < cfg.min_overlap {
+            return Err(TrackError::Failed(format!(
+                "only {:.0} % of the reference overlaps the current frame",
+                overlap * 100.0
+            )));
+        }
+        if inliers < cfg.min_inliers {
+            return Err(TrackError::Failed(format!(
+                "only {:.0} % of the matches are inliers",
+                inliers * 100.0
+            )));
+        }
+        if sigma_g > cfg.max_geometric_sigma || sigma_p > cfg.max_photometric_sigma {
+            return Err(TrackError::Failed(format!(
+                "the frames do not agree after alignment: residual spread {:.2} % of the depth, \
+                 {:.1} grey levels",
+                sigma_g * 100.0,
+                sigma_p * 255.0
+            )));
+        }
+        if !(0.2..5.0).contains(&gain) {
+            return Err(TrackError::Failed(format!(
+                "implausible brightness change (gain {gain:.2})"
+            )));
+        }
+        let cov = last_h
+            .try_inverse()
+            .map(|m| m.fixed_view::<6, 6>(0, 0).into_owned())
+            .ok_or_else(|| TrackError::Failed("singular information matrix".into()))?;
+        Ok(Motion {
+            transform: t,
+            covariance: cov,
+            gain,
+            bias,
+            overlap,
+            inliers,
+            iterations,
+            geometric_sigma: sigma_g,
+            photometric_sigma: sigma_p,
+        })
+    }
+}
+
+/// When to replace the keyframe (fractions of the keyframe's median depth, radians,
+/// overlap fraction).
+#[derive(Debug, Clone, PartialEq)]
+pub struct KeyframePolicy {
+    pub max_translation: f64,
+    pub max_rotation: f64,
+    pub min_overlap: f64,
+}
+
+impl Default for KeyframePolicy {
+    fn default() -> Self {
+        Self {
+            max_translation: 0.05,
+            max_rotation: 0.1,
+            min_overlap: 0.8,
+        }
+    }
+}
+
+/// Visual odometry: every frame is tracked against the current keyframe (not the
+/// previous frame), so the error accumulates per keyframe instead of per frame; the
+/// keyframe moves on when the scope has moved or turned enough, or the overlap shrinks.
+/// Camera poses are relative to the first frame, in the depth's unit.
+#[derive(Debug, Clone)]
+pub struct Odometry {
+    pub tracker: Tracker,
+    pub policy: KeyframePolicy,
+    keyframe: Option<(Frame, Isometry3<f64>)>,
+    /// Motion keyframe → latest frame (the next frame's initial guess).
+    last: Isometry3<f64>,
+    restart_pose: Option<Isometry3<f64>>,
+}
+
+impl Odometry {
+    pub fn new(tracker: Tracker, policy: KeyframePolicy) -> Self {
+        Self {
+            tracker,
+            policy,
+            keyframe: None,
+            last: Isometry3::identity(),
+            restart_pose: None,
+        }
+    }
+
+    /// Starts over: the next frame becomes the first keyframe at `pose`.
+    pub fn reset(&mut self, pose: Isometry3<f64>) {
+        self.keyframe = None;
+        self.last = Isometry3::identity();
+        self.restart_pose = Some(pose);
+    }
+
+    /// Tracks `frame`; returns its camera pose and the motion from the keyframe.
+    pub fn push(&mut self, frame: Frame) -> Result<(Isometry3<f64>, Option<Motion>), TrackError> {
+        let Some((kf, kf_pose)) = &self.keyframe else {
+            let pose = self.restart_pose.take().unwrap_or_else(Isometry3::identity);
+            self.keyframe = Some((frame, pose));
+            self.last = Isometry3::identity();
+            return Ok((pose, None));
+        };
+        let m = self.tracker.track(kf, &frame, &self.last)?;
+        let pose = kf_pose * m.transform.inverse();
+        let moved = m.transform.translation.vector.norm() / kf.median_depth;
+        let switch = moved > self.policy.max_translation
+            || m.transform.rotation.angle() > self.policy.max_rotation
+            || m.overlap < self.policy.min_overlap;
+        if switch {
+            // The new keyframe is this frame: it was just tracked, so its pose is known.
+            self.keyframe = Some((frame, pose));
+            self.last = Isometry3::identity();
+        } else {
+            self.last = m.transform;
+        }
+        Ok((pose, Some(m)))
+    }
+}
+
+#[inline]
+fn huber_weight(z: f64, k: f64) -> f64 {
+    let a = z.abs();
+    if a <= k { 1.0 } else { k / a }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distortion_round_trip_and_jacobian() {
+        let cam = Camera {
+            width: 320,
+            height: 256,
+            fx: 250.0,
+            fy: 251.0,
+            cx: 160.0,
+            cy: 128.0,
+            dist: [-0.1, 0.03, 0.001, -0.002, 0.004],
+        };
+        for &(x, y) in &[(0.3, -0.2), (-0.55, 0.45), (0.01, 0.0)] {
+            let ((xd, yd), j) = cam.distort(x, y);
+            let (ux, uy) = cam.undistort(xd, yd);
+            assert!((ux - x).abs() < 1e-9 && (uy - y).abs() < 1e-9, "{ux} {uy}");
+            let h = 1e-6;
+            let ((a, b), _) = cam.distort(x + h, y);
+            let ((c, d), _) = cam.distort(x, y + h);
+            let fd = [(a - xd) / h, (c - xd) / h, (b - yd) / h, (d - yd) / h];
+            for k in 0..4 {
+                assert!((fd[k] - j[k]).abs() < 1e-5, "{k}: {} vs {}", fd[k], j[k]);
+            }
+        }
+    }
+}

@@ -1,0 +1,213 @@
+//! `rgbd_tracker` node: `/camera/image_raw` + `/depth/relative` (matched by stamp) +
+//! `/camera/camera_info` → `/tracker/pose`, the camera pose in the depth's scale relative
+//! to the first tracked frame (frame `odom_frame`). Frames are tracked against a keyframe
+//! that moves on with the scope. A frame that fails to track is logged with its reason
+//! and skipped (the next one is tracked against the same keyframe); after
+//! `max_failures` failures in a row the odometry restarts at the newest frame from the
+//! last published pose, so downstream sees one implausible step, never garbage.
+
+use std::collections::BTreeMap;
+
+use anyhow::{Context as _, bail};
+use metriscope_msgs::geometry_msgs::{Point, Pose, PoseStamped, Quaternion};
+use metriscope_msgs::image_convert::{depth_mm, rgb8};
+use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
+use metriscope_msgs::std_msgs::Header;
+use metriscope_node_kit::{Node, Qos};
+use nalgebra::Isometry3;
+use rgbd_tracker::{Camera, Frame, KeyframePolicy, Odometry, Tracker, TrackerConfig};
+use std::cell::RefCell;
+use std::rc::Rc;
+
+/// Images or depths waiting for their partner (by stamp); older ones are dropped.
+const PENDING: usize = 8;
+
+struct State {
+    odometry: Odometry,
+    camera: Option<Camera>,
+    images: BTreeMap<i64, Image>,
+    depths: BTreeMap<i64, Image>,
+    /// The last published camera pose in the odometry frame.
+    pose: Isometry3<f64>,
+    failures: usize,
+    max_failures: usize,
+    frame_id: String,
+    last_stamp: i64,
+}
+
+fn camera_of(ci: &CameraInfo) -> anyhow::Result<Camera> {
+    let mut dist = [0.0; 5];
+    match ci.distortion_model.as_str() {
+        "" | "none" if ci.d.iter().all(|&v| v == 0.0) => {}
+        "plumb_bob" | "rational_polynomial" if ci.d.len() <= 5 => {
+            dist[..ci.d.len()].copy_from_slice(&ci.d);
+        }
+        other => bail!(
+            "camera_info distortion model {other:?} with {} coefficients is not supported",
+            ci.d.len()
+        ),
+    }
+    let cam = Camera {
+        width: ci.width as usize,
+        height: ci.height as usize,
+        fx: ci.k[0],
+        fy: ci.k[4],
+        cx: ci.k[2],
+        cy: ci.k[5],
+        dist,
+    };
+    cam.validate().map_err(anyhow::Error::msg)?;
+    Ok(cam)
+}
+
+impl State {
+    fn pair(&mut self) -> anyhow::Result<Option<(i64, Isometry3<f64>)>> {
+        // The newest stamp present in both queues.
+        let Some(&stamp) = self
+            .images
+            .keys()
+            .rev()
+            .find(|s| self.depths.contains_key(s))
+        else {
+            return Ok(None);
+        };
+        let img = self.images.remove(&stamp).context("image")?;
+        let depth = self.depths.remove(&stamp).context("depth")?;
+        // Everything older than a matched pair can no longer be used.
+        self.images.retain(|&s, _| s > stamp);
+        self.depths.retain(|&s, _| s > stamp);
+        if stamp <= self.last_stamp {
+            bail!("frame stamped {stamp} ns is not after the last tracked one");
+        }
+        let cam = self
+            .camera
+            .context("no /camera/camera_info received yet; frame skipped")?;
+        if (img.width as usize, img.height as usize) != (cam.width, cam.height)
+            || (depth.width, depth.height) != (img.width, img.height)
+        {
+            bail!(
+                "sizes disagree: camera_info {}x{}, image {}x{}, depth {}x{}",
+                cam.width,
+                cam.height,
+                img.width,
+                img.height,
+                depth.width,
+                depth.height
+            );
+        }
+        let rgb = rgb8(&img).context("/camera/image_raw")?;
+        // depth_mm reads 32FC1 as metres → mm; undo the unit so the pose keeps the depth's.
+        let d: Vec<f32> = depth_mm(&depth)
+            .context("/depth/relative")?
+            .iter()
+            .map(|&v| (v / 1000.0) as f32)
+            .collect();
+        let frame = Frame::new(&cam, &rgb, &d, self.odometry.tracker.cfg.levels)?;
+        self.last_stamp = stamp;
+        match self.odometry.push(frame) {
+            Ok((pose, _)) => {
+                self.pose = pose;
+                self.failures = 0;
+                Ok(Some((stamp, pose)))
+            }
+            Err(e) => {
+                self.failures += 1;
+                if self.failures >= self.max_failures {
+                    self.odometry.reset(self.pose);
+                    self.failures = 0;
+                    bail!(
+                        "{e}; {} failures in a row: odometry restarted",
+                        self.max_failures
+                    );
+                }
+                Err(e.into())
+            }
+        }
+    }
+}
+
+fn pose_msg(stamp_ns: i64, frame_id: &str, p: &Isometry3<f64>) -> PoseStamped {
+    let q = p.rotation.quaternion();
+    PoseStamped {
+        header: Header::new(stamp_ns, frame_id),
+        pose: Pose {
+            position: Point {
+                x: p.translation.x,
+                y: p.translation.y,
+                z: p.translation.z,
+            },
+            orientation: Quaternion {
+                x: q.i,
+                y: q.j,
+                z: q.k,
+                w: q.w,
+            },
+        },
+    }
+}
+
+fn setup(node: &mut Node) -> anyhow::Result<()> {
+    let d = TrackerConfig::default();
+    let cfg = TrackerConfig {
+        levels: node.param("pyramid_levels", d.levels)?,
+        finest_stride: node.param("finest_stride", d.finest_stride)?,
+        photometric_weight: node.param("photometric_weight", d.photometric_weight)?,
+        max_translation: node.param("max_translation", d.max_translation)?,
+        max_rotation: node.param("max_rotation", d.max_rotation)?,
+        ..d
+    };
+    if cfg.levels == 0 || cfg.finest_stride == 0 {
+        bail!("pyramid_levels and finest_stride must be at least 1");
+    }
+    let kd = KeyframePolicy::default();
+    let policy = KeyframePolicy {
+        max_translation: node.param("keyframe_translation", kd.max_translation)?,
+        max_rotation: node.param("keyframe_rotation", kd.max_rotation)?,
+        min_overlap: node.param("keyframe_overlap", kd.min_overlap)?,
+    };
+    let state = Rc::new(RefCell::new(State {
+        odometry: Odometry::new(Tracker::new(cfg), policy),
+        camera: None,
+        images: BTreeMap::new(),
+        depths: BTreeMap::new(),
+        pose: Isometry3::identity(),
+        failures: 0,
+        max_failures: node.param("max_failures", 5usize)?.max(1),
+        frame_id: node.param("odom_frame", "tracker_odom".to_owned())?,
+        last_stamp: i64::MIN,
+    }));
+    let out = Rc::new(node.publisher::<PoseStamped>("/tracker/pose", Qos::RELIABLE)?);
+
+    let s = state.clone();
+    node.subscribe::<CameraInfo, _>("/camera/camera_info", Qos::SENSOR_DATA, move |ci| {
+        let cam = camera_of(&ci).context("/camera/camera_info")?;
+        s.borrow_mut().camera = Some(cam);
+        Ok(())
+    })?;
+    for topic in ["/camera/image_raw", "/depth/relative"] {
+        let s = state.clone();
+        let out = out.clone();
+        let is_image = topic == "/camera/image_raw";
+        node.subscribe::<Image, _>(topic, Qos::SENSOR_DATA.with_depth(5), move |img| {
+            let mut st = s.borrow_mut();
+            let q = if is_image {
+                &mut st.images
+            } else {
+                &mut st.depths
+            };
+            q.insert(img.header.stamp.to_nanos(), img);
+            while q.len() > PENDING {
+                q.pop_first();
+            }
+            if let Some((stamp, pose)) = st.pair()? {
+                out.publish(pose_msg(stamp, &st.frame_id, &pose))?;
+            }
+            Ok(())
+        })?;
+    }
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    metriscope_node_kit::run_main("rgbd_tracker", setup)
+}
