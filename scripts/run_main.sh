@@ -7,11 +7,12 @@
 # Later issues add the tracker, scale and fusion nodes here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --locked -p metriscope -p kinematics -p mono_depth
+cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale
 bin=target/debug
 bag=bags/sim_abdomen_s11.mcap
 mkdir -p out/main
-rm -rf out/main/replayed.mcap out/main/kinematics.mcap out/main/mono_depth_*.mcap
+rm -rf out/main/replayed.mcap out/main/kinematics.mcap out/main/mono_depth_*.mcap \
+  out/main/tracker.mcap out/main/scale.mcap
 
 echo "== shipped bag"
 $bin/metriscope bag info $bag
@@ -32,6 +33,16 @@ for b in bags/sim_abdomen_s11.mcap bags/sim_folds_s22.mcap; do
   $bin/metriscope eval depth "out/main/mono_depth_$name.mcap" "$b" --pred-topic /depth/relative \
     --median-scaling --json "out/main/mono_depth_$name.json"
 done
+
+echo "== rgbd_tracker, offline: image + /depth/relative (mono_depth) -> /tracker/pose"
+$bin/rgbd_tracker --input $bag --input out/main/mono_depth_sim_abdomen_s11.mcap --output out/main/tracker.mcap
+$bin/metriscope eval poses out/main/tracker.mcap $bag --pred-topic /tracker/pose --align sim3 \
+  --json out/main/tracker_poses.json
+
+echo "== ddso_scale, offline: /kinematics/camera_pose + /tracker/pose -> /scale (centred window)"
+$bin/ddso_scale --input out/main/kinematics.mcap --input out/main/tracker.mcap --output out/main/scale.mcap \
+  --ros-args -p mode:=offline -p min_ratios:=8
+$bin/metriscope bag info out/main/scale.mcap
 
 echo "== replay bags/samples.mcap over DDS and record it"
 ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh bash -c '

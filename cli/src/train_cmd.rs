@@ -383,9 +383,10 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
             state.epoch, state.step
         );
     } else if let Some(init) = &a.init {
-        trainer
-            .load(init)
+        let n = trainer
+            .init_from(init)
             .with_context(|| format!("--init {}", init.display()))?;
+        println!("initialised {n} tensors from {}", init.display());
     }
     let steps_per_epoch = n_items.div_ceil(a.batch);
     let total = steps_per_epoch * a.epochs;

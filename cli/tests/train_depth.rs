@@ -52,6 +52,7 @@ fn train_resume_and_finetune() {
     for f in [
         "epoch_001.safetensors",
         "last.safetensors",
+        "depth.safetensors",
         "state.json",
         "loss.png",
         "val_epoch_001.png",
@@ -114,6 +115,74 @@ fn train_resume_and_finetune() {
     assert!(!o.status.success());
     assert!(
         text(&o.stderr).contains("camera_info"),
+        "{}",
+        text(&o.stderr)
+    );
+}
+
+#[test]
+fn supervised_from_reference_depth_and_its_errors() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = dir.path().join("sim.mcap");
+    let o = metriscope()
+        .args(["sim", "--scenario", "folds", "--seed", "5", "--frames", "3"])
+        .args(["--width", "128", "--height", "64", "--out"])
+        .arg(&bag)
+        .output()
+        .expect("sim");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let out = dir.path().join("run");
+    let o = metriscope()
+        .args(["train", "depth", "--supervision", "depth", "--bags"])
+        .arg(&bag)
+        .arg("--val-bag")
+        .arg(&bag)
+        .arg("--out")
+        .arg(&out)
+        .args(["--width", "128", "--height", "64", "--epochs", "1"])
+        .output()
+        .expect("train");
+    let stdout = text(&o.stdout);
+    assert!(o.status.success(), "{stdout}\n{}", text(&o.stderr));
+    assert!(stdout.contains("3 frames with depth"), "{stdout}");
+    assert!(stdout.contains("validation Abs Rel"), "{stdout}");
+    // The exported network loads with its architecture and size, as mono_depth loads it.
+    let est =
+        metriscope_depthnet::inference::DepthEstimator::load(&out.join("depth.safetensors"), None)
+            .expect("exported weights");
+    assert_eq!((est.width, est.height), (128, 64));
+    assert_eq!(
+        est.config(),
+        &metriscope_depthnet::depth_net::DepthNetConfig::fast()
+    );
+    // The exported depth network (no PoseNet) initialises self-supervised fine-tuning.
+    let o = metriscope()
+        .args(["train", "depth", "--appearance-flow", "--bags"])
+        .arg(&bag)
+        .arg("--init")
+        .arg(out.join("depth.safetensors"))
+        .arg("--out")
+        .arg(dir.path().join("ft"))
+        .args(["--width", "128", "--height", "64", "--epochs", "1"])
+        .output()
+        .expect("finetune");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stdout).contains("initialised"),
+        "{}",
+        text(&o.stdout)
+    );
+    // The shipped samples bag has no depth on the reference topic.
+    let o = metriscope()
+        .args(["train", "depth", "--supervision", "depth", "--bags"])
+        .arg(repo_root().join("bags/samples.mcap"))
+        .arg("--out")
+        .arg(dir.path().join("bad"))
+        .output()
+        .expect("bad");
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("/ground_truth/depth"),
         "{}",
         text(&o.stderr)
     );

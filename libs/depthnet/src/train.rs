@@ -200,6 +200,42 @@ impl Trainer {
         self.varmap.load(path)
     }
 
+    /// Initialises from weights that may hold only some of the networks (e.g. the shipped
+    /// depth network, which has no PoseNet): every variable present in the file is set
+    /// (shapes must agree), the others keep their seeded initialisation. At least the
+    /// whole depth network must be there. Returns how many variables were set.
+    pub fn init_from(&mut self, path: &std::path::Path) -> Result<usize> {
+        let file = candle_core::safetensors::load(path, &self.device)?;
+        let data = self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| candle_core::Error::msg("varmap lock"))?;
+        let mut set = 0;
+        for (name, var) in data.iter() {
+            match file.get(name) {
+                Some(t) => {
+                    if t.dims() != var.dims() {
+                        candle_core::bail!(
+                            "{}: `{name}` has shape {:?}, this network needs {:?} (another architecture?)",
+                            path.display(),
+                            t.dims(),
+                            var.dims()
+                        );
+                    }
+                    var.set(&t.to_dtype(DType::F32)?)?;
+                    set += 1;
+                }
+                None if name.starts_with("depth.") => candle_core::bail!(
+                    "{}: no `{name}`: not weights of this depth network",
+                    path.display()
+                ),
+                None => {}
+            }
+        }
+        Ok(set)
+    }
+
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
         self.varmap.save(path)
     }

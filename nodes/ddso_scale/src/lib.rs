@@ -116,8 +116,13 @@ impl PoseHistory {
 pub struct DdsoConfig {
     /// N: frame pairs in the sliding window.
     pub window: usize,
-    /// Pairs whose kinematic translation is below this (metres) are skipped.
+    /// Baseline: each frame's ratio is taken over the most recent earlier frame from
+    /// which the kinematic translation is at least this (metres), at most `max_span`
+    /// frames back; when even that is shorter, the frame is skipped (scope still). The
+    /// paper pairs consecutive frames, but their tracked translation (~0.1 mm at 25 fps)
+    /// is so small that tracking noise inflates its norm: +10–50 % on simulated footage.
     pub min_translation_m: f64,
+    pub max_span: usize,
     /// Ratios further than this many robust σ (1.4826·MAD of ln r) from the window's
     /// median are rejected.
     pub outlier_sigmas: f64,
@@ -130,10 +135,11 @@ pub struct DdsoConfig {
 impl Default for DdsoConfig {
     fn default() -> Self {
         Self {
-            window: 30,
-            min_translation_m: 1e-4,
+            window: 40,
+            min_translation_m: 1e-3,
+            max_span: 25,
             outlier_sigmas: 3.0,
-            min_ratios: 5,
+            min_ratios: 15,
             time_offset_ns: 0,
         }
     }
@@ -141,6 +147,9 @@ impl Default for DdsoConfig {
 
 impl DdsoConfig {
     pub fn validate(&self) -> Result<(), DdsoError> {
+        if self.max_span == 0 {
+            return Err(DdsoError::Config("max_span must be at least 1".into()));
+        }
         if self.window < 2 || self.min_ratios == 0 || self.min_ratios > self.window {
             return Err(DdsoError::Config(format!(
                 "window {} and min_ratios {} must satisfy 1 ≤ min_ratios ≤ window, window ≥ 2",
@@ -162,6 +171,8 @@ impl DdsoConfig {
 pub struct PairRatio {
     /// Stamp of the later image of the pair.
     pub stamp_ns: i64,
+    /// Frames between the two images of the pair (1 = consecutive).
+    pub span: usize,
     /// ‖ᴿt‖ (m) and ‖ᴵt‖ (depth units).
     pub kinematic: f64,
     pub image: f64,
@@ -331,29 +342,54 @@ pub fn offline(pairs: &[PairRatio], cfg: &DdsoConfig) -> Result<Vec<Estimate>, D
     Ok(out)
 }
 
-/// The ratio of each consecutive pair of tracked poses, with kinematics looked up at the
-/// image stamps shifted by `time_offset_ns`; pairs the kinematics do not cover are left
-/// out.
+/// One ratio per tracked frame (from the second on): the pair ends at that frame and
+/// starts at the most recent earlier frame that gives a kinematic baseline of at least
+/// `cfg.min_translation_m`, at most `cfg.max_span` frames back (else the frame's own
+/// predecessor, which the ratio gate then skips). Kinematics are looked up at the image
+/// stamps shifted by `time_offset_ns`; frames they do not cover are left out.
 pub fn pair_ratios(
     tracked: &[StampedPose],
     kinematics: &PoseHistory,
     time_offset_ns: i64,
+    cfg: &DdsoConfig,
 ) -> Vec<PairRatio> {
-    tracked
-        .windows(2)
-        .filter_map(|w| {
-            let k = kinematics.relative(
-                w[0].stamp_ns + time_offset_ns,
-                w[1].stamp_ns + time_offset_ns,
-            )?;
-            let i = w[0].pose.inverse() * w[1].pose;
-            Some(PairRatio {
-                stamp_ns: w[1].stamp_ns,
-                kinematic: k.translation.vector.norm(),
-                image: i.translation.vector.norm(),
-            })
-        })
+    (1..tracked.len())
+        .filter_map(|i| ratio_at(tracked, i, kinematics, time_offset_ns, cfg))
         .collect()
+}
+
+/// The pair of [`pair_ratios`] that ends at frame `i`.
+pub fn ratio_at(
+    tracked: &[StampedPose],
+    i: usize,
+    kinematics: &PoseHistory,
+    time_offset_ns: i64,
+    cfg: &DdsoConfig,
+) -> Option<PairRatio> {
+    let end = tracked.get(i)?;
+    let k_end = kinematics.at(end.stamp_ns + time_offset_ns)?;
+    let mut chosen = None;
+    for j in (i.saturating_sub(cfg.max_span)..i).rev() {
+        let Some(k_start) = kinematics.at(tracked[j].stamp_ns + time_offset_ns) else {
+            break;
+        };
+        let kin = (k_start.inverse() * k_end).translation.vector.norm();
+        chosen = Some((j, kin));
+        if kin >= cfg.min_translation_m {
+            break;
+        }
+    }
+    let (j, kin) = chosen?;
+    let img = (tracked[j].pose.inverse() * end.pose)
+        .translation
+        .vector
+        .norm();
+    Some(PairRatio {
+        stamp_ns: end.stamp_ns,
+        span: i - j,
+        kinematic: kin,
+        image: img,
+    })
 }
 
 /// The time offset (ns, to add to image stamps) that maximises the correlation between
@@ -396,7 +432,7 @@ pub fn estimate_time_offset(
         .iter()
         .enumerate()
         .max_by(|a, b| a.1.1.total_cmp(&b.1.1))?;
-    if !(c > 0.3) {
+    if c.is_nan() || c <= 0.3 {
         return None;
     }
     // Parabolic refinement when both neighbours were scored one step away.

@@ -13,7 +13,7 @@ use std::rc::Rc;
 use anyhow::{Context as _, bail};
 use ddso_scale::{
     DdsoConfig, Estimate, OnlineFilter, PoseHistory, StampedPose, estimate_time_offset, isometry,
-    offline, pair_ratios,
+    offline, pair_ratios, ratio_at,
 };
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
@@ -56,8 +56,11 @@ struct Online {
     find_offset: bool,
     warmup: usize,
     max_offset_ns: i64,
-    /// Tracked poses not yet turned into estimates (the first is the previous pair end).
+    /// Tracked poses not yet turned into estimates.
     pending: Vec<StampedPose>,
+    /// The latest processed tracked poses (enough for the longest baseline).
+    history: Vec<StampedPose>,
+    cfg: DdsoConfig,
 }
 
 struct State {
@@ -97,17 +100,22 @@ impl State {
             }
             on.find_offset = false;
         }
-        while on.pending.len() >= 2 && on.pending[1].stamp_ns + on.offset_ns <= latest {
-            let pairs = pair_ratios(&on.pending[..2], &self.kinematics, on.offset_ns);
-            on.pending.remove(0);
-            match pairs.first() {
+        while !on.pending.is_empty() && on.pending[0].stamp_ns + on.offset_ns <= latest {
+            on.history.push(on.pending.remove(0));
+            let excess = on.history.len().saturating_sub(on.cfg.max_span + 1);
+            on.history.drain(..excess);
+            let i = on.history.len() - 1;
+            if i == 0 {
+                continue;
+            }
+            match ratio_at(&on.history, i, &self.kinematics, on.offset_ns, &on.cfg) {
                 Some(p) => {
-                    let e = on.filter.push(p);
+                    let e = on.filter.push(&p);
                     self.out.publish(message(&e, &self.frame_id))?;
                 }
                 None => bail!(
-                    "kinematics do not cover the frame stamped {} ns (history starts later)",
-                    on.pending[0].stamp_ns
+                    "kinematics do not cover the frame stamped {} ns (their history starts later)",
+                    on.history[i].stamp_ns
                 ),
             }
         }
@@ -124,6 +132,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     let cfg = DdsoConfig {
         window: node.param("window", d.window)?,
         min_translation_m: node.param("min_translation", d.min_translation_m)?,
+        max_span: node.param("max_span", d.max_span)?,
         outlier_sigmas: node.param("outlier_sigmas", d.outlier_sigmas)?,
         min_ratios: node.param("min_ratios", d.min_ratios)?,
         time_offset_ns: (offset_s * 1e9).round() as i64,
@@ -146,6 +155,8 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             warmup: warmup.max(8),
             max_offset_ns,
             pending: Vec::new(),
+            history: Vec::new(),
+            cfg: cfg.clone(),
         }),
         "offline" => None,
         other => bail!("mode must be online or offline, not {other:?}"),
@@ -210,7 +221,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
                 None => log::warn!("not enough motion to estimate the time offset"),
             }
         }
-        let pairs = pair_ratios(&st.tracked, &st.kinematics, offset);
+        let pairs = pair_ratios(&st.tracked, &st.kinematics, offset, &cfg);
         if pairs.len() + 1 < st.tracked.len() {
             log::warn!(
                 "kinematics cover {} of {} frame pairs",

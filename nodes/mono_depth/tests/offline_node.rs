@@ -67,15 +67,20 @@ fn offline_node_writes_relative_depth_that_meets_the_bound() {
     w.finish().expect("finish");
 
     let output = dir.path().join("out.mcap");
+    let params = root().join("launch_configs/mono_depth.params.yaml");
     let (ok, stderr) = run(&[
         "--input",
         input.to_str().expect("utf8"),
         "--output",
         output.to_str().expect("utf8"),
+        "--ros-args",
+        "--params-file",
+        params.to_str().expect("utf8"),
     ]);
     assert!(ok, "{stderr}");
+    assert!(!stderr.contains("not used"), "{stderr}");
     assert!(
-        stderr.contains("image encoding `16UC1` is not supported"),
+        stderr.contains("image encoding `32FC1` is not supported"),
         "{stderr}"
     );
     assert!(

@@ -121,6 +121,9 @@ pub struct TrackerConfig {
     /// or that of the photometric residuals exceeds this many grey levels / 255.
     pub max_geometric_sigma: f64,
     pub max_photometric_sigma: f64,
+    /// Estimate a depth gain of the current frame against the reference (for depth from
+    /// a monocular network, whose scale drifts between frames).
+    pub depth_gain: bool,
 }
 
 impl Default for TrackerConfig {
@@ -137,6 +140,7 @@ impl Default for TrackerConfig {
             max_rotation: 0.35,
             max_geometric_sigma: 0.02,
             max_photometric_sigma: 0.05,
+            depth_gain: true,
         }
     }
 }
@@ -148,7 +152,7 @@ struct Level {
     gray: Vec<f32>,
     depth: Vec<f32>,
     /// Unit-depth undistorted ray (x, y) of every pixel (shared by all frames of a camera).
-    rays: Arc<Vec<(f32, f32)>>,
+    rays: Rays,
 }
 
 /// A frame ready for tracking: grey image and depth (any unit, NaN/≤ 0 = none) with
@@ -248,8 +252,10 @@ impl Frame {
 
 /// The rays of a camera, computed once per calibration (undistorting every pixel costs
 /// more than tracking a frame) and shared.
-fn rays(cam: &Camera) -> Arc<Vec<(f32, f32)>> {
-    static CACHE: Mutex<Vec<(Camera, Arc<Vec<(f32, f32)>>)>> = Mutex::new(Vec::new());
+type Rays = Arc<Vec<(f32, f32)>>;
+
+fn rays(cam: &Camera) -> Rays {
+    static CACHE: Mutex<Vec<(Camera, Rays)>> = Mutex::new(Vec::new());
     let mut cache = CACHE.lock().unwrap_or_else(|p| p.into_inner());
     if let Some((_, r)) = cache.iter().find(|(c, _)| c == cam) {
         return r.clone();
@@ -353,6 +359,8 @@ pub struct Motion {
     /// Brightness change: current ≈ gain · reference + bias.
     pub gain: f64,
     pub bias: f64,
+    /// Depth scale of the current frame relative to the reference (1 when disabled).
+    pub depth_gain: f64,
     /// Fraction of the reference's valid pixels that matched, and of those, inliers.
     pub overlap: f64,
     pub inliers: f64,
@@ -378,8 +386,12 @@ pub fn exp_se3(v: &Vector3<f64>, w: &Vector3<f64>) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::from(t), rot)
 }
 
-type M8 = SMatrix<f64, 8, 8>;
-type V8 = SVector<f64, 8>;
+/// Unknowns: twist (v, ω), brightness gain and bias, and the depth gain of the current
+/// frame relative to the reference (a monocular network's scale drifts from frame to
+/// frame; without this unknown the drift is absorbed by the translation along z).
+const P: usize = 9;
+type M9 = SMatrix<f64, P, P>;
+type V9 = SVector<f64, P>;
 
 /// The pose tracker.
 #[derive(Debug, Clone, Default)]
@@ -387,11 +399,19 @@ pub struct Tracker {
     pub cfg: TrackerConfig,
 }
 
+/// The unknowns during the optimisation.
+struct Estimate {
+    transform: Isometry3<f64>,
+    gain: f64,
+    bias: f64,
+    depth_gain: f64,
+}
+
 struct Residual {
     geo: f64,
     photo: f64,
-    jg: [f64; 8],
-    jp: [f64; 8],
+    jg: [f64; P],
+    jp: [f64; P],
 }
 
 fn median_abs(v: &mut [f64]) -> f64 {
@@ -411,16 +431,14 @@ impl Tracker {
     /// Residuals and Jacobians (twist v, ω, then gain, bias) of every usable pixel of
     /// `level` under `t` (and the brightness `gain`, `bias`).
     fn residuals(
-        &self,
         r: &Level,
         c: &Level,
-        t: &Isometry3<f64>,
-        gain: f64,
-        bias: f64,
+        x: &Estimate,
         stride: usize,
         scale: f64,
         out: &mut Vec<Residual>,
     ) -> usize {
+        let (t, gain, bias, depth_gain) = (&x.transform, x.gain, x.bias, x.depth_gain);
         out.clear();
         let cam = c.cam;
         let rot = t.rotation.to_rotation_matrix();
@@ -473,11 +491,12 @@ impl Tracker {
                     }
                 };
                 let rows = [dq(0), dq(1), dq(2)];
-                let mut jp = [0.0; 8];
-                let mut jg = [0.0; 8];
+                let mut jp = [0.0; P];
+                let mut jg = [0.0; P];
                 for k in 0..3 {
                     let gi = igu * duv[0][k] + igv * duv[1][k];
-                    let gd = dgu * duv[0][k] + dgv * duv[1][k] - if k == 2 { 1.0 } else { 0.0 };
+                    let gd = depth_gain * (dgu * duv[0][k] + dgv * duv[1][k])
+                        - if k == 2 { 1.0 } else { 0.0 };
                     for j in 0..6 {
                         jp[j] += gi * rows[k][j];
                         jg[j] += gd * rows[k][j] / scale;
@@ -486,8 +505,9 @@ impl Tracker {
                 let iref = f64::from(r.gray[i]);
                 jp[6] = -iref;
                 jp[7] = -1.0;
+                jg[8] = dc / scale;
                 out.push(Residual {
-                    geo: (dc - q.z) / scale,
+                    geo: (depth_gain * dc - q.z) / scale,
                     photo: ic - (gain * iref + bias),
                     jg,
                     jp,
@@ -517,7 +537,8 @@ impl Tracker {
         let (mut gain, mut bias) = (1.0, 0.0);
         let mut res = Vec::new();
         let mut iterations = 0;
-        let mut last_h = M8::identity();
+        let mut depth_gain = 1.0;
+        let mut last_h = M9::identity();
         let (mut overlap, mut inliers) = (0.0, 0.0);
         let (mut sigma_g, mut sigma_p) = (0.0, 0.0);
         for l in (0..nl).rev() {
@@ -535,11 +556,18 @@ impl Tracker {
                 .unwrap_or(5);
             for _ in 0..iters {
                 iterations += 1;
-                let candidates = self.residuals(r, c, &t, gain, bias, stride, scale, &mut res);
-                if res.len() < 64 {
+                let est = Estimate {
+                    transform: t,
+                    gain,
+                    bias,
+                    depth_gain,
+                };
+                // (Splitting this over the 2 vCPUs here was slower: they share a core.)
+                let candidates = Self::residuals(r, c, &est, stride, scale, &mut res);
+                let matched = res.len();
+                if matched < 64 {
                     return Err(TrackError::Failed(format!(
-                        "only {} of {candidates} pixels overlap at pyramid level {l}",
-                        res.len()
+                        "only {matched} of {candidates} pixels overlap at pyramid level {l}"
                     )));
                 }
                 // Robust spreads (MAD), floored so a perfect match does not divide by 0.
@@ -547,44 +575,28 @@ impl Tracker {
                 let mut p: Vec<f64> = res.iter().map(|x| x.photo).collect();
                 let sg = (1.4826 * median_abs(&mut g)).max(1e-5);
                 let sp = (1.4826 * median_abs(&mut p)).max(1e-4);
-                // Upper triangle of JᵀWJ and JᵀWr, accumulated by hand (the hot loop).
-                let mut hu = [0.0f64; 36];
-                let mut bv = [0.0f64; 8];
-                let mut n_in = 0usize;
-                for x in &res {
-                    let (zg, zp) = (x.geo / sg, x.photo / sp);
-                    if zg.abs() < 3.0 && zp.abs() < 3.0 {
-                        n_in += 1;
-                    }
-                    let wg = huber_weight(zg, cfg.huber) / (sg * sg);
-                    let wp = cfg.photometric_weight * huber_weight(zp, cfg.huber) / (sp * sp);
-                    let mut k = 0;
-                    for i in 0..8 {
-                        let (gi, pi) = (wg * x.jg[i], wp * x.jp[i]);
-                        bv[i] += gi * x.geo + pi * x.photo;
-                        for j in i..8 {
-                            hu[k] += gi * x.jg[j] + pi * x.jp[j];
-                            k += 1;
-                        }
-                    }
-                }
-                let mut h = M8::zeros();
+                let (hu, bv, n_in) = accumulate(&res, sg, sp, cfg.photometric_weight, cfg.huber);
+                let mut h = M9::zeros();
                 let mut k = 0;
-                for i in 0..8 {
-                    for j in i..8 {
+                for i in 0..P {
+                    for j in i..P {
                         h[(i, j)] = hu[k];
                         h[(j, i)] = hu[k];
                         k += 1;
                     }
                 }
-                let b = V8::from_column_slice(&bv);
-                overlap = res.len() as f64 / candidates.max(1) as f64;
+                let b = V9::from_column_slice(&bv);
+                overlap = matched as f64 / candidates.max(1) as f64;
                 (sigma_g, sigma_p) = (sg, sp);
-                inliers = n_in as f64 / res.len() as f64;
+                inliers = n_in as f64 / matched as f64;
                 // Levenberg damping keeps the first coarse steps sane.
                 let mut hd = h;
-                for k in 0..8 {
+                for k in 0..P {
                     hd[(k, k)] *= 1.0 + 1e-4;
+                }
+                if !cfg.depth_gain {
+                    // Held at 1: a stiff prior instead of a smaller system.
+                    hd[(8, 8)] += 1e12;
                 }
                 let Some(delta) = hd.cholesky().map(|ch| ch.solve(&(-b))) else {
                     return Err(TrackError::Failed(format!(
@@ -597,6 +609,7 @@ impl Tracker {
                 t = exp_se3(&v, &w) * t;
                 gain += delta[6];
                 bias += delta[7];
+                depth_gain += delta[8];
                 if !(t.translation.vector.iter().all(|x| x.is_finite()) && gain.is_finite()) {
                     return Err(TrackError::Failed("the solution diverged (NaN)".into()));
                 }
@@ -634,6 +647,11 @@ impl Tracker {
                 sigma_p * 255.0
             )));
         }
+        if !(0.5..2.0).contains(&depth_gain) {
+            return Err(TrackError::Failed(format!(
+                "implausible depth scale change between frames ({depth_gain:.2})"
+            )));
+        }
         if !(0.2..5.0).contains(&gain) {
             return Err(TrackError::Failed(format!(
                 "implausible brightness change (gain {gain:.2})"
@@ -648,6 +666,7 @@ impl Tracker {
             covariance: cov,
             gain,
             bias,
+            depth_gain,
             overlap,
             inliers,
             iterations,
@@ -731,6 +750,37 @@ impl Odometry {
         }
         Ok((pose, Some(m)))
     }
+}
+
+/// Upper triangle of JᵀWJ, JᵀWr and the inlier count of some residuals (the hot loop).
+fn accumulate(
+    res: &[Residual],
+    sg: f64,
+    sp: f64,
+    photometric_weight: f64,
+    huber: f64,
+) -> ([f64; P * (P + 1) / 2], [f64; P], usize) {
+    let mut hu = [0.0f64; P * (P + 1) / 2];
+    let mut bv = [0.0f64; P];
+    let mut n_in = 0usize;
+    for x in res {
+        let (zg, zp) = (x.geo / sg, x.photo / sp);
+        if zg.abs() < 3.0 && zp.abs() < 3.0 {
+            n_in += 1;
+        }
+        let wg = huber_weight(zg, huber) / (sg * sg);
+        let wp = photometric_weight * huber_weight(zp, huber) / (sp * sp);
+        let mut k = 0;
+        for i in 0..P {
+            let (gi, pi) = (wg * x.jg[i], wp * x.jp[i]);
+            bv[i] += gi * x.geo + pi * x.photo;
+            for j in i..P {
+                hu[k] += gi * x.jg[j] + pi * x.jp[j];
+                k += 1;
+            }
+        }
+    }
+    (hu, bv, n_in)
 }
 
 #[inline]

@@ -62,6 +62,10 @@ fn camera_of(ci: &CameraInfo) -> anyhow::Result<Camera> {
 
 impl State {
     fn pair(&mut self) -> anyhow::Result<Option<(i64, Isometry3<f64>)>> {
+        // Frames wait (bounded) for the first camera_info rather than being lost.
+        let Some(cam) = self.camera else {
+            return Ok(None);
+        };
         // The newest stamp present in both queues.
         let Some(&stamp) = self
             .images
@@ -79,9 +83,6 @@ impl State {
         if stamp <= self.last_stamp {
             bail!("frame stamped {stamp} ns is not after the last tracked one");
         }
-        let cam = self
-            .camera
-            .context("no /camera/camera_info received yet; frame skipped")?;
         if (img.width as usize, img.height as usize) != (cam.width, cam.height)
             || (depth.width, depth.height) != (img.width, img.height)
         {
@@ -179,9 +180,15 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     let out = Rc::new(node.publisher::<PoseStamped>("/tracker/pose", Qos::RELIABLE)?);
 
     let s = state.clone();
+    let o = out.clone();
     node.subscribe::<CameraInfo, _>("/camera/camera_info", Qos::SENSOR_DATA, move |ci| {
         let cam = camera_of(&ci).context("/camera/camera_info")?;
-        s.borrow_mut().camera = Some(cam);
+        let mut st = s.borrow_mut();
+        let first = st.camera.is_none();
+        st.camera = Some(cam);
+        if first && let Some((stamp, pose)) = st.pair()? {
+            o.publish(pose_msg(stamp, &st.frame_id, &pose))?;
+        }
         Ok(())
     })?;
     for topic in ["/camera/image_raw", "/depth/relative"] {

@@ -1,0 +1,17 @@
+# Parameters of the rgbd_tracker node (ROS 2 params-file layout).
+/rgbd_tracker:
+  ros__parameters:
+    odom_frame: tracker_odom
+    pyramid_levels: 3
+    # Every n-th pixel of the finest level (n − 1 on the next): speed against accuracy.
+    finest_stride: 3
+    photometric_weight: 1.0
+    # Largest plausible motion between frames: fraction of the median depth, radians.
+    max_translation: 0.25
+    max_rotation: 0.35
+    # A new keyframe after this much motion (fraction of the depth, radians) or overlap.
+    keyframe_translation: 0.05
+    keyframe_rotation: 0.1
+    keyframe_overlap: 0.8
+    # Failures in a row before the odometry restarts from the last pose.
+    max_failures: 5

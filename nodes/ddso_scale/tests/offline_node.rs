@@ -1,0 +1,160 @@
+//! `ddso_scale --input BAG --output OUT` (online and offline mode) on a shipped simulated
+//! bag: kinematics = its ground-truth camera poses, tracker poses = our tracker on its
+//! ground-truth depth × k. One `/scale` per tracked frame after the first, with its
+//! stamp; every valid scale within 2 % of 1/k; bad poses rejected by name.
+
+use std::path::Path;
+use std::process::Command;
+
+use metriscope_bag::{BagReader, BagWriter, OfferedQos};
+use metriscope_msgs::geometry_msgs::{Point, Pose, PoseStamped, Quaternion};
+use metriscope_msgs::image_convert::{depth_mm, rgb8};
+use metriscope_msgs::metriscope_msgs::ScaleEstimate;
+use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
+use metriscope_msgs::std_msgs::Header;
+use rgbd_tracker::{Camera, Frame, KeyframePolicy, Odometry, Tracker};
+
+fn pose_msg(stamp: i64, p: &nalgebra::Isometry3<f64>) -> PoseStamped {
+    let q = p.rotation.quaternion();
+    PoseStamped {
+        header: Header::new(stamp, "tracker_odom"),
+        pose: Pose {
+            position: Point {
+                x: p.translation.x,
+                y: p.translation.y,
+                z: p.translation.z,
+            },
+            orientation: Quaternion {
+                x: q.i,
+                y: q.j,
+                z: q.k,
+                w: q.w,
+            },
+        },
+    }
+}
+
+#[test]
+fn offline_node_publishes_the_scale_of_the_shipped_bag() {
+    let k = 2.5f32;
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bags/sim_folds_s22.mcap");
+    let dir = tempfile::tempdir().expect("tmp");
+    let input = dir.path().join("in.mcap");
+    let mut w = BagWriter::create(&input).expect("bag");
+    let (mut images, mut depths, mut cam) = (Vec::new(), Vec::new(), None);
+    for m in BagReader::open(&shipped).expect("shipped") {
+        let m = m.expect("message");
+        match m.topic.name.as_str() {
+            "/ground_truth/camera_pose" => {
+                let p: PoseStamped = m.decode().expect("pose");
+                w.write(
+                    "/kinematics/camera_pose",
+                    m.log_time,
+                    &p,
+                    OfferedQos::reliable(10),
+                )
+                .expect("write");
+            }
+            "/camera/image_raw" => images.push(m.decode::<Image>().expect("image")),
+            "/ground_truth/depth" => depths.push(m.decode::<Image>().expect("depth")),
+            "/camera/camera_info" if cam.is_none() => {
+                let ci: CameraInfo = m.decode().expect("info");
+                cam = Some(Camera {
+                    width: ci.width as usize,
+                    height: ci.height as usize,
+                    fx: ci.k[0],
+                    fy: ci.k[4],
+                    cx: ci.k[2],
+                    cy: ci.k[5],
+                    dist: [ci.d[0], ci.d[1], ci.d[2], ci.d[3], ci.d[4]],
+                });
+            }
+            _ => {}
+        }
+    }
+    let cam = cam.expect("camera_info");
+    let mut odo = Odometry::new(Tracker::default(), KeyframePolicy::default());
+    let mut stamps = Vec::new();
+    for (img, d) in images.iter().zip(&depths) {
+        assert_eq!(img.header.stamp, d.header.stamp);
+        let depth: Vec<f32> = depth_mm(d)
+            .expect("depth")
+            .iter()
+            .map(|v| (v / 1000.0) as f32 * k)
+            .collect();
+        let frame = Frame::new(&cam, &rgb8(img).expect("rgb"), &depth, 3).expect("frame");
+        let (pose, _) = odo.push(frame).expect("track");
+        let stamp = img.header.stamp.to_nanos();
+        stamps.push(stamp);
+        // Tracker poses come out a little after their image.
+        let t = (stamp + 30_000_000) as u64;
+        w.write(
+            "/tracker/pose",
+            t,
+            &pose_msg(stamp, &pose),
+            OfferedQos::reliable(10),
+        )
+        .expect("write");
+        if stamps.len() == 10 {
+            let mut bad = pose_msg(stamp + 1, &pose);
+            bad.pose.orientation = Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 0.0,
+            };
+            w.write("/tracker/pose", t + 1, &bad, OfferedQos::reliable(10))
+                .expect("write");
+        }
+    }
+    w.finish().expect("finish");
+
+    for mode in ["offline", "online"] {
+        let output = dir.path().join(format!("{mode}.mcap"));
+        // The shipped params file, with the mode and a shorter warm-up for this 1.3 s bag.
+        let params = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../launch_configs/ddso_scale.params.yaml");
+        let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
+            .args(["--input", input.to_str().expect("utf8")])
+            .args(["--output", output.to_str().expect("utf8")])
+            .args([
+                "--ros-args",
+                "--params-file",
+                params.to_str().expect("utf8"),
+            ])
+            .args(["-p", &format!("mode:={mode}")])
+            .args(["-p", "min_ratios:=8"])
+            .output()
+            .expect("run");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{mode}: {stderr}");
+        assert!(stderr.contains("quaternion is zero"), "{mode}: {stderr}");
+        assert!(!stderr.contains("not used"), "{mode}: {stderr}");
+        let mut got = Vec::new();
+        for m in BagReader::open(&output).expect("output") {
+            let m = m.expect("message");
+            assert_eq!(m.topic.name, "/scale");
+            got.push(m.decode::<ScaleEstimate>().expect("scale"));
+        }
+        let got_stamps: Vec<i64> = got.iter().map(|e| e.header.stamp.to_nanos()).collect();
+        assert_eq!(
+            got_stamps,
+            stamps[1..].to_vec(),
+            "{mode}: one estimate per frame pair"
+        );
+        let valid: Vec<&ScaleEstimate> = got.iter().filter(|e| e.valid).collect();
+        let want = 1.0 / f64::from(k);
+        let worst = valid
+            .iter()
+            .map(|e| (e.scale / want - 1.0).abs())
+            .fold(0.0, f64::max);
+        eprintln!(
+            "{mode}: {} estimates, {} valid, worst {:.2} % from 1/k",
+            got.len(),
+            valid.len(),
+            worst * 100.0
+        );
+        assert!(valid.len() >= 10, "{mode}: {} valid", valid.len());
+        assert!(worst <= 0.02, "{mode}: {:.2} %", worst * 100.0);
+    }
+}
