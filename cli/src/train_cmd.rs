@@ -174,31 +174,7 @@ fn validate(
 }
 
 fn rgb_of(img: &Image) -> anyhow::Result<Vec<u8>> {
-    let (w, h) = (img.width as usize, img.height as usize);
-    let swap = match img.encoding.as_str() {
-        "rgb8" => false,
-        "bgr8" => true,
-        other => bail!("image encoding {other} is not supported for training (rgb8 or bgr8)"),
-    };
-    let step = img.step as usize;
-    if step < 3 * w || img.data.len() < step * h {
-        bail!(
-            "image {w}x{h}: step {step} or data length {} is inconsistent",
-            img.data.len()
-        );
-    }
-    let mut out = Vec::with_capacity(3 * w * h);
-    for y in 0..h {
-        let row = &img.data[y * step..y * step + 3 * w];
-        for p in row.chunks(3) {
-            if swap {
-                out.extend_from_slice(&[p[2], p[1], p[0]]);
-            } else {
-                out.extend_from_slice(p);
-            }
-        }
-    }
-    Ok(out)
+    Ok(metriscope_msgs::image_convert::rgb8(img)?)
 }
 
 /// Frames of one bag at the training size, in stamp order, with the camera (from the
@@ -266,33 +242,11 @@ fn load_bag(path: &Path, args: &DepthArgs) -> anyhow::Result<(Vec<Vec<u8>>, Intr
         fy: ci.k[4] * sy,
         cx: (ci.k[2] + 0.5) * sx - 0.5,
         cy: (ci.k[5] + 0.5) * sy - 0.5,
-        dist: plumb_bob(ci).with_context(|| format!("{}", path.display()))?,
+        dist: metriscope_msgs::image_convert::plumb_bob(ci)
+            .with_context(|| format!("{}", path.display()))?,
     };
     frames.sort_by_key(|f| f.0);
     Ok((frames.into_iter().map(|f| f.2).collect(), k))
-}
-
-/// The distortion coefficients of a camera_info (plumb_bob or none).
-fn plumb_bob(ci: &CameraInfo) -> anyhow::Result<[f64; 5]> {
-    let mut d = [0.0; 5];
-    match ci.distortion_model.as_str() {
-        "" if ci.d.iter().all(|&v| v == 0.0) => {}
-        "plumb_bob" | "rational_polynomial" if ci.d.len() <= 5 => {
-            d[..ci.d.len()].copy_from_slice(&ci.d);
-        }
-        other => bail!(
-            "camera_info distortion model {other:?} with {} coefficients is not supported \
-             (plumb_bob with ≤ 5 coefficients)",
-            ci.d.len()
-        ),
-    }
-    if d.iter().any(|v| !v.is_finite()) {
-        bail!(
-            "camera_info distortion coefficients are not finite: {:?}",
-            ci.d
-        );
-    }
-    Ok(d)
 }
 
 pub fn run(cmd: &TrainCommand) -> anyhow::Result<()> {

@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 
 use anyhow::{Context as _, bail};
 use metriscope_msgs::geometry_msgs::{Point, Pose, PoseStamped, Quaternion};
-use metriscope_msgs::image_convert::{depth_mm, rgb8};
+use metriscope_msgs::image_convert::{depth_mm, plumb_bob, rgb8};
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
 use metriscope_msgs::std_msgs::Header;
 use metriscope_node_kit::{Node, Qos};
@@ -36,17 +36,7 @@ struct State {
 }
 
 fn camera_of(ci: &CameraInfo) -> anyhow::Result<Camera> {
-    let mut dist = [0.0; 5];
-    match ci.distortion_model.as_str() {
-        "" | "none" if ci.d.iter().all(|&v| v == 0.0) => {}
-        "plumb_bob" | "rational_polynomial" if ci.d.len() <= 5 => {
-            dist[..ci.d.len()].copy_from_slice(&ci.d);
-        }
-        other => bail!(
-            "camera_info distortion model {other:?} with {} coefficients is not supported",
-            ci.d.len()
-        ),
-    }
+    let dist = plumb_bob(ci)?;
     let cam = Camera {
         width: ci.width as usize,
         height: ci.height as usize,
