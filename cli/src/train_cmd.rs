@@ -66,6 +66,12 @@ pub struct DepthArgs {
     /// warped sources with the brightness-refined target, as AF-SfMLearner.
     #[arg(long)]
     pub appearance_flow: bool,
+    /// With --supervision depth: weight of the gradient-matching term (keeps relief) and
+    /// of edge-aware disparity smoothness (flattens; 0 = off).
+    #[arg(long, default_value_t = 0.5)]
+    pub gradient_matching: f64,
+    #[arg(long, default_value_t = 0.0)]
+    pub depth_smoothness: f64,
     /// Reference depth for --supervision depth and --val-bag (16UC1 mm or 32FC1 m).
     #[arg(long, default_value = "/ground_truth/depth")]
     pub depth_topic: String,
@@ -256,6 +262,15 @@ pub fn run(cmd: &TrainCommand) -> anyhow::Result<()> {
 }
 
 fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
+    for (name, v) in [
+        ("--lr", a.lr),
+        ("--gradient-matching", a.gradient_matching),
+        ("--depth-smoothness", a.depth_smoothness),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{name} must be a finite number ≥ 0, not {v}");
+        }
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let mut snippets = Vec::new();
     let mut samples = Vec::new();
@@ -316,6 +331,8 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         learning_rate: a.lr,
         seed: a.seed,
         appearance_flow: a.appearance_flow,
+        gradient_matching: a.gradient_matching,
+        depth_smoothness: a.depth_smoothness,
         ..TrainConfig::default()
     };
     let arch = match a.arch {

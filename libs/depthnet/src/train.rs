@@ -32,6 +32,10 @@ pub struct TrainConfig {
     pub flip: f64,
     pub jitter: f64,
     pub seed: u64,
+    /// Weights of the gradient-matching and the edge-aware smoothness terms of the
+    /// depth-supervised loss.
+    pub gradient_matching: f64,
+    pub depth_smoothness: f64,
     /// Train AFNet and compare warped sources with the refined target (AF-SfMLearner).
     pub appearance_flow: bool,
     /// Weights of the appearance-flow constraint and smoothness (AF-SfMLearner: 0.01).
@@ -52,6 +56,8 @@ impl Default for TrainConfig {
             flip: 0.5,
             jitter: 0.5,
             seed: 0,
+            gradient_matching: 0.5,
+            depth_smoothness: 0.0,
             appearance_flow: false,
             af_constraint: 0.01,
             af_smoothness: 0.01,
@@ -358,10 +364,24 @@ impl Trainer {
             let diff = ((depth.log()? - lr)? * &m)?;
             let mean = (diff.sum_all()? / n)?;
             let var = ((diff.sqr()?.sum_all()? / n)? - mean.sqr()?)?;
-            // Smoothness only where the image has no edge keeps noise out of flat regions.
-            let smooth = edge_aware_smoothness(disp, &img[0].avg_pool2d(f)?)?
-                .affine(self.cfg.smoothness / f as f64, 0.0)?;
-            let term = (var + smooth)?;
+            // Gradient matching (MiDaS): first differences of the log-depth error between
+            // valid neighbours. The variance alone let the network compress relief
+            // (log-log slope 0.81 on a held-out bag), which biases everything that uses
+            // parallax downstream; smoothness (which flattens) is off by default here.
+            let (_, _, hh, ww) = diff.dims4()?;
+            let grad = |dim: usize, len: usize| -> Result<Tensor> {
+                let d = (diff.narrow(dim, 1, len - 1)? - diff.narrow(dim, 0, len - 1)?)?;
+                let mm = (m.narrow(dim, 1, len - 1)? * m.narrow(dim, 0, len - 1)?)?;
+                let cnt = mm.sum_all()?.to_scalar::<f32>()? as f64;
+                (d.abs()? * mm)?.sum_all()? / cnt.max(1.0)
+            };
+            let gm = (grad(3, ww)? + grad(2, hh)?)?.affine(self.cfg.gradient_matching, 0.0)?;
+            let mut term = (var + gm)?;
+            if self.cfg.depth_smoothness > 0.0 {
+                let smooth = edge_aware_smoothness(disp, &img[0].avg_pool2d(f)?)?
+                    .affine(self.cfg.depth_smoothness / f as f64, 0.0)?;
+                term = (term + smooth)?;
+            }
             total = Some(match total {
                 None => term,
                 Some(t) => (t + term)?,

@@ -148,3 +148,52 @@ fn appearance_flow_trains_with_the_rest() {
         assert!(a != b, "AFNet tensor {i} did not change");
     }
 }
+
+#[test]
+fn depth_supervision_learns_the_shape_not_the_unit() {
+    let mut sim = Simulation::new(SimConfig {
+        scenario: Scenario::Abdomen,
+        seed: 8,
+        frames: 3,
+        width: 64,
+        height: 64,
+        ..SimConfig::default()
+    })
+    .expect("sim");
+    let samples: Vec<metriscope_depthnet::train::DepthSample> = (0..3)
+        .map(|i| {
+            let f = sim.render(i);
+            metriscope_depthnet::train::DepthSample {
+                rgb: f.rgb,
+                depth: f.depth,
+            }
+        })
+        .collect();
+    let run = |unit: f32| -> Vec<f64> {
+        let mut t = trainer(6);
+        let scaled: Vec<_> = samples
+            .iter()
+            .map(|s| metriscope_depthnet::train::DepthSample {
+                rgb: s.rgb.clone(),
+                depth: s.depth.iter().map(|d| d * unit).collect(),
+            })
+            .collect();
+        (0..18)
+            .map(|k| {
+                t.train_step_depth(&scaled[k % 3..k % 3 + 1], 18)
+                    .expect("step")
+                    .loss
+            })
+            .collect()
+    };
+    let metres = run(1.0);
+    let first: f64 = metres[..3].iter().sum::<f64>() / 3.0;
+    let last: f64 = metres[15..].iter().sum::<f64>() / 3.0;
+    assert!(last < 0.7 * first, "loss did not fall: {first} → {last}");
+    // Scale-invariant: the same depth in millimetres gives the same losses (up to f32
+    // rounding of the larger logs; a loss that saw the unit would differ by ~(ln 1000)²).
+    let mm = run(1000.0);
+    for (a, b) in metres.iter().zip(&mm) {
+        assert!((a - b).abs() <= 1e-2 * a.abs(), "{a} vs {b}");
+    }
+}

@@ -18,13 +18,13 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-// Not met yet (issue 6 stays open): with the shipped weights the filtered scale is 17 %
-// below the true scale on Abdomen seed 71 and the offset search finds 112 ms (the
-// network's per-frame scale varies by ±5 % and its shape errors move with the image,
-// which biases the tracked translation). Run with
+// Not met yet (issue 6 stays open): with the shipped weights the filtered scale is 19 %
+// below the true scale on Abdomen seed 71 and the offset search finds 114 ms: the
+// tracked translation follows the depth's relief, which the network flattens (README,
+// "RGB-D tracker and DDSO scale"). Run with
 // `cargo test --release -p ddso_scale --test network_scale -- --ignored`.
 #[test]
-#[ignore = "issue 6: scale from network depth is 17 % off (3 % required); see README"]
+#[ignore = "issue 6: scale from network depth is 19 % off (3 % required); see README"]
 fn scale_from_network_depth_is_the_true_scale() {
     let weights =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights/mono_depth_sim.safetensors");
