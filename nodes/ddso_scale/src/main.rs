@@ -187,7 +187,11 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     node.subscribe::<PoseStamped, _>("/tracker/pose", Qos::RELIABLE.with_depth(50), move |msg| {
         let p = stamped(&msg).context("/tracker/pose")?;
         let mut st = s.borrow_mut();
-        if let Some(last) = st.tracked.last()
+        let last = match &st.online {
+            Some(on) => on.pending.last().or(on.history.last()),
+            None => st.tracked.last(),
+        };
+        if let Some(last) = last
             && p.stamp_ns <= last.stamp_ns
         {
             bail!(

@@ -95,6 +95,16 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
             OfferedQos::reliable(10),
         )
         .expect("write");
+        if stamps.len() == 12 {
+            // The same stamp again.
+            w.write(
+                "/tracker/pose",
+                t + 1,
+                &pose_msg(stamp, &pose),
+                OfferedQos::reliable(10),
+            )
+            .expect("write");
+        }
         if stamps.len() == 10 {
             let mut bad = pose_msg(stamp + 1, &pose);
             bad.pose.orientation = Quaternion {
@@ -129,6 +139,10 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(out.status.success(), "{mode}: {stderr}");
         assert!(stderr.contains("quaternion is zero"), "{mode}: {stderr}");
+        assert!(
+            stderr.contains("is not after the previous one"),
+            "{mode}: {stderr}"
+        );
         assert!(!stderr.contains("not used"), "{mode}: {stderr}");
         let mut got = Vec::new();
         for m in BagReader::open(&output).expect("output") {
