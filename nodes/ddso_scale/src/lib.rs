@@ -120,7 +120,8 @@ pub struct DdsoConfig {
     /// which the kinematic translation is at least this (metres), at most `max_span`
     /// frames back; when even that is shorter, the frame is skipped (scope still). The
     /// paper pairs consecutive frames, but their tracked translation (~0.1 mm at 25 fps)
-    /// is so small that tracking noise inflates its norm: +10–50 % on simulated footage.
+    /// is so small that tracking noise inflates its norm: their geometric mean came out
+    /// 1.6–2.1× the true scale on simulated footage (`tests/sim_scale.rs` prints it).
     pub min_translation_m: f64,
     pub max_span: usize,
     /// Ratios further than this many robust σ (1.4826·MAD of ln r) from the window's
