@@ -8,9 +8,9 @@
 //! 1/4 resolution and upsampled bilinearly (brightness changes are smooth).
 
 use candle_core::{Module, Result, Tensor};
-use candle_nn::{Conv2d, Conv2dConfig, VarBuilder};
+use candle_nn::{Conv2d, VarBuilder};
 
-use crate::depth_net::upsample2;
+use crate::depth_net::{conv, upsample2};
 use crate::layers::{pixel_unshuffle, upsample_bilinear};
 
 /// Architecture hyper-parameters.
@@ -33,20 +33,6 @@ impl AppearanceFlowConfig {
     pub fn size_multiple(&self) -> usize {
         2 * self.fold
     }
-}
-
-fn conv(vb: VarBuilder, cin: usize, cout: usize, stride: usize) -> Result<Conv2d> {
-    candle_nn::conv2d(
-        cin,
-        cout,
-        3,
-        Conv2dConfig {
-            padding: 1,
-            stride,
-            ..Default::default()
-        },
-        vb,
-    )
 }
 
 /// The appearance-flow network. Weights under `enc.{0,1,2}`, `dec`, `out`; `out` should

@@ -59,7 +59,8 @@ impl DepthNetConfig {
     }
 }
 
-fn conv(vb: VarBuilder, cin: usize, cout: usize, stride: usize) -> Result<Conv2d> {
+/// A 3×3 convolution with padding 1 (every convolution of the networks here).
+pub(crate) fn conv(vb: VarBuilder, cin: usize, cout: usize, stride: usize) -> Result<Conv2d> {
     candle_nn::conv2d(
         cin,
         cout,

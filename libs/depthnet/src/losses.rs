@@ -52,19 +52,21 @@ pub fn photometric(pred: &Tensor, target: &Tensor) -> Result<Tensor> {
 /// Edge-aware smoothness of disparity `[B, 1, H, W]` (normalise by its mean first, as
 /// Monodepth2) guided by the image `[B, 3, H, W]`.
 pub fn edge_aware_smoothness(disp: &Tensor, image: &Tensor) -> Result<Tensor> {
-    let (_, _, h, w) = disp.dims4()?;
     let mean = disp.mean_keepdim(2)?.mean_keepdim(3)?;
-    let d = disp.broadcast_div(&(mean + 1e-7)?)?;
-    let dx = (d.narrow(3, 0, w - 1)? - d.narrow(3, 1, w - 1)?)?.abs()?;
-    let dy = (d.narrow(2, 0, h - 1)? - d.narrow(2, 1, h - 1)?)?.abs()?;
-    let ix = (image.narrow(3, 0, w - 1)? - image.narrow(3, 1, w - 1)?)?
-        .abs()?
-        .mean_keepdim(1)?;
-    let iy = (image.narrow(2, 0, h - 1)? - image.narrow(2, 1, h - 1)?)?
-        .abs()?
-        .mean_keepdim(1)?;
-    let gx = (dx * ix.neg()?.exp()?)?.mean_all()?;
-    let gy = (dy * iy.neg()?.exp()?)?.mean_all()?;
+    edge_weighted_variation(&disp.broadcast_div(&(mean + 1e-7)?)?, image)
+}
+
+/// Mean over pixels of the channel-mean first differences |∂x| (along x and y), each
+/// weighted by exp(−|∂image|): flat where the image is flat, free at image edges.
+fn edge_weighted_variation(x: &Tensor, image: &Tensor) -> Result<Tensor> {
+    let (_, _, h, w) = x.dims4()?;
+    let diff = |t: &Tensor, dim: usize, len: usize| -> Result<Tensor> {
+        (t.narrow(dim, 0, len - 1)? - t.narrow(dim, 1, len - 1)?)?
+            .abs()?
+            .mean_keepdim(1)
+    };
+    let gx = (diff(x, 3, w)? * diff(image, 3, w)?.neg()?.exp()?)?.mean_all()?;
+    let gy = (diff(x, 2, h)? * diff(image, 2, h)?.neg()?.exp()?)?.mean_all()?;
     gx + gy
 }
 
@@ -124,20 +126,5 @@ pub fn min_reprojection_automask_refined(
 /// `[B, 3, H, W]`, down-weighted at image edges (no mean normalisation: the flow is an
 /// offset, not a scale-free quantity).
 pub fn appearance_flow_smoothness(flow: &Tensor, image: &Tensor) -> Result<Tensor> {
-    let (_, _, h, w) = flow.dims4()?;
-    let dx = (flow.narrow(3, 0, w - 1)? - flow.narrow(3, 1, w - 1)?)?
-        .abs()?
-        .mean_keepdim(1)?;
-    let dy = (flow.narrow(2, 0, h - 1)? - flow.narrow(2, 1, h - 1)?)?
-        .abs()?
-        .mean_keepdim(1)?;
-    let ix = (image.narrow(3, 0, w - 1)? - image.narrow(3, 1, w - 1)?)?
-        .abs()?
-        .mean_keepdim(1)?;
-    let iy = (image.narrow(2, 0, h - 1)? - image.narrow(2, 1, h - 1)?)?
-        .abs()?
-        .mean_keepdim(1)?;
-    let gx = (dx * ix.neg()?.exp()?)?.mean_all()?;
-    let gy = (dy * iy.neg()?.exp()?)?.mean_all()?;
-    gx + gy
+    edge_weighted_variation(flow, image)
 }

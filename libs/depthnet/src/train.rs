@@ -108,6 +108,9 @@ pub struct Trainer {
     rng: Rng,
     pub step: usize,
     device: Device,
+    /// Undistorted pixel rays per (camera, size): computing them undistorts every pixel,
+    /// so it is done once, not per step and scale.
+    rays: Vec<(Intrinsics, usize, usize, Tensor)>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -198,12 +201,30 @@ impl Trainer {
             rng,
             step: 0,
             device,
+            rays: Vec::new(),
         })
     }
 
     /// Loads weights (safetensors) into the networks, e.g. to fine-tune or resume.
     pub fn load(&mut self, path: &std::path::Path) -> Result<()> {
         self.varmap.load(path)
+    }
+
+    fn rays(&mut self, k: &Intrinsics, h: usize, w: usize) -> Result<Tensor> {
+        if let Some((.., t)) = self
+            .rays
+            .iter()
+            .find(|(c, hh, ww, _)| c == k && *hh == h && *ww == w)
+        {
+            return Ok(t.clone());
+        }
+        let t = pixel_rays(k, h, w, DType::F32, &self.device)?;
+        // A few cameras × flips × scales; a stream of new calibrations must not grow it.
+        if self.rays.len() >= 64 {
+            self.rays.remove(0);
+        }
+        self.rays.push((*k, h, w, t.clone()));
+        Ok(t)
     }
 
     /// Initialises from weights that may hold only some of the networks (e.g. the shipped
@@ -397,23 +418,34 @@ impl Trainer {
         batch: &[DepthSample],
         total_steps: usize,
     ) -> Result<StepStats> {
+        self.step_on(batch, total_steps, Self::depth_loss)
+    }
+
+    /// One optimisation step: the batch's mean loss (each item's loss and kept fraction
+    /// from `loss`), backward, Adam.
+    fn step_on<T>(
+        &mut self,
+        batch: &[T],
+        total_steps: usize,
+        loss: fn(&mut Self, &T) -> Result<(Tensor, f64)>,
+    ) -> Result<StepStats> {
         self.set_lr(total_steps);
-        let mut loss: Option<Tensor> = None;
+        let mut sum: Option<Tensor> = None;
         let mut kept = 0.0;
-        for s in batch {
-            let (l, k) = self.depth_loss(s)?;
+        for item in batch {
+            let (l, k) = loss(self, item)?;
             kept += k / batch.len() as f64;
-            loss = Some(match loss {
+            sum = Some(match sum {
                 None => l,
                 Some(t) => (t + l)?,
             });
         }
-        let loss =
-            (loss.ok_or_else(|| candle_core::Error::msg("empty batch"))? / batch.len() as f64)?;
-        self.opt.backward_step(&loss)?;
+        let mean =
+            (sum.ok_or_else(|| candle_core::Error::msg("empty batch"))? / batch.len() as f64)?;
+        self.opt.backward_step(&mean)?;
         self.step += 1;
         Ok(StepStats {
-            loss: loss.to_scalar::<f32>()? as f64,
+            loss: mean.to_scalar::<f32>()? as f64,
             kept,
         })
     }
@@ -438,16 +470,10 @@ impl Trainer {
         }
         // Appearance flow of each source, predicted once at full resolution from the
         // full-resolution rigid warp (then pooled per scale).
+        let rays0 = self.rays(&k, self.cfg.height, self.cfg.width)?;
         let flows = match &self.appearance {
             None => None,
             Some(af) => {
-                let rays0 = pixel_rays(
-                    &k,
-                    self.cfg.height,
-                    self.cfg.width,
-                    DType::F32,
-                    &self.device,
-                )?;
                 let depth0 = disp_to_depth(&disps[0], self.cfg.min_depth, self.cfg.max_depth)?;
                 let mut f = Vec::new();
                 for ((r, t), src) in motions.iter().zip([&prev, &next]) {
@@ -463,7 +489,7 @@ impl Trainer {
             let f = 1usize << scale;
             let (h, w) = (self.cfg.height / f, self.cfg.width / f);
             let ks = k.scaled(1.0 / f as f64);
-            let rays = pixel_rays(&ks, h, w, DType::F32, &self.device)?;
+            let rays = self.rays(&ks, h, w)?;
             let down = |x: &Tensor| -> Result<Tensor> {
                 if f == 1 {
                     Ok(x.clone())
@@ -522,25 +548,7 @@ impl Trainer {
 
     /// One optimisation step on a batch of snippets (gradients averaged).
     pub fn train_step(&mut self, batch: &[Snippet], total_steps: usize) -> Result<StepStats> {
-        self.set_lr(total_steps);
-        let mut loss: Option<Tensor> = None;
-        let mut kept = 0.0;
-        for s in batch {
-            let (l, k) = self.loss(s)?;
-            kept += k / batch.len() as f64;
-            loss = Some(match loss {
-                None => l,
-                Some(t) => (t + l)?,
-            });
-        }
-        let loss =
-            (loss.ok_or_else(|| candle_core::Error::msg("empty batch"))? / batch.len() as f64)?;
-        self.opt.backward_step(&loss)?;
-        self.step += 1;
-        Ok(StepStats {
-            loss: loss.to_scalar::<f32>()? as f64,
-            kept,
-        })
+        self.step_on(batch, total_steps, Self::loss)
     }
 
     /// Disparity (sigmoid, scale 0) of one rgb8 frame at the training size, as `[H, W]`

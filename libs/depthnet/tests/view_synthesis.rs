@@ -142,3 +142,65 @@ fn true_depth_and_motion_reproduce_the_target() {
     );
     assert!(true_warp < pinhole, "{true_warp} vs pinhole {pinhole}");
 }
+
+/// What view synthesis can learn from on our footage (ADR 0005, README): with the true
+/// motion, a constant depth at the true median explains the source almost as well as the
+/// true depth — the depth-structure signal is a few percent of the error at most.
+/// `cargo test -p metriscope_depthnet --test view_synthesis -- --nocapture` prints it.
+#[test]
+fn depth_structure_signal_is_present_but_small() {
+    let n = 120;
+    let mut sim = Simulation::new(SimConfig {
+        scenario: Scenario::Abdomen,
+        seed: 31,
+        frames: n,
+        width: W as u32,
+        height: H as u32,
+        ..SimConfig::default()
+    })
+    .expect("sim");
+    let c = *sim.camera();
+    let k = Intrinsics {
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        dist: c.dist,
+    };
+    let frames: Vec<SimFrame> = (0..n).map(|i| sim.render(i)).collect();
+    let mut gaps = Vec::new();
+    for stride in [1usize, 4, 16] {
+        let (mut true_sum, mut flat_sum, mut count) = (0.0, 0.0, 0.0);
+        for t in (0..n - stride).step_by(20) {
+            let (target, source) = (&frames[t], &frames[t + stride]);
+            let motion = source.camera_pose.inverse() * target.camera_pose;
+            let mut d: Vec<f32> = target
+                .depth
+                .iter()
+                .copied()
+                .filter(|v| v.is_finite())
+                .collect();
+            d.sort_by(f32::total_cmp);
+            let med = d[d.len() / 2];
+            let mut flat = target.clone();
+            for v in flat.depth.iter_mut().filter(|v| v.is_finite()) {
+                *v = med;
+            }
+            true_sum += warp_error(target, source, &k, &motion);
+            flat_sum += warp_error(&flat, source, &k, &motion);
+            count += 1.0;
+        }
+        let (tw, fw) = (true_sum / count, flat_sum / count);
+        eprintln!(
+            "stride {stride:2}: photometric error with true depth {tw:.4}, constant depth {fw:.4} (+{:.2} %)",
+            (fw / tw - 1.0) * 100.0
+        );
+        gaps.push(fw / tw - 1.0);
+    }
+    assert!(gaps[0].abs() < 0.01, "stride 1 gap {}", gaps[0]);
+    assert!(
+        gaps[2] > 0.005 && gaps[2] < 0.05,
+        "stride 16 gap {}",
+        gaps[2]
+    );
+}
