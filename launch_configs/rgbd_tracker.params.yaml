@@ -5,7 +5,11 @@
     pyramid_levels: 3
     # Every n-th pixel of the finest level (n − 1 on the next): speed against accuracy.
     finest_stride: 3
-    photometric_weight: 1.0
+    # Photometric term against the geometric one (both whitened by their robust spread).
+    # 100 for depth from the network (TrackerConfig::network_depth: its depth is
+    # temporally inconsistent, and the geometric term fits that); 1.0 for sensor or
+    # ground-truth depth.
+    photometric_weight: 100.0
     # Largest plausible motion between frames: fraction of the median depth, radians.
     max_translation: 0.25
     max_rotation: 0.35

@@ -2,9 +2,11 @@
 # The main job (README). With the nodes that exist so far it runs the kinematics node over
 # the shipped simulated bag (joint states -> camera poses) and scores those poses against
 # the simulator's ground truth, runs the mono_depth node (shipped weights) over both
-# shipped bags and scores its relative depth (median-scaled), and replays a bag over DDS
-# (localhost only) while recording it, comparing what came back. Outputs go to out/main/.
-# Later issues add the tracker, scale and fusion nodes here.
+# shipped bags and scores its relative depth (median-scaled), tracks the camera on that
+# depth (rgbd_tracker, Sim(3) ATE), estimates the metric scale from the kinematics
+# (ddso_scale, offline), and replays a bag over DDS (localhost only) while recording it,
+# comparing what came back. Outputs go to out/main/. Later issues add metric depth and
+# fusion here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale
@@ -35,7 +37,8 @@ for b in bags/sim_abdomen_s11.mcap bags/sim_folds_s22.mcap; do
 done
 
 echo "== rgbd_tracker, offline: image + /depth/relative (mono_depth) -> /tracker/pose"
-$bin/rgbd_tracker --input $bag --input out/main/mono_depth_sim_abdomen_s11.mcap --output out/main/tracker.mcap
+$bin/rgbd_tracker --input $bag --input out/main/mono_depth_sim_abdomen_s11.mcap --output out/main/tracker.mcap \
+  --ros-args --params-file launch_configs/rgbd_tracker.params.yaml
 $bin/metriscope eval poses out/main/tracker.mcap $bag --pred-topic /tracker/pose --align sim3 \
   --json out/main/tracker_poses.json
 

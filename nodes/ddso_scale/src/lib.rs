@@ -13,7 +13,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 /// A stamped pose (camera in some fixed frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -393,36 +393,72 @@ pub fn ratio_at(
     })
 }
 
-/// The time offset (ns, to add to image stamps) that maximises the correlation between
-/// the kinematic and the tracked motion magnitudes per frame pair, searched over
-/// ±`max_offset_ns` in `step_ns` steps and refined by a parabola through the best three.
-/// Correlation (Pearson) is scale-free, so the unknown depth scale does not matter.
-/// Returns (offset, correlation); None when the motion does not vary enough to tell.
+/// Frames between the two poses of each motion `estimate_time_offset` compares: over
+/// one frame the tracked rotation is mostly noise; over three it is a clean signal that
+/// still changes within a frame period.
+pub const OFFSET_MOTION_GAP: usize = 3;
+
+/// The time offset (ns, to add to image stamps) that best aligns the tracked motion with
+/// the kinematic one, searched over ±`max_offset_ns` in `step_ns` steps and refined by a
+/// parabola through the best three.
+///
+/// The score is the vector correlation (centred, normalised: Σ(a−ā)·(b−b̄) /
+/// √(Σ|a−ā|²·Σ|b−b̄|²)) of the relative motions over `OFFSET_MOTION_GAP` frames in the
+/// camera frame: of their rotation vectors when the kinematics rotate enough, else of
+/// their translations. Rotation is preferred because it does not depend on the depth at
+/// all, while the tracked translation's direction and size follow the depth's errors:
+/// with depth from the shipped network, correlating translation magnitudes (our first
+/// estimator) found 114 ms for a true 50 ms; the rotation finds 45–65 ms on six scenes
+/// (`tests/network_scale.rs`). Both scores are scale-free, so the unknown depth scale
+/// does not matter. Returns (offset, correlation); None when the motion does not vary
+/// enough to tell.
 pub fn estimate_time_offset(
     tracked: &[StampedPose],
     kinematics: &PoseHistory,
     max_offset_ns: i64,
     step_ns: i64,
 ) -> Option<(i64, f64)> {
-    if step_ns <= 0 || max_offset_ns < 0 || tracked.len() < 8 {
+    let gap = OFFSET_MOTION_GAP;
+    if step_ns <= 0 || max_offset_ns < 0 || tracked.len() < 8 + gap {
         return None;
     }
-    let image: Vec<f64> = tracked
-        .windows(2)
-        .map(|w| (w[0].pose.inverse() * w[1].pose).translation.vector.norm())
+    let motions: Vec<Isometry3<f64>> = tracked
+        .windows(gap + 1)
+        .map(|w| w[0].pose.inverse() * w[gap].pose)
         .collect();
+    // Rotation carries the timing when the kinematics turn by more than ~0.05° per
+    // motion on average (the tracked rotation's noise is smaller than that).
+    let kinematic_rotation = {
+        let (sum, n) = tracked
+            .windows(gap + 1)
+            .filter_map(|w| kinematics.relative(w[0].stamp_ns, w[gap].stamp_ns))
+            .fold((0.0, 0usize), |(s, n), k| (s + k.rotation.angle(), n + 1));
+        if n == 0 {
+            return None;
+        }
+        sum / n as f64
+    };
+    let use_rotation = kinematic_rotation > 1e-3;
+    let signal = |m: &Isometry3<f64>| -> Vector3<f64> {
+        if use_rotation {
+            m.rotation.scaled_axis()
+        } else {
+            m.translation.vector
+        }
+    };
+    let image: Vec<Vector3<f64>> = motions.iter().map(signal).collect();
     let corr_at = |offset: i64| -> Option<f64> {
         let mut a = Vec::new();
         let mut b = Vec::new();
-        for (w, &im) in tracked.windows(2).zip(&image) {
-            if let Some(k) = kinematics.relative(w[0].stamp_ns + offset, w[1].stamp_ns + offset) {
-                a.push(k.translation.vector.norm());
-                b.push(im);
+        for (w, im) in tracked.windows(gap + 1).zip(&image) {
+            if let Some(k) = kinematics.relative(w[0].stamp_ns + offset, w[gap].stamp_ns + offset) {
+                a.push(signal(&k));
+                b.push(*im);
             }
         }
-        // Every offset must be scored on (nearly) the same pairs to be comparable.
+        // Every offset must be scored on (nearly) the same motions to be comparable.
         (a.len() * 10 >= image.len() * 9)
-            .then(|| pearson(&a, &b))
+            .then(|| vector_correlation(&a, &b))
             .flatten()
     };
     let steps = max_offset_ns / step_ns;
@@ -454,18 +490,21 @@ pub fn estimate_time_offset(
     Some((refined, c))
 }
 
-fn pearson(a: &[f64], b: &[f64]) -> Option<f64> {
+/// Centred vector correlation of two equally long vector series (1 = same up to a
+/// positive scale); None when either does not vary.
+fn vector_correlation(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<f64> {
     let n = a.len();
     if n < 3 {
         return None;
     }
-    let ma = a.iter().sum::<f64>() / n as f64;
-    let mb = b.iter().sum::<f64>() / n as f64;
+    let ma = a.iter().sum::<Vector3<f64>>() / n as f64;
+    let mb = b.iter().sum::<Vector3<f64>>() / n as f64;
     let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
     for (x, y) in a.iter().zip(b) {
-        sab += (x - ma) * (y - mb);
-        saa += (x - ma).powi(2);
-        sbb += (y - mb).powi(2);
+        let (x, y) = (x - ma, y - mb);
+        sab += x.dot(&y);
+        saa += x.norm_squared();
+        sbb += y.norm_squared();
     }
     (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
 }

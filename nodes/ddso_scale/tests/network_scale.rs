@@ -1,8 +1,10 @@
-//! DDSO with the shipped depth network: on a simulated sequence none of the weights were
-//! trained on, the tracker runs on the network's relative depth, the kinematics are
+//! DDSO with the shipped depth network: on simulated sequences none of the weights were
+//! trained on, the tracker runs on the network's relative depth (with the
+//! `TrackerConfig::network_depth` weighting the pipeline ships), the kinematics are
 //! delayed by 40 ms, and the pipeline must recover the time offset to within one frame
 //! and the true scale (median over frames of median(GT depth) / median(relative depth))
-//! to within 3 %. Currently failing, so ignored: see the note on the test.
+//! to within 3 %. The offset part passes; the scale part does not yet and is ignored
+//! (see the note on that test).
 
 use std::path::Path;
 
@@ -10,115 +12,221 @@ use ddso_scale::{
     DdsoConfig, PoseHistory, StampedPose, estimate_time_offset, offline, pair_ratios,
 };
 use metriscope_depthnet::inference::DepthEstimator;
+use metriscope_eval::poses::{Alignment, evaluate};
 use metriscope_sim::{Scenario, SimConfig, Simulation};
-use rgbd_tracker::{Camera, Frame, KeyframePolicy, Odometry, Tracker};
+use rgbd_tracker::{Camera, Frame, KeyframePolicy, Odometry, Tracker, TrackerConfig};
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
 
-// Not met yet (issue 6 stays open): with the shipped weights the filtered scale is 19 %
-// below the true scale on Abdomen seed 71 and the offset search finds 114 ms: the
-// tracked translation follows the depth's relief, which the network flattens (README,
-// "RGB-D tracker and DDSO scale"). Run with
-// `cargo test --release -p ddso_scale --test network_scale -- --ignored`.
-#[test]
-#[ignore = "issue 6: scale from network depth is 19 % off (3 % required); see README"]
-fn scale_from_network_depth_is_the_true_scale() {
+/// The added kinematics delay (the simulator already stamps joints 10 ms late).
+const DELAY_NS: i64 = 40_000_000;
+const TRUE_OFFSET_NS: i64 = 10_000_000 + DELAY_NS;
+
+struct Run {
+    frame_ns: f64,
+    frames: usize,
+    failures: usize,
+    tracked: Vec<StampedPose>,
+    kinematics: PoseHistory,
+    /// Per-frame median(GT depth) / median(network depth), by image stamp.
+    true_scales: Vec<f64>,
+    stamps: Vec<i64>,
+    /// Tracker ATE after Sim(3) alignment, % of the path.
+    ate_percent: f64,
+}
+
+/// Renders `frames` frames, predicts their depth with the shipped network, tracks them
+/// and records the kinematics `DELAY_NS` late.
+fn run(scenario: Scenario, seed: u64, frames: usize, tracker: TrackerConfig) -> Run {
     let weights =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights/mono_depth_sim.safetensors");
     let net = DepthEstimator::load(&weights, None).expect("shipped weights");
-    for (scenario, seed) in [(Scenario::Abdomen, 71), (Scenario::Folds, 72)] {
-        let cfg = SimConfig {
-            scenario,
-            seed,
-            frames: 150,
-            ..SimConfig::default()
-        };
-        let frame_ns = 1e9 / cfg.fps;
-        let n = cfg.frames;
-        let mut sim = Simulation::new(cfg).expect("sim");
-        let c = *sim.camera();
-        let cam = Camera {
-            width: c.width as usize,
-            height: c.height as usize,
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            dist: c.dist,
-        };
-        let mut odo = Odometry::new(Tracker::default(), KeyframePolicy::default());
-        let mut tracked = Vec::new();
-        let mut true_scales = Vec::new();
-        let mut failures = 0;
-        for i in 0..n {
-            let f = sim.render(i);
-            let rel = net.predict(&f.rgb, cam.width, cam.height).expect("depth");
-            let mut gt: Vec<f64> = f
-                .depth
-                .iter()
-                .filter(|d| d.is_finite())
-                .map(|&d| f64::from(d))
-                .collect();
-            let mut pr: Vec<f64> = f
-                .depth
-                .iter()
-                .zip(&rel)
-                .filter(|(d, _)| d.is_finite())
-                .map(|(_, &r)| f64::from(r))
-                .collect();
-            true_scales.push(median(&mut gt) / median(&mut pr));
-            let frame = Frame::new(&cam, &f.rgb, &rel, 3).expect("frame");
-            match odo.push(frame) {
-                Ok((pose, _)) => tracked.push(StampedPose {
+    let cfg = SimConfig {
+        scenario,
+        seed,
+        frames,
+        ..SimConfig::default()
+    };
+    let frame_ns = 1e9 / cfg.fps;
+    let mut sim = Simulation::new(cfg).expect("sim");
+    let c = *sim.camera();
+    let cam = Camera {
+        width: c.width as usize,
+        height: c.height as usize,
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        dist: c.dist,
+    };
+    let mut odo = Odometry::new(Tracker::new(tracker), KeyframePolicy::default());
+    let (mut est, mut truth) = (Vec::new(), Vec::new());
+    let mut tracked = Vec::new();
+    let mut true_scales = Vec::new();
+    let mut stamps = Vec::new();
+    let mut failures = 0;
+    for i in 0..frames {
+        let f = sim.render(i);
+        let rel = net.predict(&f.rgb, cam.width, cam.height).expect("depth");
+        let (mut gt, mut pr): (Vec<f64>, Vec<f64>) = f
+            .depth
+            .iter()
+            .zip(&rel)
+            .filter(|(d, _)| d.is_finite())
+            .map(|(&d, &r)| (f64::from(d), f64::from(r)))
+            .unzip();
+        true_scales.push(median(&mut gt) / median(&mut pr));
+        stamps.push(f.stamp_ns);
+        let frame = Frame::new(&cam, &f.rgb, &rel, 3).expect("frame");
+        match odo.push(frame) {
+            Ok((pose, _)) => {
+                tracked.push(StampedPose {
                     stamp_ns: f.stamp_ns,
                     pose,
-                }),
-                Err(_) => failures += 1,
+                });
+                est.push(pose);
+                truth.push(f.camera_pose);
             }
+            Err(_) => failures += 1,
         }
-        let truth = median(&mut true_scales.clone());
-        let spread = true_scales
-            .iter()
-            .map(|s| (s / truth - 1.0).abs())
-            .fold(0.0, f64::max);
-        // The simulator stamps joint states 10 ms late; the test adds 40 ms.
-        let mut kin = PoseHistory::new(10_000);
-        for j in sim.joint_samples() {
-            kin.push(StampedPose {
-                stamp_ns: j.stamp_ns + 40_000_000,
+    }
+    let first = truth[0].inverse();
+    let truth: Vec<_> = truth.iter().map(|t| first * t).collect();
+    let (e, _) = evaluate(&est, &truth, Alignment::Sim3).expect("evaluate");
+    let mut kinematics = PoseHistory::new(10_000);
+    for j in sim.joint_samples() {
+        kinematics
+            .push(StampedPose {
+                stamp_ns: j.stamp_ns + DELAY_NS,
                 pose: sim.arm.camera_pose(&j.positions),
             })
             .expect("kinematics");
-        }
+    }
+    Run {
+        frame_ns,
+        frames,
+        failures,
+        tracked,
+        kinematics,
+        true_scales,
+        stamps,
+        ate_percent: e.ate_rmse_m / e.path_length_m * 100.0,
+    }
+}
+
+#[test]
+fn time_offset_from_network_depth_is_within_one_frame() {
+    for (scenario, seed) in [(Scenario::Abdomen, 71), (Scenario::Folds, 72)] {
+        let r = run(scenario, seed, 150, TrackerConfig::network_depth());
+        assert!(
+            r.tracked.len() >= r.frames * 9 / 10,
+            "{} failures",
+            r.failures
+        );
         let (offset, corr) =
-            estimate_time_offset(&tracked, &kin, 200_000_000, 1_000_000).expect("offset");
-        let dcfg = DdsoConfig::default();
-        let est = offline(&pair_ratios(&tracked, &kin, offset, &dcfg), &dcfg).expect("ddso");
-        let mut valid: Vec<f64> = est.iter().filter(|e| e.valid).map(|e| e.scale).collect();
-        let worst = valid
-            .iter()
-            .map(|s| (s / truth - 1.0).abs())
-            .fold(0.0, f64::max);
-        let filtered = median(&mut valid);
+            estimate_time_offset(&r.tracked, &r.kinematics, 200_000_000, 1_000_000)
+                .expect("offset");
         eprintln!(
-            "{scenario:?}: {failures} tracking failures; true scale {truth:.5} (per-frame spread {:.1} %), \
-             filtered {filtered:.5} ({:+.2} %), worst valid {:.2} %; offset {:.1} ms (true 50, corr {corr:.2})",
-            spread * 100.0,
-            (filtered / truth - 1.0) * 100.0,
-            worst * 100.0,
-            offset as f64 / 1e6
-        );
-        assert!(tracked.len() >= n * 9 / 10, "{failures} failures");
-        assert!(
-            ((offset - 50_000_000) as f64).abs() <= frame_ns,
-            "offset {offset}"
+            "{scenario:?} {seed}: offset {:.1} ms (true {:.0}, correlation {corr:.3})",
+            offset as f64 / 1e6,
+            TRUE_OFFSET_NS as f64 / 1e6
         );
         assert!(
-            (filtered / truth - 1.0).abs() <= 0.03,
-            "filtered scale {filtered} vs {truth}"
+            ((offset - TRUE_OFFSET_NS) as f64).abs() <= r.frame_ns,
+            "offset {offset} ns"
         );
     }
+}
+
+// Not met yet (issue 6 stays open). The offsets are found (45–82 ms for a true 50 on
+// all six scenes), but the filtered scale is off by +3.8, −1.5, +6.6, −6.3, −19.0 and
+// +4.3 % (Abdomen 71, Folds 72, Abdomen 73, Folds 74, Cavity 75, Abdomen 76), and each
+// valid estimate against its own frame's true scale by a median 3.3–18.3 %. The
+// network's own scale drifts by up to 27 % within a sequence (0.07–0.15 % per frame),
+// and the tracked translation follows the network's relief errors per keyframe and
+// scene; 600-frame sequences do not average it away (README, "RGB-D tracker and DDSO
+// scale"). Run with
+// `cargo test --release -p ddso_scale --test network_scale -- --ignored --nocapture`.
+#[test]
+#[ignore = "issue 6: scale from network depth is up to 19 % off (3 % required); see README"]
+fn scale_from_network_depth_is_the_true_scale() {
+    let mut worst_scene = 0.0f64;
+    for (scenario, seed) in [
+        (Scenario::Abdomen, 71),
+        (Scenario::Folds, 72),
+        (Scenario::Abdomen, 73),
+        (Scenario::Folds, 74),
+        (Scenario::Cavity, 75),
+        (Scenario::Abdomen, 76),
+    ] {
+        // The even weighting only for its ATE: the reason for `network_depth`.
+        let even = run(scenario, seed, 150, TrackerConfig::default());
+        let r = run(scenario, seed, 150, TrackerConfig::network_depth());
+        let truth = median(&mut r.true_scales.clone());
+        // How much the network's own scale moves within the sequence: the 10–90 %
+        // range of the per-frame true scale, and its typical change from frame to frame.
+        let mut sorted = r.true_scales.clone();
+        sorted.sort_by(f64::total_cmp);
+        let (p10, p90) = (sorted[sorted.len() / 10], sorted[sorted.len() * 9 / 10]);
+        let mut steps: Vec<f64> = r
+            .true_scales
+            .windows(2)
+            .map(|w| (w[1] / w[0]).ln().abs())
+            .collect();
+        let step = median(&mut steps);
+        let (offset, _) = estimate_time_offset(&r.tracked, &r.kinematics, 200_000_000, 1_000_000)
+            .expect("offset");
+        let dcfg = DdsoConfig::default();
+        let est = offline(
+            &pair_ratios(&r.tracked, &r.kinematics, offset, &dcfg),
+            &dcfg,
+        )
+        .expect("ddso");
+        let mut valid: Vec<f64> = est.iter().filter(|e| e.valid).map(|e| e.scale).collect();
+        assert!(!valid.is_empty(), "{scenario:?} {seed}: no valid estimate");
+        let filtered = median(&mut valid);
+        let err = filtered / truth - 1.0;
+        // Per frame: each valid estimate against the true scale of its own frame.
+        let mut per_frame: Vec<f64> = est
+            .iter()
+            .filter(|e| e.valid)
+            .map(|e| {
+                let i = r
+                    .stamps
+                    .binary_search(&e.stamp_ns)
+                    .expect("estimate at an image stamp");
+                (e.scale / r.true_scales[i] - 1.0).abs()
+            })
+            .collect();
+        per_frame.sort_by(f64::total_cmp);
+        let (pf_med, pf_90) = (
+            per_frame[per_frame.len() / 2],
+            per_frame[per_frame.len() * 9 / 10],
+        );
+        eprintln!(
+            "{scenario:?} {seed}: {} tracking failures; true scale {truth:.5} (per frame: 10–90 % \
+             {:+.1} … {:+.1} %, frame-to-frame {:.2} %), filtered {filtered:.5} ({:+.2} %), \
+             per frame |error| median {:.1} %, 90 % {:.1} % ({} valid); offset {:.1} ms; tracker ATE {:.2} % of the path (even weighting {:.2} %)",
+            r.failures,
+            (p10 / truth - 1.0) * 100.0,
+            (p90 / truth - 1.0) * 100.0,
+            step * 100.0,
+            err * 100.0,
+            pf_med * 100.0,
+            pf_90 * 100.0,
+            per_frame.len(),
+            offset as f64 / 1e6,
+            r.ate_percent,
+            even.ate_percent
+        );
+        worst_scene = worst_scene.max(err.abs());
+    }
+    assert!(
+        worst_scene <= 0.03,
+        "filtered scale off by up to {:.1} %",
+        worst_scene * 100.0
+    );
 }

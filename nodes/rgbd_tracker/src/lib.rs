@@ -145,6 +145,23 @@ impl Default for TrackerConfig {
     }
 }
 
+impl TrackerConfig {
+    /// For depth from a monocular network (the shipped pipeline): the photometric term
+    /// weighs 100× the geometric one. Network depth is temporally inconsistent by a few
+    /// per cent of the depth, with smooth (not noise-like) structure, while the depth
+    /// change between frames is well under 1 %: the geometric term mostly fits that
+    /// inconsistency, and pulls the motion with it. On six held-out simulated scenes
+    /// with the shipped weights this took the ATE (after Sim(3) alignment) from 1.4–5.4 %
+    /// of the path to 0.9–2.5 % (`ddso_scale`'s `tests/network_scale.rs` prints both).
+    /// With ground-truth depth the default weighting is the better one.
+    pub fn network_depth() -> Self {
+        Self {
+            photometric_weight: 100.0,
+            ..Self::default()
+        }
+    }
+}
+
 /// One pyramid level of a frame.
 #[derive(Debug, Clone)]
 struct Level {

@@ -93,6 +93,9 @@ fn offline_node_tracks_the_shipped_bag() {
             Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("../../launch_configs/rgbd_tracker.params.yaml"),
         )
+        // The shipped file weights the photometric term for network depth; this run
+        // feeds ground-truth depth, for which the even weighting is the right one.
+        .args(["-p", "photometric_weight:=1.0"])
         .output()
         .expect("run");
     let stderr = String::from_utf8_lossy(&out.stderr);
