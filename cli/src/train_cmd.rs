@@ -17,20 +17,22 @@ use serde::{Deserialize, Serialize};
 
 #[derive(Debug, clap::Subcommand)]
 pub enum TrainCommand {
-    /// Train DepthNet + PoseNet self-supervised on 3-frame snippets of the bags.
+    /// Train DepthNet: self-supervised on 3-frame snippets of the bags (with PoseNet, and
+    /// optionally AFNet), or against the bags' reference depth (`--supervision depth`).
     Depth(DepthArgs),
 }
 
 #[derive(Debug, clap::Args)]
 pub struct DepthArgs {
-    /// Bags with images and camera_info (ground truth is not used).
+    /// Bags with images and camera_info (and, for `--supervision depth`, the reference
+    /// depth on `--depth-topic`; photometric training does not read it).
     #[arg(long, num_args = 1.., required = true)]
     pub bags: Vec<PathBuf>,
     /// Output directory: checkpoints, state.json, loss and validation plots.
     #[arg(long)]
     pub out: PathBuf,
-    /// Depth network architecture: `fast` (every convolution at ≤ 1/8 resolution; 50 fps
-    /// at 320×256 on 2 cores) or `small` (≤ 1/4; finer disparity, 23 fps).
+    /// Depth network architecture: `fast` (every convolution at ≤ 1/8 resolution; 80 fps
+    /// inference at 320×256 on 2 cores) or `small` (≤ 1/4; finer disparity, 28 fps).
     #[arg(long, value_enum, default_value_t = Arch::Fast)]
     pub arch: Arch,
     #[arg(long, default_value_t = 320)]

@@ -394,9 +394,11 @@ pub fn ratio_at(
 }
 
 /// Frames between the two poses of each motion `estimate_time_offset` compares: over
-/// one frame the tracked rotation is mostly noise; over three it is a clean signal that
-/// still changes within a frame period.
-pub const OFFSET_MOTION_GAP: usize = 3;
+/// one frame the tracked rotation is mostly noise; over five (200 ms at 25 fps) it is a
+/// clean signal that still changes within a frame period. With network depth, 3 frames
+/// put a simulated cavity (whose correlation curve is flat) at 81 ms for a true 50; 5
+/// and 8 frames at 52 and 51 ms, other scenes unchanged within 3 ms.
+pub const OFFSET_MOTION_GAP: usize = 5;
 
 /// The time offset (ns, to add to image stamps) that best aligns the tracked motion with
 /// the kinematic one, searched over ±`max_offset_ns` in `step_ns` steps and refined by a
@@ -408,7 +410,7 @@ pub const OFFSET_MOTION_GAP: usize = 3;
 /// their translations. Rotation is preferred because it does not depend on the depth at
 /// all, while the tracked translation's direction and size follow the depth's errors:
 /// with depth from the shipped network, correlating translation magnitudes (our first
-/// estimator) found 114 ms for a true 50 ms; the rotation finds 45–65 ms on six scenes
+/// estimator) found 114 ms for a true 50 ms; the rotation finds 45–82 ms on six scenes
 /// (`tests/network_scale.rs`). Both scores are scale-free, so the unknown depth scale
 /// does not matter. Returns (offset, correlation); None when the motion does not vary
 /// enough to tell.

@@ -715,14 +715,25 @@ impl Default for KeyframePolicy {
 /// Visual odometry: every frame is tracked against the current keyframe (not the
 /// previous frame), so the error accumulates per keyframe instead of per frame; the
 /// keyframe moves on when the scope has moved or turned enough, or the overlap shrinks.
-/// Camera poses are relative to the first frame, in the depth's unit.
+///
+/// Camera poses start at the first frame; each frame's step from the previous one is
+/// expressed in *that frame's* depth unit (the keyframe-unit step divided by the frame's
+/// depth gain). With depth of a fixed unit this is simply the depth's unit; with depth
+/// from a monocular network, whose scale drifts with the view (up to 27 % within 150
+/// simulated frames, 0.1 % per frame), the trajectory's unit follows the depth, so the
+/// motion over the last frames is in the current depth's unit — the unit DDSO must scale.
+/// In keyframe units instead, every frame was scaled like its keyframe: on a simulated
+/// cavity whose network scale fell by 20 % within 20 frames, the scale DDSO gave for the
+/// later frames was 13 % high.
 #[derive(Debug, Clone)]
 pub struct Odometry {
     pub tracker: Tracker,
     pub policy: KeyframePolicy,
-    keyframe: Option<(Frame, Isometry3<f64>)>,
-    /// Motion keyframe → latest frame (the next frame's initial guess).
+    keyframe: Option<Frame>,
+    /// Motion keyframe → latest frame (keyframe units; the next frame's initial guess).
     last: Isometry3<f64>,
+    /// The latest frame's camera pose.
+    pose: Isometry3<f64>,
     restart_pose: Option<Isometry3<f64>>,
 }
 
@@ -733,6 +744,7 @@ impl Odometry {
             policy,
             keyframe: None,
             last: Isometry3::identity(),
+            pose: Isometry3::identity(),
             restart_pose: None,
         }
     }
@@ -746,26 +758,30 @@ impl Odometry {
 
     /// Tracks `frame`; returns its camera pose and the motion from the keyframe.
     pub fn push(&mut self, frame: Frame) -> Result<(Isometry3<f64>, Option<Motion>), TrackError> {
-        let Some((kf, kf_pose)) = &self.keyframe else {
-            let pose = self.restart_pose.take().unwrap_or_else(Isometry3::identity);
-            self.keyframe = Some((frame, pose));
+        let Some(kf) = &self.keyframe else {
+            self.pose = self.restart_pose.take().unwrap_or_else(Isometry3::identity);
+            self.keyframe = Some(frame);
             self.last = Isometry3::identity();
-            return Ok((pose, None));
+            return Ok((self.pose, None));
         };
         let m = self.tracker.track(kf, &frame, &self.last)?;
-        let pose = kf_pose * m.transform.inverse();
+        // The step previous frame → this frame in the keyframe's camera, keyframe units,
+        // then in this frame's depth unit.
+        let mut step = self.last * m.transform.inverse();
+        step.translation.vector /= m.depth_gain;
+        self.pose *= step;
         let moved = m.transform.translation.vector.norm() / kf.median_depth;
         let switch = moved > self.policy.max_translation
             || m.transform.rotation.angle() > self.policy.max_rotation
             || m.overlap < self.policy.min_overlap;
         if switch {
             // The new keyframe is this frame: it was just tracked, so its pose is known.
-            self.keyframe = Some((frame, pose));
+            self.keyframe = Some(frame);
             self.last = Isometry3::identity();
         } else {
             self.last = m.transform;
         }
-        Ok((pose, Some(m)))
+        Ok((self.pose, Some(m)))
     }
 }
 
