@@ -117,9 +117,38 @@ fn run(scenario: Scenario, seed: u64, frames: usize, tracker: TrackerConfig) -> 
     }
 }
 
+/// DDSO's filtered scale on a run: the sequence's median, and the median over valid
+/// estimates of |estimate / its own frame's true scale − 1|.
+fn filtered_scale(r: &Run, offset: i64) -> (f64, f64) {
+    let dcfg = DdsoConfig::default();
+    let est = offline(
+        &pair_ratios(&r.tracked, &r.kinematics, offset, &dcfg),
+        &dcfg,
+    )
+    .expect("ddso");
+    let mut valid: Vec<f64> = est.iter().filter(|e| e.valid).map(|e| e.scale).collect();
+    assert!(!valid.is_empty(), "no valid estimate");
+    let mut per_frame: Vec<f64> = est
+        .iter()
+        .filter(|e| e.valid)
+        .map(|e| {
+            let i = r
+                .stamps
+                .binary_search(&e.stamp_ns)
+                .expect("estimate at an image stamp");
+            (e.scale / r.true_scales[i] - 1.0).abs()
+        })
+        .collect();
+    (median(&mut valid), median(&mut per_frame))
+}
+
 #[test]
-fn time_offset_from_network_depth_is_within_one_frame() {
-    for (scenario, seed) in [(Scenario::Abdomen, 71), (Scenario::Folds, 72)] {
+fn network_depth_gives_the_offset_within_one_frame_and_a_bounded_scale() {
+    for (scenario, seed) in [
+        (Scenario::Abdomen, 71),
+        (Scenario::Folds, 72),
+        (Scenario::Cavity, 75),
+    ] {
         let r = run(scenario, seed, 150, TrackerConfig::network_depth());
         assert!(
             r.tracked.len() >= r.frames * 9 / 10,
@@ -129,29 +158,40 @@ fn time_offset_from_network_depth_is_within_one_frame() {
         let (offset, corr) =
             estimate_time_offset(&r.tracked, &r.kinematics, 200_000_000, 1_000_000)
                 .expect("offset");
+        let truth = median(&mut r.true_scales.clone());
+        let (filtered, per_frame) = filtered_scale(&r, offset);
         eprintln!(
-            "{scenario:?} {seed}: offset {:.1} ms (true {:.0}, correlation {corr:.3})",
+            "{scenario:?} {seed}: offset {:.1} ms (true {:.0}, correlation {corr:.3}); \
+             filtered scale {:+.2} % from the true one (per frame {:.1} %)",
             offset as f64 / 1e6,
-            TRUE_OFFSET_NS as f64 / 1e6
+            TRUE_OFFSET_NS as f64 / 1e6,
+            (filtered / truth - 1.0) * 100.0,
+            per_frame * 100.0
         );
         assert!(
             ((offset - TRUE_OFFSET_NS) as f64).abs() <= r.frame_ns,
             "offset {offset} ns"
         );
+        // A regression bound, not the issue's 3 % (that is the ignored test below): the
+        // keyframe-unit odometry and the 3-frame offset motions had Cavity 75 at −19 %.
+        assert!(
+            (filtered / truth - 1.0).abs() <= 0.10,
+            "filtered scale {filtered} vs {truth}"
+        );
     }
 }
 
-// Not met yet (issue 6 stays open). The offsets are found (45–82 ms for a true 50 on
-// all six scenes), but the filtered scale is off by +3.8, −1.5, +6.6, −6.3, −19.0 and
-// +4.3 % (Abdomen 71, Folds 72, Abdomen 73, Folds 74, Cavity 75, Abdomen 76), and each
-// valid estimate against its own frame's true scale by a median 3.3–18.3 %. The
-// network's own scale drifts by up to 27 % within a sequence (0.07–0.15 % per frame),
-// and the tracked translation follows the network's relief errors per keyframe and
-// scene; 600-frame sequences do not average it away (README, "RGB-D tracker and DDSO
+// Not met yet (issue 6 stays open). The offsets are found (47.6–52.7 ms for a true 50
+// on all six scenes), but the filtered scale is off by +0.7, +3.6, +1.0, −2.2, +7.1 and
+// +1.6 % (Abdomen 71, Folds 72, Abdomen 73, Folds 74, Cavity 75, Abdomen 76); each valid
+// estimate against its own frame's true scale by a median 2.4–7.2 %. The network's own
+// scale drifts by up to 27 % within a sequence; the odometry follows it (steps in each
+// frame's depth unit), DDSO's 40-ratio window lags it, and the tracked translation
+// follows the network's relief errors per keyframe (README, "RGB-D tracker and DDSO
 // scale"). Run with
 // `cargo test --release -p ddso_scale --test network_scale -- --ignored --nocapture`.
 #[test]
-#[ignore = "issue 6: scale from network depth is up to 19 % off (3 % required); see README"]
+#[ignore = "issue 6: scale from network depth is up to 7 % off (3 % required); see README"]
 fn scale_from_network_depth_is_the_true_scale() {
     let mut worst_scene = 0.0f64;
     for (scenario, seed) in [
@@ -179,45 +219,19 @@ fn scale_from_network_depth_is_the_true_scale() {
         let step = median(&mut steps);
         let (offset, _) = estimate_time_offset(&r.tracked, &r.kinematics, 200_000_000, 1_000_000)
             .expect("offset");
-        let dcfg = DdsoConfig::default();
-        let est = offline(
-            &pair_ratios(&r.tracked, &r.kinematics, offset, &dcfg),
-            &dcfg,
-        )
-        .expect("ddso");
-        let mut valid: Vec<f64> = est.iter().filter(|e| e.valid).map(|e| e.scale).collect();
-        assert!(!valid.is_empty(), "{scenario:?} {seed}: no valid estimate");
-        let filtered = median(&mut valid);
+        let (filtered, per_frame) = filtered_scale(&r, offset);
         let err = filtered / truth - 1.0;
-        // Per frame: each valid estimate against the true scale of its own frame.
-        let mut per_frame: Vec<f64> = est
-            .iter()
-            .filter(|e| e.valid)
-            .map(|e| {
-                let i = r
-                    .stamps
-                    .binary_search(&e.stamp_ns)
-                    .expect("estimate at an image stamp");
-                (e.scale / r.true_scales[i] - 1.0).abs()
-            })
-            .collect();
-        per_frame.sort_by(f64::total_cmp);
-        let (pf_med, pf_90) = (
-            per_frame[per_frame.len() / 2],
-            per_frame[per_frame.len() * 9 / 10],
-        );
         eprintln!(
-            "{scenario:?} {seed}: {} tracking failures; true scale {truth:.5} (per frame: 10–90 % \
-             {:+.1} … {:+.1} %, frame-to-frame {:.2} %), filtered {filtered:.5} ({:+.2} %), \
-             per frame |error| median {:.1} %, 90 % {:.1} % ({} valid); offset {:.1} ms; tracker ATE {:.2} % of the path (even weighting {:.2} %)",
+            "{scenario:?} {seed}: {} tracking failures; true scale {truth:.5} (per frame: \
+             10–90 % {:+.1} … {:+.1} %, frame-to-frame {:.2} %), filtered {filtered:.5} \
+             ({:+.2} %, per frame {:.1} %); offset {:.1} ms; tracker ATE {:.2} % of the path \
+             (even weighting {:.2} %)",
             r.failures,
             (p10 / truth - 1.0) * 100.0,
             (p90 / truth - 1.0) * 100.0,
             step * 100.0,
             err * 100.0,
-            pf_med * 100.0,
-            pf_90 * 100.0,
-            per_frame.len(),
+            per_frame * 100.0,
             offset as f64 / 1e6,
             r.ate_percent,
             even.ate_percent
