@@ -410,8 +410,8 @@ pub const OFFSET_MOTION_GAP: usize = 5;
 /// their translations. Rotation is preferred because it does not depend on the depth at
 /// all, while the tracked translation's direction and size follow the depth's errors:
 /// with depth from the shipped network, correlating translation magnitudes (our first
-/// estimator) found 114 ms for a true 50 ms; the rotation finds 45–82 ms on six scenes
-/// (`tests/network_scale.rs`). Both scores are scale-free, so the unknown depth scale
+/// estimator) found 114 ms for a true 50 ms; the rotation finds 47.6–52.7 ms on six
+/// scenes (`tests/network_scale.rs`). Both scores are scale-free, so the unknown depth scale
 /// does not matter. Returns (offset, correlation); None when the motion does not vary
 /// enough to tell.
 pub fn estimate_time_offset(

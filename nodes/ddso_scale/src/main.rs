@@ -3,9 +3,10 @@
 //! valid). `mode: online` (default) publishes one causal estimate per tracked frame as
 //! soon as the kinematics cover its stamp; `mode: offline` publishes centred-window
 //! estimates for the whole sequence at the end of the run. With `estimate_time_offset`,
-//! the offset between kinematics and video is found by correlating the relative motions (rotation first) —
-//! over the first `offset_warmup` frames online, over the whole sequence offline — and
-//! logged; otherwise `time_offset` (s, added to image stamps) is used.
+//! the offset between kinematics and video is found by correlating the relative motions
+//! (their rotations when the scope turns) — over the first `offset_warmup` frames
+//! online, over the whole sequence offline — and logged; otherwise `time_offset` (s,
+//! added to image stamps) is used.
 
 use std::cell::RefCell;
 use std::rc::Rc;

@@ -151,7 +151,7 @@ impl TrackerConfig {
     /// per cent of the depth, with smooth (not noise-like) structure, while the depth
     /// change between frames is well under 1 %: the geometric term mostly fits that
     /// inconsistency, and pulls the motion with it. On six held-out simulated scenes
-    /// with the shipped weights this took the ATE (after Sim(3) alignment) from 1.4–5.4 %
+    /// with the shipped weights this took the ATE (after Sim(3) alignment) from 1.4–5.6 %
     /// of the path to 0.9–2.5 % (`ddso_scale`'s `tests/network_scale.rs` prints both).
     /// With ground-truth depth the default weighting is the better one.
     pub fn network_depth() -> Self {
@@ -722,9 +722,8 @@ impl Default for KeyframePolicy {
 /// from a monocular network, whose scale drifts with the view (up to 27 % within 150
 /// simulated frames, 0.1 % per frame), the trajectory's unit follows the depth, so the
 /// motion over the last frames is in the current depth's unit — the unit DDSO must scale.
-/// In keyframe units instead, every frame was scaled like its keyframe: on a simulated
-/// cavity whose network scale fell by 20 % within 20 frames, the scale DDSO gave for the
-/// later frames was 13 % high.
+/// In keyframe units instead, every frame was scaled like its keyframe (tested with a
+/// drifting ground-truth depth in `tests/sim_tracking.rs`).
 #[derive(Debug, Clone)]
 pub struct Odometry {
     pub tracker: Tracker,

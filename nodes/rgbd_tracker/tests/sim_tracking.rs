@@ -119,3 +119,45 @@ fn failures_are_reported_not_returned_as_poses() {
     };
     assert!(Frame::new(&bad, &frames[0].rgb, &frames[0].depth, 3).is_err());
 }
+
+/// Depth whose scale drifts through the sequence (as a monocular network's does with the
+/// view): the motion over the last frames must come out in the *current* frame's depth
+/// unit, because that is the depth DDSO's scale is applied to. In keyframe units it lags
+/// by the drift since the keyframe: the pooled ratio below came out 0.944 that way.
+#[test]
+fn trajectory_follows_a_drifting_depth_scale() {
+    let n = 60;
+    let (cam, frames) = render(Scenario::Abdomen, 41, n);
+    let k = 2.0f64;
+    // 1 % more per frame: 1.0 at the first frame, 1.59 at the last.
+    let drift = |i: usize| 1.0 + 0.01 * i as f64;
+    let mut odo = Odometry::new(Tracker::default(), KeyframePolicy::default());
+    let poses: Vec<Isometry3<f64>> = frames
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let d: Vec<f32> = f.depth.iter().map(|v| v * (k * drift(i)) as f32).collect();
+            let frame = Frame::new(&cam, &f.rgb, &d, 3).expect("frame");
+            odo.push(frame).expect("track").0
+        })
+        .collect();
+    // Over each 10-frame span, the tracked length in metres (depth units / the depth
+    // factor at the span's middle) against the true length, pooled over the sequence.
+    let span = 10;
+    let (mut tracked, mut truth) = (0.0, 0.0);
+    for i in span..n {
+        let t = (poses[i - span].inverse() * poses[i])
+            .translation
+            .vector
+            .norm();
+        let g = (frames[i - span].camera_pose.inverse() * frames[i].camera_pose)
+            .translation
+            .vector
+            .norm();
+        tracked += t / (k * drift(i - span / 2));
+        truth += g;
+    }
+    let ratio = tracked / truth;
+    eprintln!("drifting depth scale: tracked / true length {ratio:.4}");
+    assert!((ratio - 1.0).abs() < 0.02, "ratio {ratio}");
+}
