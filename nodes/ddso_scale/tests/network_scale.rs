@@ -172,8 +172,9 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_bounded_scale() {
             ((offset - TRUE_OFFSET_NS) as f64).abs() <= r.frame_ns,
             "offset {offset} ns"
         );
-        // A regression bound, not the 3 % (that is the ignored test below): the
-        // keyframe-unit odometry and the 3-frame offset motions had Cavity 75 at −19 %.
+        // A regression bound, not the 3 % (that is the ignored test below): with
+        // offset motions over 3 frames Cavity 75's offset came out at 81 ms and its
+        // scale 19–21 % low.
         assert!(
             (filtered / truth - 1.0).abs() <= 0.10,
             "filtered scale {filtered} vs {truth}"
