@@ -11,10 +11,10 @@ use metriscope_eval::depth::{self, DepthMap, FrameResult};
 use metriscope_eval::poses::{self, Alignment};
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::image_convert;
+use metriscope_msgs::pose_convert::isometry;
 use metriscope_msgs::sensor_msgs::{Image, PointCloud2};
 use nalgebra::Vector3;
 
-use crate::ros_convert::isometry as iso;
 use serde::Serialize;
 
 #[derive(Debug, clap::Subcommand)]
@@ -279,8 +279,16 @@ fn eval_poses(a: &PoseArgs) -> anyhow::Result<()> {
     let (mut e, mut g) = (Vec::new(), Vec::new());
     for (stamp, gp) in &gt {
         if let Some(pp) = pred.get(stamp) {
-            e.push(iso(pp));
-            g.push(iso(gp));
+            e.push(isometry(&pp.pose).with_context(|| {
+                format!(
+                    "{}: {} at stamp {stamp}",
+                    a.pred_bag.display(),
+                    a.pred_topic
+                )
+            })?);
+            g.push(isometry(&gp.pose).with_context(|| {
+                format!("{}: {} at stamp {stamp}", a.gt_bag.display(), a.gt_topic)
+            })?);
         }
     }
     let (errors, sim) = poses::evaluate(&e, &g, alignment).context("pose evaluation")?;

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context as _, bail};
 use metriscope_bag::{BagWriter, OfferedQos, TopicId, WriterOptions};
 use metriscope_msgs::builtin_interfaces::Time;
+use metriscope_msgs::pose_convert;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image, RegionOfInterest};
 use metriscope_msgs::std_msgs::Header;
 use metriscope_scared::calibration::Calibration;
@@ -16,7 +17,7 @@ use metriscope_scared::frames::{self, FrameData};
 use metriscope_scared::points::{self, PointSource};
 use metriscope_scared::video::{RgbFrame, VideoSource};
 
-use crate::ros_convert::{CAMERA_FRAME, pose_msg};
+use crate::frame_names::CAMERA_FRAME;
 
 #[derive(Debug, clap::Subcommand)]
 pub enum ScaredCommand {
@@ -161,9 +162,11 @@ impl Writer {
         };
         self.bag
             .write_raw(self.info, t, t, &metriscope_msgs::to_cdr(&info)?)?;
-        let pose = pose_msg(
-            Time::from_nanos(meta.stamp_ns),
-            &self.world,
+        let pose = pose_convert::pose_stamped(
+            Header {
+                stamp: Time::from_nanos(meta.stamp_ns),
+                frame_id: self.world.clone(),
+            },
             &meta.camera_in_keyframe,
         );
         self.bag

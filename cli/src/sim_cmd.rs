@@ -6,13 +6,14 @@ use anyhow::Context as _;
 use kinematics::{Config as KinConfig, Kinematics, RobotModel};
 use metriscope_bag::{BagWriter, OfferedQos};
 use metriscope_msgs::builtin_interfaces::Time;
-use metriscope_msgs::geometry_msgs::{Transform, TransformStamped, Vector3};
+use metriscope_msgs::geometry_msgs::TransformStamped;
+use metriscope_msgs::pose_convert;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image, JointState, RegionOfInterest};
 use metriscope_msgs::std_msgs::Header;
 use metriscope_msgs::tf2_msgs::TFMessage;
 use metriscope_sim::{JOINTS, Scenario, SimConfig, Simulation};
 
-use crate::ros_convert::{BASE_FRAME, CAMERA_FRAME, pose_msg, quat};
+use crate::frame_names::{BASE_FRAME, CAMERA_FRAME};
 
 /// Options of `metriscope sim`.
 #[derive(Debug, clap::Args)]
@@ -94,14 +95,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
                     frame_id: t.parent.clone(),
                 },
                 child_frame_id: t.child.clone(),
-                transform: Transform {
-                    translation: Vector3 {
-                        x: t.transform.translation.x,
-                        y: t.transform.translation.y,
-                        z: t.transform.translation.z,
-                    },
-                    rotation: quat(&t.transform),
-                },
+                transform: pose_convert::transform(&t.transform),
             })
             .collect(),
     };
@@ -201,7 +195,13 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
         w.write(
             "/ground_truth/camera_pose",
             log,
-            &pose_msg(stamp, BASE_FRAME, &f.camera_pose),
+            &pose_convert::pose_stamped(
+                Header {
+                    stamp,
+                    frame_id: BASE_FRAME.into(),
+                },
+                &f.camera_pose,
+            ),
             OfferedQos::DEFAULT,
         )?;
         if i == 0

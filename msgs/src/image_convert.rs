@@ -31,6 +31,8 @@ pub enum PayloadError {
     Cloud(String),
     #[error("camera_info: {0}")]
     Calibration(String),
+    #[error("pose: {0}")]
+    Pose(String),
 }
 
 fn check(img: &Image, bpp: u32) -> Result<(), PayloadError> {

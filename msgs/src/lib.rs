@@ -12,6 +12,8 @@ mod definition;
 mod geometry_msgs_msgs;
 pub mod image_convert;
 mod metriscope_msgs_msgs;
+#[cfg(feature = "nalgebra")]
+pub mod pose_convert;
 mod rosgraph_msgs_msgs;
 #[cfg(feature = "samples")]
 pub mod samples;

@@ -9,11 +9,22 @@ use candle_core::{DType, Device, Tensor};
 use metriscope_depthnet::geometry::{Intrinsics, pixel_rays, project_to_source};
 use metriscope_depthnet::losses::photometric;
 use metriscope_depthnet::sampler::bilinear_sample;
-use metriscope_sim::{Scenario, SimConfig, SimFrame, Simulation};
+use metriscope_sim::{Camera, Scenario, SimConfig, SimFrame, Simulation};
 use nalgebra::Isometry3;
 
 const W: usize = 160;
 const H: usize = 128;
+
+/// The simulator's camera as the depth code's intrinsics.
+fn intrinsics(c: &Camera) -> Intrinsics {
+    Intrinsics {
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        dist: c.dist,
+    }
+}
 
 fn planes(rgb: &[u8]) -> Tensor {
     let mut p = vec![0f32; 3 * W * H];
@@ -85,13 +96,7 @@ fn true_depth_and_motion_reproduce_the_target() {
     })
     .expect("sim");
     let c = *sim.camera();
-    let k = Intrinsics {
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        dist: c.dist,
-    };
+    let k = intrinsics(&c);
     assert!(
         c.dist[0].abs() > 0.02,
         "the test needs visible distortion: {:?}",
@@ -160,13 +165,7 @@ fn depth_structure_signal_is_present_but_small() {
     })
     .expect("sim");
     let c = *sim.camera();
-    let k = Intrinsics {
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        dist: c.dist,
-    };
+    let k = intrinsics(&c);
     let frames: Vec<SimFrame> = (0..n).map(|i| sim.render(i)).collect();
     let mut gaps = Vec::new();
     for stride in [1usize, 4, 16] {

@@ -13,7 +13,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, Vector3};
 
 /// A stamped pose (camera in some fixed frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -396,8 +396,8 @@ pub fn ratio_at(
 /// Frames between the two poses of each motion `estimate_time_offset` compares: over
 /// one frame the tracked rotation is mostly noise; over five (200 ms at 25 fps) it is a
 /// clean signal that still changes within a frame period. With network depth, 3 frames
-/// put a simulated cavity (whose correlation curve is flat) at 81 ms for a true 50; 5
-/// and 8 frames at 52 and 51 ms, other scenes unchanged within 3 ms.
+/// put a simulated cavity (whose correlation curve is flat) at 81.5 ms for a true 50;
+/// 5 frames at 51.7 ms (`tests/network_scale.rs`).
 pub const OFFSET_MOTION_GAP: usize = 5;
 
 /// The time offset (ns, to add to image stamps) that best aligns the tracked motion with
@@ -509,17 +509,4 @@ fn vector_correlation(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<f64> {
         sbb += y.norm_squared();
     }
     (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
-}
-
-/// Quaternion helper for callers building poses from messages.
-pub fn isometry(t: [f64; 3], q_xyzw: [f64; 4]) -> Option<Isometry3<f64>> {
-    let q = nalgebra::Quaternion::new(q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]);
-    let n = q.norm();
-    if !(n.is_finite() && n > 1e-9) || t.iter().any(|v| !v.is_finite()) {
-        return None;
-    }
-    Some(Isometry3::from_parts(
-        Translation3::new(t[0], t[1], t[2]),
-        UnitQuaternion::from_quaternion(q),
-    ))
 }

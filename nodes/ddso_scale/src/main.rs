@@ -13,26 +13,17 @@ use std::rc::Rc;
 
 use anyhow::{Context as _, bail};
 use ddso_scale::{
-    DdsoConfig, Estimate, OnlineFilter, PoseHistory, StampedPose, estimate_time_offset, isometry,
-    offline, pair_ratios, ratio_at,
+    DdsoConfig, Estimate, OnlineFilter, PoseHistory, StampedPose, estimate_time_offset, offline,
+    pair_ratios, ratio_at,
 };
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
+use metriscope_msgs::pose_convert::isometry;
 use metriscope_msgs::std_msgs::Header;
 use metriscope_node_kit::{Node, Publisher, Qos};
 
 fn stamped(msg: &PoseStamped) -> anyhow::Result<StampedPose> {
-    let p = &msg.pose;
-    let pose = isometry(
-        [p.position.x, p.position.y, p.position.z],
-        [
-            p.orientation.x,
-            p.orientation.y,
-            p.orientation.z,
-            p.orientation.w,
-        ],
-    )
-    .context("pose is not finite or its quaternion is zero")?;
+    let pose = isometry(&msg.pose)?;
     Ok(StampedPose {
         stamp_ns: msg.header.stamp.to_nanos(),
         pose,

@@ -6,6 +6,8 @@
 //! to within 3 %. The offset part passes; the scale part does not yet and is ignored
 //! (see the note on that test).
 
+mod common;
+
 use std::path::Path;
 
 use ddso_scale::{
@@ -14,7 +16,7 @@ use ddso_scale::{
 use metriscope_depthnet::inference::DepthEstimator;
 use metriscope_eval::poses::{Alignment, evaluate};
 use metriscope_sim::{Scenario, SimConfig, Simulation};
-use rgbd_tracker::{Camera, Frame, KeyframePolicy, Odometry, Tracker, TrackerConfig};
+use rgbd_tracker::{Frame, KeyframePolicy, Odometry, Tracker, TrackerConfig};
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -52,16 +54,7 @@ fn run(scenario: Scenario, seed: u64, frames: usize, tracker: TrackerConfig) -> 
     };
     let frame_ns = 1e9 / cfg.fps;
     let mut sim = Simulation::new(cfg).expect("sim");
-    let c = *sim.camera();
-    let cam = Camera {
-        width: c.width as usize,
-        height: c.height as usize,
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        dist: c.dist,
-    };
+    let cam = common::tracker_camera(sim.camera());
     let mut odo = Odometry::new(Tracker::new(tracker), KeyframePolicy::default());
     let (mut est, mut truth) = (Vec::new(), Vec::new());
     let mut tracked = Vec::new();

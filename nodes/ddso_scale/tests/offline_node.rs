@@ -7,31 +7,16 @@ use std::path::Path;
 use std::process::Command;
 
 use metriscope_bag::{BagReader, BagWriter, OfferedQos};
-use metriscope_msgs::geometry_msgs::{Point, Pose, PoseStamped, Quaternion};
+use metriscope_msgs::geometry_msgs::{PoseStamped, Quaternion};
 use metriscope_msgs::image_convert::{depth_mm, rgb8};
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
+use metriscope_msgs::pose_convert::pose_stamped;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
 use metriscope_msgs::std_msgs::Header;
 use rgbd_tracker::{Camera, Frame, KeyframePolicy, Odometry, Tracker};
 
 fn pose_msg(stamp: i64, p: &nalgebra::Isometry3<f64>) -> PoseStamped {
-    let q = p.rotation.quaternion();
-    PoseStamped {
-        header: Header::new(stamp, "tracker_odom"),
-        pose: Pose {
-            position: Point {
-                x: p.translation.x,
-                y: p.translation.y,
-                z: p.translation.z,
-            },
-            orientation: Quaternion {
-                x: q.i,
-                y: q.j,
-                z: q.k,
-                w: q.w,
-            },
-        },
-    }
+    pose_stamped(Header::new(stamp, "tracker_odom"), p)
 }
 
 #[test]
@@ -59,15 +44,7 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
             "/ground_truth/depth" => depths.push(m.decode::<Image>().expect("depth")),
             "/camera/camera_info" if cam.is_none() => {
                 let ci: CameraInfo = m.decode().expect("info");
-                cam = Some(Camera {
-                    width: ci.width as usize,
-                    height: ci.height as usize,
-                    fx: ci.k[0],
-                    fy: ci.k[4],
-                    cx: ci.k[2],
-                    cy: ci.k[5],
-                    dist: [ci.d[0], ci.d[1], ci.d[2], ci.d[3], ci.d[4]],
-                });
+                cam = Some(Camera::from_camera_info(&ci).expect("calibration"));
             }
             _ => {}
         }
@@ -138,7 +115,7 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
             .expect("run");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(out.status.success(), "{mode}: {stderr}");
-        assert!(stderr.contains("quaternion is zero"), "{mode}: {stderr}");
+        assert!(stderr.contains("zero quaternion"), "{mode}: {stderr}");
         assert!(
             stderr.contains("is not after the previous one"),
             "{mode}: {stderr}"

@@ -4,11 +4,13 @@
 //! of 1/k (online and offline); delaying the kinematics by 40 ms must be recovered by the
 //! time-offset estimate to within one frame.
 
+mod common;
+
 use ddso_scale::{
     DdsoConfig, OnlineFilter, PoseHistory, StampedPose, estimate_time_offset, offline, pair_ratios,
 };
 use metriscope_sim::{Scenario, SimConfig, Simulation};
-use rgbd_tracker::{Camera, Frame, KeyframePolicy, Odometry, Tracker};
+use rgbd_tracker::{Frame, KeyframePolicy, Odometry, Tracker};
 
 struct Sequence {
     tracked: Vec<StampedPose>,
@@ -26,16 +28,7 @@ fn sequence(scenario: Scenario, seed: u64, frames: usize, k: f32, delay_ns: i64)
     };
     let fps = cfg.fps;
     let mut sim = Simulation::new(cfg).expect("sim");
-    let c = *sim.camera();
-    let cam = Camera {
-        width: c.width as usize,
-        height: c.height as usize,
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        dist: c.dist,
-    };
+    let cam = common::tracker_camera(sim.camera());
     let mut odo = Odometry::new(Tracker::default(), KeyframePolicy::default());
     let mut tracked = Vec::new();
     for i in 0..frames {

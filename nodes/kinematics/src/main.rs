@@ -8,41 +8,21 @@ use std::rc::Rc;
 use anyhow::Context as _;
 use kinematics::{Config, JointTransform, Kinematics, LimitPolicy, RobotModel};
 use metriscope_msgs::builtin_interfaces::Time;
-use metriscope_msgs::geometry_msgs::{
-    Point, Pose, PoseStamped, Quaternion, Transform, TransformStamped, Vector3,
-};
+use metriscope_msgs::geometry_msgs::{PoseStamped, TransformStamped};
+use metriscope_msgs::pose_convert;
 use metriscope_msgs::sensor_msgs::JointState;
 use metriscope_msgs::std_msgs::Header;
 use metriscope_msgs::tf2_msgs::TFMessage;
 use metriscope_node_kit::{Node, Qos};
-use nalgebra::Isometry3;
 
 fn transform_msg(stamp: Time, t: &JointTransform) -> TransformStamped {
-    let iso = &t.transform;
     TransformStamped {
         header: Header {
             stamp,
             frame_id: t.parent.clone(),
         },
         child_frame_id: t.child.clone(),
-        transform: Transform {
-            translation: Vector3 {
-                x: iso.translation.x,
-                y: iso.translation.y,
-                z: iso.translation.z,
-            },
-            rotation: quaternion(iso),
-        },
-    }
-}
-
-fn quaternion(iso: &Isometry3<f64>) -> Quaternion {
-    let q = iso.rotation.quaternion();
-    Quaternion {
-        x: q.i,
-        y: q.j,
-        z: q.k,
-        w: q.w,
+        transform: pose_convert::transform(&t.transform),
     }
 }
 
@@ -105,21 +85,13 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
                         .collect(),
                 })?;
             }
-            let p = &update.camera_pose;
-            camera_pose.publish(PoseStamped {
-                header: Header {
+            camera_pose.publish(pose_convert::pose_stamped(
+                Header {
                     stamp,
                     frame_id: core.config().base_frame.clone(),
                 },
-                pose: Pose {
-                    position: Point {
-                        x: p.translation.x,
-                        y: p.translation.y,
-                        z: p.translation.z,
-                    },
-                    orientation: quaternion(p),
-                },
-            })
+                &update.camera_pose,
+            ))
         },
     )
 }

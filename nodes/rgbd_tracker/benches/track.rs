@@ -2,11 +2,14 @@
 //! `cargo bench -p rgbd_tracker --bench track` prints a table. Per pair: building the new
 //! frame's pyramid (done once per frame) plus tracking it against the previous frame.
 
+#[path = "../tests/common/mod.rs"]
+mod common;
+
 use std::time::Instant;
 
 use metriscope_sim::{Scenario, SimConfig, Simulation};
 use nalgebra::Isometry3;
-use rgbd_tracker::{Camera, Frame, Tracker};
+use rgbd_tracker::{Frame, Tracker};
 
 fn main() {
     println!("| scenario | size | pairs | pyramid ms | track ms | pairs/s |");
@@ -20,16 +23,7 @@ fn main() {
             ..SimConfig::default()
         })
         .expect("sim");
-        let c = *sim.camera();
-        let cam = Camera {
-            width: c.width as usize,
-            height: c.height as usize,
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            dist: c.dist,
-        };
+        let cam = common::tracker_camera(sim.camera());
         let frames: Vec<_> = (0..n).map(|i| sim.render(i)).collect();
         let tracker = Tracker::default();
         let (mut t_pyr, mut t_track) = (0.0, 0.0);

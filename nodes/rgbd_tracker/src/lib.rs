@@ -73,6 +73,24 @@ impl Camera {
         }
     }
 
+    /// The camera of a `sensor_msgs/CameraInfo`: its size, K and plumb_bob distortion,
+    /// validated.
+    #[cfg(feature = "camera_info")]
+    pub fn from_camera_info(ci: &metriscope_msgs::sensor_msgs::CameraInfo) -> Result<Self, String> {
+        let dist = metriscope_msgs::image_convert::plumb_bob(ci).map_err(|e| e.to_string())?;
+        let cam = Self {
+            width: ci.width as usize,
+            height: ci.height as usize,
+            fx: ci.k[0],
+            fy: ci.k[4],
+            cx: ci.k[2],
+            cy: ci.k[5],
+            dist,
+        };
+        cam.validate()?;
+        Ok(cam)
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         let finite = [self.fx, self.fy, self.cx, self.cy]
             .iter()

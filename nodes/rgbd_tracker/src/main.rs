@@ -9,8 +9,9 @@
 use std::collections::BTreeMap;
 
 use anyhow::{Context as _, bail};
-use metriscope_msgs::geometry_msgs::{Point, Pose, PoseStamped, Quaternion};
-use metriscope_msgs::image_convert::{depth_mm, plumb_bob, rgb8};
+use metriscope_msgs::geometry_msgs::PoseStamped;
+use metriscope_msgs::image_convert::{depth_mm, rgb8};
+use metriscope_msgs::pose_convert::pose_stamped;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
 use metriscope_msgs::std_msgs::Header;
 use metriscope_node_kit::{Node, Qos};
@@ -33,21 +34,6 @@ struct State {
     max_failures: usize,
     frame_id: String,
     last_stamp: i64,
-}
-
-fn camera_of(ci: &CameraInfo) -> anyhow::Result<Camera> {
-    let dist = plumb_bob(ci)?;
-    let cam = Camera {
-        width: ci.width as usize,
-        height: ci.height as usize,
-        fx: ci.k[0],
-        fy: ci.k[4],
-        cx: ci.k[2],
-        cy: ci.k[5],
-        dist,
-    };
-    cam.validate().map_err(anyhow::Error::msg)?;
-    Ok(cam)
 }
 
 impl State {
@@ -117,26 +103,6 @@ impl State {
     }
 }
 
-fn pose_msg(stamp_ns: i64, frame_id: &str, p: &Isometry3<f64>) -> PoseStamped {
-    let q = p.rotation.quaternion();
-    PoseStamped {
-        header: Header::new(stamp_ns, frame_id),
-        pose: Pose {
-            position: Point {
-                x: p.translation.x,
-                y: p.translation.y,
-                z: p.translation.z,
-            },
-            orientation: Quaternion {
-                x: q.i,
-                y: q.j,
-                z: q.k,
-                w: q.w,
-            },
-        },
-    }
-}
-
 fn setup(node: &mut Node) -> anyhow::Result<()> {
     let d = TrackerConfig::default();
     let cfg = TrackerConfig {
@@ -172,12 +138,17 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     let s = state.clone();
     let o = out.clone();
     node.subscribe::<CameraInfo, _>("/camera/camera_info", Qos::SENSOR_DATA, move |ci| {
-        let cam = camera_of(&ci).context("/camera/camera_info")?;
+        let cam = Camera::from_camera_info(&ci)
+            .map_err(anyhow::Error::msg)
+            .context("/camera/camera_info")?;
         let mut st = s.borrow_mut();
         let first = st.camera.is_none();
         st.camera = Some(cam);
         if first && let Some((stamp, pose)) = st.pair()? {
-            o.publish(pose_msg(stamp, &st.frame_id, &pose))?;
+            o.publish(pose_stamped(
+                Header::new(stamp, st.frame_id.as_str()),
+                &pose,
+            ))?;
         }
         Ok(())
     })?;
@@ -197,7 +168,10 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
                 q.pop_first();
             }
             if let Some((stamp, pose)) = st.pair()? {
-                out.publish(pose_msg(stamp, &st.frame_id, &pose))?;
+                out.publish(pose_stamped(
+                    Header::new(stamp, st.frame_id.as_str()),
+                    &pose,
+                ))?;
             }
             Ok(())
         })?;

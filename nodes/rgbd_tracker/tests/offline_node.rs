@@ -9,15 +9,12 @@ use std::process::Command;
 use metriscope_bag::{BagReader, BagWriter, OfferedQos};
 use metriscope_eval::poses::{Alignment, evaluate};
 use metriscope_msgs::geometry_msgs::PoseStamped;
+use metriscope_msgs::pose_convert::isometry;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 
 fn iso(p: &PoseStamped) -> Isometry3<f64> {
-    let o = &p.pose.orientation;
-    Isometry3::from_parts(
-        Translation3::new(p.pose.position.x, p.pose.position.y, p.pose.position.z),
-        UnitQuaternion::from_quaternion(Quaternion::new(o.w, o.x, o.y, o.z)),
-    )
+    isometry(&p.pose).expect("valid pose")
 }
 
 #[test]

@@ -3,6 +3,8 @@
 //! Sim(3) alignment the trajectory's ATE is ≤ 1 % of the path length, the recovered
 //! translation scale is 1/k, and broken input is reported as a failure, not a pose.
 
+mod common;
+
 use metriscope_eval::poses::{Alignment, evaluate};
 use metriscope_sim::{Scenario, SimConfig, SimFrame, Simulation};
 use nalgebra::Isometry3;
@@ -16,16 +18,7 @@ fn render(scenario: Scenario, seed: u64, n: usize) -> (Camera, Vec<SimFrame>) {
         ..SimConfig::default()
     })
     .expect("sim");
-    let c = *sim.camera();
-    let cam = Camera {
-        width: c.width as usize,
-        height: c.height as usize,
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        dist: c.dist,
-    };
+    let cam = common::tracker_camera(sim.camera());
     (cam, (0..n).map(|i| sim.render(i)).collect())
 }
 
