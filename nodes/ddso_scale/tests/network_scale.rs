@@ -27,11 +27,24 @@ fn median(v: &mut [f64]) -> f64 {
 const DELAY_NS: i64 = 40_000_000;
 const TRUE_OFFSET_NS: i64 = 10_000_000 + DELAY_NS;
 
+/// What the tracker is given as depth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum DepthSource {
+    /// The shipped network's relative depth (the pipeline).
+    Network,
+    /// Ground-truth depth divided by each frame's true scale: the network's drifting unit
+    /// with the true relief (separates the relief's errors from the drift's).
+    TruthInNetworkUnits,
+}
+
 struct Run {
     frame_ns: f64,
     frames: usize,
     failures: usize,
     tracked: Vec<StampedPose>,
+    /// What a perfect tracker would output: the true camera motion, each step in its
+    /// frame's network unit (divided by that frame's true scale).
+    ideal: Vec<StampedPose>,
     kinematics: PoseHistory,
     /// Per-frame median(GT depth) / median(network depth), by image stamp.
     true_scales: Vec<f64>,
@@ -41,8 +54,14 @@ struct Run {
 }
 
 /// Renders `frames` frames, predicts their depth with the shipped network, tracks them
-/// and records the kinematics `DELAY_NS` late.
-fn run(scenario: Scenario, seed: u64, frames: usize, tracker: TrackerConfig) -> Run {
+/// (on `depth`) and records the kinematics `DELAY_NS` late.
+fn run(
+    scenario: Scenario,
+    seed: u64,
+    frames: usize,
+    tracker: TrackerConfig,
+    depth: DepthSource,
+) -> Run {
     let weights =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights/mono_depth_sim.safetensors");
     let net = DepthEstimator::load(&weights, None).expect("shipped weights");
@@ -58,6 +77,8 @@ fn run(scenario: Scenario, seed: u64, frames: usize, tracker: TrackerConfig) -> 
     let mut odo = Odometry::new(Tracker::new(tracker), KeyframePolicy::default());
     let (mut est, mut truth) = (Vec::new(), Vec::new());
     let mut tracked = Vec::new();
+    let mut ideal: Vec<StampedPose> = Vec::new();
+    let mut previous_truth: Option<nalgebra::Isometry3<f64>> = None;
     let mut true_scales = Vec::new();
     let mut stamps = Vec::new();
     let mut failures = 0;
@@ -71,9 +92,29 @@ fn run(scenario: Scenario, seed: u64, frames: usize, tracker: TrackerConfig) -> 
             .filter(|(d, _)| d.is_finite())
             .map(|(&d, &r)| (f64::from(d), f64::from(r)))
             .unzip();
-        true_scales.push(median(&mut gt) / median(&mut pr));
+        let true_scale = median(&mut gt) / median(&mut pr);
+        true_scales.push(true_scale);
         stamps.push(f.stamp_ns);
-        let frame = Frame::new(&cam, &f.rgb, &rel, 3).expect("frame");
+        let pose = match (ideal.last(), previous_truth) {
+            (Some(last), Some(prev)) => {
+                let mut step = prev.inverse() * f.camera_pose;
+                step.translation.vector /= true_scale;
+                last.pose * step
+            }
+            _ => nalgebra::Isometry3::identity(),
+        };
+        ideal.push(StampedPose {
+            stamp_ns: f.stamp_ns,
+            pose,
+        });
+        previous_truth = Some(f.camera_pose);
+        let input: Vec<f32> = match depth {
+            DepthSource::Network => rel,
+            DepthSource::TruthInNetworkUnits => {
+                f.depth.iter().map(|&d| d / true_scale as f32).collect()
+            }
+        };
+        let frame = Frame::new(&cam, &f.rgb, &input, 3).expect("frame");
         match odo.push(frame) {
             Ok((pose, _)) => {
                 tracked.push(StampedPose {
@@ -103,6 +144,7 @@ fn run(scenario: Scenario, seed: u64, frames: usize, tracker: TrackerConfig) -> 
         frames,
         failures,
         tracked,
+        ideal,
         kinematics,
         true_scales,
         stamps,
@@ -110,15 +152,11 @@ fn run(scenario: Scenario, seed: u64, frames: usize, tracker: TrackerConfig) -> 
     }
 }
 
-/// DDSO's filtered scale on a run: the sequence's median, and the median over valid
-/// estimates of |estimate / its own frame's true scale − 1|.
-fn filtered_scale(r: &Run, offset: i64) -> (f64, f64) {
+/// DDSO's filtered scale on a run's `tracked` trajectory: the sequence's median, and the
+/// median over valid estimates of |estimate / its own frame's true scale − 1|.
+fn filtered_scale(r: &Run, tracked: &[StampedPose], offset: i64) -> (f64, f64) {
     let dcfg = DdsoConfig::default();
-    let est = offline(
-        &pair_ratios(&r.tracked, &r.kinematics, offset, &dcfg),
-        &dcfg,
-    )
-    .expect("ddso");
+    let est = offline(&pair_ratios(tracked, &r.kinematics, offset, &dcfg), &dcfg).expect("ddso");
     let mut valid: Vec<f64> = est.iter().filter(|e| e.valid).map(|e| e.scale).collect();
     assert!(!valid.is_empty(), "no valid estimate");
     let mut per_frame: Vec<f64> = est
@@ -142,7 +180,13 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_bounded_scale() {
         (Scenario::Folds, 72),
         (Scenario::Cavity, 75),
     ] {
-        let r = run(scenario, seed, 150, TrackerConfig::network_depth());
+        let r = run(
+            scenario,
+            seed,
+            150,
+            TrackerConfig::network_depth(),
+            DepthSource::Network,
+        );
         assert!(
             r.tracked.len() >= r.frames * 9 / 10,
             "{} failures",
@@ -152,7 +196,7 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_bounded_scale() {
             estimate_time_offset(&r.tracked, &r.kinematics, 200_000_000, 1_000_000)
                 .expect("offset");
         let truth = median(&mut r.true_scales.clone());
-        let (filtered, per_frame) = filtered_scale(&r, offset);
+        let (filtered, per_frame) = filtered_scale(&r, &r.tracked, offset);
         eprintln!(
             "{scenario:?} {seed}: offset {:.1} ms (true {:.0}, correlation {corr:.3}); \
              filtered scale {:+.2} % from the true one (per frame {:.1} %)",
@@ -179,10 +223,14 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_bounded_scale() {
 // on all six scenes), but the filtered scale is off by +0.7, +3.6, +1.0, −2.2, +7.1 and
 // +1.6 % (Abdomen 71, Folds 72, Abdomen 73, Folds 74, Cavity 75, Abdomen 76); each valid
 // estimate against its own frame's true scale by a median 2.4–7.2 %. The network's own
-// scale drifts by up to 27 % within a sequence; the odometry follows it (steps in each
-// frame's depth unit), DDSO's 40-ratio window lags it, and the tracked translation
-// follows the network's relief errors per keyframe (README, "RGB-D tracker and DDSO
-// scale"). Run with
+// scale drifts by up to 27 % within a sequence. The test also prints the error by cause
+// at the true offset: DDSO on an ideal trajectory in the network's drifting units is
+// itself off by up to +4.5 % (Cavity 75: the scale falls by a fifth while the scope
+// moves, the ratios over multi-frame baselines mix the units of their frames, and the
+// last value is held while the scope then stands still); the tracker on true relief in
+// those units stays within 3 points of that; the network's relief moves it by −3.9 …
+// +6.3 points (Folds 72 +4.5, Folds 74 −3.1, Cavity 75 +6.3, Abdomen 76 −3.9). README,
+// "RGB-D tracker and DDSO scale". Run with
 // `cargo test --release -p ddso_scale --test network_scale -- --ignored --nocapture`.
 #[test]
 #[ignore = "issue 6: scale from network depth is up to 7 % off (3 % required); see README"]
@@ -197,8 +245,27 @@ fn scale_from_network_depth_is_the_true_scale() {
         (Scenario::Abdomen, 76),
     ] {
         // The even weighting only for its ATE: the reason for `network_depth`.
-        let even = run(scenario, seed, 150, TrackerConfig::default());
-        let r = run(scenario, seed, 150, TrackerConfig::network_depth());
+        let even = run(
+            scenario,
+            seed,
+            150,
+            TrackerConfig::default(),
+            DepthSource::Network,
+        );
+        let r = run(
+            scenario,
+            seed,
+            150,
+            TrackerConfig::network_depth(),
+            DepthSource::Network,
+        );
+        let true_relief = run(
+            scenario,
+            seed,
+            150,
+            TrackerConfig::network_depth(),
+            DepthSource::TruthInNetworkUnits,
+        );
         let truth = median(&mut r.true_scales.clone());
         // How much the network's own scale moves within the sequence: the 10–90 %
         // range of the per-frame true scale, and its typical change from frame to frame.
@@ -213,13 +280,24 @@ fn scale_from_network_depth_is_the_true_scale() {
         let step = median(&mut steps);
         let (offset, _) = estimate_time_offset(&r.tracked, &r.kinematics, 200_000_000, 1_000_000)
             .expect("offset");
-        let (filtered, per_frame) = filtered_scale(&r, offset);
+        let (filtered, per_frame) = filtered_scale(&r, &r.tracked, offset);
         let err = filtered / truth - 1.0;
+        // The error by cause, all at the true offset: DDSO on a perfect trajectory in the
+        // network's drifting units (the filter's own error), the tracker on true relief
+        // in those units (+ the tracker's), the tracker on the network's depth (+ the
+        // relief's).
+        let by_cause = [
+            filtered_scale(&r, &r.ideal, TRUE_OFFSET_NS),
+            filtered_scale(&true_relief, &true_relief.tracked, TRUE_OFFSET_NS),
+            filtered_scale(&r, &r.tracked, TRUE_OFFSET_NS),
+        ]
+        .map(|(f, pf)| format!("{:+.2} % ({:.1})", (f / truth - 1.0) * 100.0, pf * 100.0));
         eprintln!(
             "{scenario:?} {seed}: {} tracking failures; true scale {truth:.5} (per frame: \
              10–90 % {:+.1} … {:+.1} %, frame-to-frame {:.2} %), filtered {filtered:.5} \
              ({:+.2} %, per frame {:.1} %); offset {:.1} ms; tracker ATE {:.2} % of the path \
-             (even weighting {:.2} %)",
+             (even weighting {:.2} %); at the true offset: ideal trajectory {}, tracker on \
+             true relief {}, on network depth {}",
             r.failures,
             (p10 / truth - 1.0) * 100.0,
             (p90 / truth - 1.0) * 100.0,
@@ -228,7 +306,10 @@ fn scale_from_network_depth_is_the_true_scale() {
             per_frame * 100.0,
             offset as f64 / 1e6,
             r.ate_percent,
-            even.ate_percent
+            even.ate_percent,
+            by_cause[0],
+            by_cause[1],
+            by_cause[2]
         );
         worst_scene = worst_scene.max(err.abs());
     }
