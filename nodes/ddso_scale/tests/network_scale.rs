@@ -27,6 +27,9 @@ fn median(v: &mut [f64]) -> f64 {
 const DELAY_NS: i64 = 40_000_000;
 const TRUE_OFFSET_NS: i64 = 10_000_000 + DELAY_NS;
 
+/// Frames per simulated sequence.
+const FRAMES: usize = 150;
+
 /// What the tracker is given as depth.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum DepthSource {
@@ -53,15 +56,10 @@ struct Run {
     ate_percent: f64,
 }
 
-/// Renders `frames` frames, predicts their depth with the shipped network, tracks them
+/// Renders `FRAMES` frames, predicts their depth with the shipped network, tracks them
 /// (on `depth`) and records the kinematics `DELAY_NS` late.
-fn run(
-    scenario: Scenario,
-    seed: u64,
-    frames: usize,
-    tracker: TrackerConfig,
-    depth: DepthSource,
-) -> Run {
+fn run(scenario: Scenario, seed: u64, tracker: TrackerConfig, depth: DepthSource) -> Run {
+    let frames = FRAMES;
     let weights =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights/mono_depth_sim.safetensors");
     let net = DepthEstimator::load(&weights, None).expect("shipped weights");
@@ -183,7 +181,6 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_bounded_scale() {
         let r = run(
             scenario,
             seed,
-            150,
             TrackerConfig::network_depth(),
             DepthSource::Network,
         );
@@ -248,21 +245,18 @@ fn scale_from_network_depth_is_the_true_scale() {
         let even = run(
             scenario,
             seed,
-            150,
             TrackerConfig::default(),
             DepthSource::Network,
         );
         let r = run(
             scenario,
             seed,
-            150,
             TrackerConfig::network_depth(),
             DepthSource::Network,
         );
         let true_relief = run(
             scenario,
             seed,
-            150,
             TrackerConfig::network_depth(),
             DepthSource::TruthInNetworkUnits,
         );
