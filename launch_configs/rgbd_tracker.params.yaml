@@ -19,3 +19,9 @@
     keyframe_overlap: 0.8
     # Failures in a row before the odometry restarts from the last pose.
     max_failures: 5
+    # Specular highlights (any channel ≥ highlight_threshold, grown by highlight_dilation
+    # pixels) left out of tracking; 256 = off. 245 with 2 px takes the highlights' bias
+    # out of the scale, but in a low-texture cavity the rotation then carries too little
+    # to find the kinematics–video time offset (README), so it is off for now.
+    highlight_threshold: 256
+    highlight_dilation: 2

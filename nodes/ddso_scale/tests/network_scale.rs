@@ -16,7 +16,7 @@ use ddso_scale::{
 use metriscope_depthnet::inference::DepthEstimator;
 use metriscope_eval::poses::{Alignment, evaluate};
 use metriscope_sim::{Scenario, SimConfig, Simulation};
-use rgbd_tracker::{Frame, KeyframePolicy, Odometry, Tracker, TrackerConfig};
+use rgbd_tracker::{Frame, HighlightMask, KeyframePolicy, Odometry, Tracker, TrackerConfig};
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -38,7 +38,16 @@ enum DepthSource {
     /// Ground-truth depth divided by each frame's true scale: the network's drifting unit
     /// with the true relief (separates the relief's errors from the drift's).
     TruthInNetworkUnits,
+    /// The network's depth with the specular highlights left out (`HIGHLIGHTS`).
+    NetworkWithoutHighlights,
 }
+
+/// The highlight mask the ignored test measures (`rgbd_tracker` `highlight_threshold:
+/// 245`, `highlight_dilation: 2`).
+const HIGHLIGHTS: HighlightMask = HighlightMask {
+    threshold: 245,
+    dilation: 2,
+};
 
 struct Run {
     frame_ns: f64,
@@ -110,6 +119,13 @@ fn run(scenario: Scenario, seed: u64, tracker: TrackerConfig, depth: DepthSource
             DepthSource::Network => rel,
             DepthSource::TruthInNetworkUnits => {
                 f.depth.iter().map(|&d| d / true_scale as f32).collect()
+            }
+            DepthSource::NetworkWithoutHighlights => {
+                let mut d = rel;
+                HIGHLIGHTS
+                    .mask_depth(cam.width, cam.height, &f.rgb, &mut d)
+                    .expect("highlights");
+                d
             }
         };
         let frame = Frame::new(&cam, &f.rgb, &input, 3).expect("frame");
@@ -226,8 +242,12 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_bounded_scale() {
 // moves, the ratios over multi-frame baselines mix the units of their frames, and the
 // last value is held while the scope then stands still); the tracker on true relief in
 // those units stays within 3 points of that; the network's relief moves it by −3.9 …
-// +6.3 points (Folds 72 +4.5, Folds 74 −3.1, Cavity 75 +6.3, Abdomen 76 −3.9). README,
-// "RGB-D tracker and DDSO scale". Run with
+// +6.3 points (Folds 72 +4.5, Folds 74 −3.1, Cavity 75 +6.3, Abdomen 76 −3.9). Last, it
+// tracks with the specular highlights left out (`HIGHLIGHTS`): the scale at the offset
+// that tracking gives is +0.7, +2.5, +0.3, −1.0 and −0.3 % on the five other scenes, and
+// Cavity 75 is +2.3 % at the true offset, but there the rotation tracked without the
+// highlights no longer finds the offset (121.5 ms), so the pipeline keeps them for now.
+// README, "RGB-D tracker and DDSO scale". Run with
 // `cargo test --release -p ddso_scale --test network_scale -- --ignored --nocapture`.
 #[test]
 #[ignore = "issue 6: scale from network depth is up to 7 % off (3 % required); see README"]
@@ -260,6 +280,12 @@ fn scale_from_network_depth_is_the_true_scale() {
             TrackerConfig::network_depth(),
             DepthSource::TruthInNetworkUnits,
         );
+        let masked = run(
+            scenario,
+            seed,
+            TrackerConfig::network_depth(),
+            DepthSource::NetworkWithoutHighlights,
+        );
         let truth = median(&mut r.true_scales.clone());
         // How much the network's own scale moves within the sequence: the 10–90 %
         // range of the per-frame true scale, and its typical change from frame to frame.
@@ -286,12 +312,23 @@ fn scale_from_network_depth_is_the_true_scale() {
             filtered_scale(&r, &r.tracked, TRUE_OFFSET_NS),
         ]
         .map(|(f, pf)| format!("{:+.2} % ({:.1})", (f / truth - 1.0) * 100.0, pf * 100.0));
+        // Highlights left out: the offset found from that tracking, the scale there and
+        // at the true offset.
+        let (masked_offset, _) =
+            estimate_time_offset(&masked.tracked, &masked.kinematics, 200_000_000, 1_000_000)
+                .expect("offset");
+        let without_highlights = [
+            filtered_scale(&masked, &masked.tracked, masked_offset),
+            filtered_scale(&masked, &masked.tracked, TRUE_OFFSET_NS),
+        ]
+        .map(|(f, pf)| format!("{:+.2} % ({:.1})", (f / truth - 1.0) * 100.0, pf * 100.0));
         eprintln!(
             "{scenario:?} {seed}: {} tracking failures; true scale {truth:.5} (per frame: \
              10–90 % {:+.1} … {:+.1} %, frame-to-frame {:.2} %), filtered {filtered:.5} \
              ({:+.2} %, per frame {:.1} %); offset {:.1} ms; tracker ATE {:.2} % of the path \
              (even weighting {:.2} %); at the true offset: ideal trajectory {}, tracker on \
-             true relief {}, on network depth {}",
+             true relief {}, on network depth {}; highlights left out: offset {:.1} ms, \
+             scale there {}, at the true offset {}",
             r.failures,
             (p10 / truth - 1.0) * 100.0,
             (p90 / truth - 1.0) * 100.0,
@@ -303,7 +340,10 @@ fn scale_from_network_depth_is_the_true_scale() {
             even.ate_percent,
             by_cause[0],
             by_cause[1],
-            by_cause[2]
+            by_cause[2],
+            masked_offset as f64 / 1e6,
+            without_highlights[0],
+            without_highlights[1]
         );
         worst_scene = worst_scene.max(err.abs());
     }

@@ -285,6 +285,93 @@ impl Frame {
     }
 }
 
+/// Specular highlights: pixels where any channel reaches `threshold` (0–255), dilated
+/// by `dilation` pixels. The light sits at the scope tip, so a highlight sits where the
+/// surface faces the scope and slides over the tissue as the scope moves: tracked, it
+/// pulls the motion towards zero. Masked before tracking (their depth made invalid),
+/// they no longer bias the scale from network depth (README, "RGB-D tracker and DDSO
+/// scale"); a threshold above 255 masks nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HighlightMask {
+    pub threshold: u16,
+    pub dilation: usize,
+}
+
+impl HighlightMask {
+    /// Masks nothing.
+    pub const OFF: Self = Self {
+        threshold: 256,
+        dilation: 0,
+    };
+
+    /// The highlights of a `width` × `height` rgb8 (or mono8) image, row major.
+    pub fn pixels(
+        &self,
+        width: usize,
+        height: usize,
+        image: &[u8],
+    ) -> Result<Vec<bool>, TrackError> {
+        let n = width * height;
+        let channels = match image.len() {
+            l if l == 3 * n && n > 0 => 3,
+            l if l == n && n > 0 => 1,
+            l => {
+                return Err(TrackError::Input(format!(
+                    "image has {l} bytes, expected {} (rgb8) or {n} (mono8) for {width}x{height}",
+                    3 * n
+                )));
+            }
+        };
+        let bright: Vec<bool> = image
+            .chunks_exact(channels)
+            .map(|p| p.iter().any(|&c| u16::from(c) >= self.threshold))
+            .collect();
+        // Separable square dilation: along rows, then along columns.
+        let r = self.dilation;
+        let mut rows = vec![false; n];
+        for y in 0..height {
+            for x in (0..width).filter(|&x| bright[y * width + x]) {
+                let (lo, hi) = (x.saturating_sub(r), (x + r).min(width - 1));
+                rows[y * width + lo..=y * width + hi].fill(true);
+            }
+        }
+        let mut out = vec![false; n];
+        for y in 0..height {
+            for x in (0..width).filter(|&x| rows[y * width + x]) {
+                for yy in y.saturating_sub(r)..=(y + r).min(height - 1) {
+                    out[yy * width + x] = true;
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Makes `depth` (of the image's size) invalid at the highlights of `image`, so the
+    /// tracker uses them neither as reference pixels nor as matches. Returns how many
+    /// pixels are highlights.
+    pub fn mask_depth(
+        &self,
+        width: usize,
+        height: usize,
+        image: &[u8],
+        depth: &mut [f32],
+    ) -> Result<usize, TrackError> {
+        if depth.len() != width * height {
+            return Err(TrackError::Input(format!(
+                "depth has {} values, the image is {width}x{height}",
+                depth.len()
+            )));
+        }
+        let pixels = self.pixels(width, height, image)?;
+        let mut n = 0;
+        for (d, _) in depth.iter_mut().zip(&pixels).filter(|(_, h)| **h) {
+            *d = f32::NAN;
+            n += 1;
+        }
+        Ok(n)
+    }
+}
+
 /// The rays of a camera, computed once per calibration (undistorting every pixel costs
 /// more than tracking a frame) and shared.
 type Rays = Arc<Vec<(f32, f32)>>;
@@ -842,6 +929,50 @@ fn huber_weight(z: f64, k: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn highlight_mask_covers_the_bright_pixels_and_their_dilation() {
+        let (w, h) = (12, 9);
+        let mut rgb = vec![100u8; 3 * w * h];
+        // One pixel with a saturated green channel at (5, 4), one just below threshold.
+        rgb[3 * (4 * w + 5) + 1] = 255;
+        rgb[3 * (w + 10)] = 244;
+        let m = HighlightMask {
+            threshold: 245,
+            dilation: 1,
+        };
+        let px = m.pixels(w, h, &rgb).expect("mask");
+        for y in 0..h {
+            for x in 0..w {
+                let want = (4..=6).contains(&x) && (3..=5).contains(&y);
+                assert_eq!(px[y * w + x], want, "({x}, {y})");
+            }
+        }
+        // At the image border the dilation is clipped; mono8 works the same way.
+        let mut mono = vec![0u8; w * h];
+        mono[0] = 250;
+        let px = m.pixels(w, h, &mono).expect("mono");
+        let set: Vec<usize> = (0..w * h).filter(|&i| px[i]).collect();
+        assert_eq!(set, vec![0, 1, w, w + 1]);
+        let mut depth = vec![1.0f32; w * h];
+        assert_eq!(m.mask_depth(w, h, &mono, &mut depth).expect("depth"), 4);
+        assert!(depth[w + 1].is_nan() && depth[2] == 1.0);
+        // Off masks nothing, even saturated pixels.
+        assert!(
+            !HighlightMask::OFF
+                .pixels(w, h, &vec![255u8; w * h])
+                .expect("off")
+                .iter()
+                .any(|&b| b)
+        );
+        // Wrong sizes are named.
+        let e = m.pixels(w, h, &rgb[1..]).expect_err("short image");
+        assert!(e.to_string().contains("12x9"), "{e}");
+        let e = m
+            .mask_depth(w, h, &mono, &mut depth[1..])
+            .expect_err("short depth");
+        assert!(e.to_string().contains("depth has 107"), "{e}");
+    }
 
     #[test]
     fn distortion_round_trip_and_jacobian() {

@@ -16,7 +16,9 @@ use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
 use metriscope_msgs::std_msgs::Header;
 use metriscope_node_kit::{Node, Qos};
 use nalgebra::Isometry3;
-use rgbd_tracker::{Camera, Frame, KeyframePolicy, Odometry, Tracker, TrackerConfig};
+use rgbd_tracker::{
+    Camera, Frame, HighlightMask, KeyframePolicy, Odometry, Tracker, TrackerConfig,
+};
 use std::cell::RefCell;
 use std::rc::Rc;
 
@@ -25,6 +27,7 @@ const PENDING: usize = 8;
 
 struct State {
     odometry: Odometry,
+    highlights: HighlightMask,
     camera: Option<Camera>,
     images: BTreeMap<i64, Image>,
     depths: BTreeMap<i64, Image>,
@@ -74,11 +77,14 @@ impl State {
         }
         let rgb = rgb8(&img).context("/camera/image_raw")?;
         // depth_mm reads 32FC1 as metres → mm; undo the unit so the pose keeps the depth's.
-        let d: Vec<f32> = depth_mm(&depth)
+        let mut d: Vec<f32> = depth_mm(&depth)
             .context("/depth/relative")?
             .iter()
             .map(|&v| (v / 1000.0) as f32)
             .collect();
+        self.highlights
+            .mask_depth(cam.width, cam.height, &rgb, &mut d)
+            .context("specular highlights")?;
         let frame = Frame::new(&cam, &rgb, &d, self.odometry.tracker.cfg.levels)?;
         self.last_stamp = stamp;
         match self.odometry.push(frame) {
@@ -122,8 +128,16 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         max_rotation: node.param("keyframe_rotation", kd.max_rotation)?,
         min_overlap: node.param("keyframe_overlap", kd.min_overlap)?,
     };
+    // Off by default: masking fixes the scale's highlight bias but leaves a low-texture
+    // cavity too little to estimate the time offset from (README).
+    let threshold: usize = node.param("highlight_threshold", 256usize)?;
+    let highlights = HighlightMask {
+        threshold: threshold.min(256) as u16,
+        dilation: node.param("highlight_dilation", 2usize)?,
+    };
     let state = Rc::new(RefCell::new(State {
         odometry: Odometry::new(Tracker::new(cfg), policy),
+        highlights,
         camera: None,
         images: BTreeMap::new(),
         depths: BTreeMap::new(),

@@ -134,3 +134,39 @@ fn offline_node_tracks_the_shipped_bag() {
     );
     assert!(e.ate_rmse_m <= 0.01 * e.path_length_m);
 }
+
+/// `highlight_threshold` reaches the tracker: at 0 every pixel is a highlight, so every
+/// frame is refused by name; at 245 the shipped bag's highlights are left out and every
+/// frame is still tracked.
+#[test]
+fn highlight_threshold_masks_what_it_names() {
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bags/sim_abdomen_s11.mcap");
+    let images = BagReader::open(&shipped)
+        .expect("shipped")
+        .filter(|m| m.as_ref().expect("message").topic.name == "/camera/image_raw")
+        .count();
+    let dir = tempfile::tempdir().expect("tmp");
+    for (threshold, poses) in [(0, 0), (245, images)] {
+        let output = dir.path().join(format!("out_{threshold}.mcap"));
+        let out = Command::new(env!("CARGO_BIN_EXE_rgbd_tracker"))
+            .args(["--input", shipped.to_str().expect("utf8")])
+            .args(["--output", output.to_str().expect("utf8")])
+            .args(["--ros-args", "-r", "/depth/relative:=/ground_truth/depth"])
+            .args(["-p", "photometric_weight:=1.0"])
+            .args(["-p", &format!("highlight_threshold:={threshold}")])
+            .output()
+            .expect("run");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stderr}");
+        assert_eq!(
+            stderr.contains("depth values are valid"),
+            threshold == 0,
+            "{stderr}"
+        );
+        let n = BagReader::open(&output)
+            .expect("output")
+            .filter(|m| m.as_ref().expect("message").topic.name == "/tracker/pose")
+            .count();
+        assert_eq!(n, poses, "threshold {threshold}: {stderr}");
+    }
+}
