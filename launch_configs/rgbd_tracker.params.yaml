@@ -20,8 +20,10 @@
     # Failures in a row before the odometry restarts from the last pose.
     max_failures: 5
     # Specular highlights (any channel ≥ highlight_threshold, grown by highlight_dilation
-    # pixels) left out of tracking; 256 = off. 245 with 2 px takes the highlights' bias
-    # out of the scale, but in a low-texture cavity the rotation then carries too little
-    # to find the kinematics–video time offset (README), so it is off for now.
-    highlight_threshold: 256
+    # pixels) are left out of the tracking behind /tracker/pose: the light moves with the
+    # scope, so they slide over the tissue and pull the translation (the scale) towards
+    # zero. The frames are then tracked a second time with all pixels onto
+    # /tracker/pose_with_highlights, whose rotation ddso_scale uses for the time offset
+    # (twice the tracking cost). 256 = off (one tracking, /tracker/pose with all pixels).
+    highlight_threshold: 245
     highlight_dilation: 2

@@ -6,7 +6,10 @@
 //! the offset between kinematics and video is found by correlating the relative motions
 //! (their rotations when the scope turns) — over the first `offset_warmup` frames
 //! online, over the whole sequence offline — and logged; otherwise `time_offset` (s,
-//! added to image stamps) is used.
+//! added to image stamps) is used. When the tracker also publishes
+//! `/tracker/pose_with_highlights` (it leaves specular highlights out of `/tracker/pose`),
+//! the offset comes from those poses: the highlights carry the rotation of a low-texture
+//! view, while the scale needs the translation without them.
 
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -50,6 +53,8 @@ struct Online {
     max_offset_ns: i64,
     /// Tracked poses not yet turned into estimates.
     pending: Vec<StampedPose>,
+    /// `/tracker/pose_with_highlights` poses received before the offset was estimated.
+    with_highlights: Vec<StampedPose>,
     /// The latest processed tracked poses (enough for the longest baseline).
     history: Vec<StampedPose>,
     cfg: DdsoConfig,
@@ -58,6 +63,8 @@ struct Online {
 struct State {
     kinematics: PoseHistory,
     tracked: Vec<StampedPose>,
+    /// Offline: the `/tracker/pose_with_highlights` poses, if any.
+    with_highlights: Vec<StampedPose>,
     online: Option<Online>,
     out: Publisher<ScaleEstimate>,
     frame_id: String,
@@ -76,10 +83,16 @@ impl State {
             if on.pending.len() < on.warmup {
                 return Ok(());
             }
-            match estimate_time_offset(&on.pending, &self.kinematics, on.max_offset_ns, 2_000_000) {
+            // The all-pixel poses when (nearly) all of the warm-up's frames have one.
+            let (poses, source) = if on.with_highlights.len() * 10 >= on.warmup * 9 {
+                (&on.with_highlights, "/tracker/pose_with_highlights")
+            } else {
+                (&on.pending, "/tracker/pose")
+            };
+            match estimate_time_offset(poses, &self.kinematics, on.max_offset_ns, 2_000_000) {
                 Some((off, c)) => {
                     log::info!(
-                        "time offset kinematics − video: {:.1} ms (motion correlation {c:.2})",
+                        "time offset kinematics − video: {:.1} ms (motion correlation {c:.2}, {source})",
                         off as f64 / 1e6
                     );
                     on.offset_ns = off;
@@ -91,6 +104,7 @@ impl State {
                 ),
             }
             on.find_offset = false;
+            on.with_highlights = Vec::new();
         }
         while !on.pending.is_empty() && on.pending[0].stamp_ns + on.offset_ns <= latest {
             on.history.push(on.pending.remove(0));
@@ -147,6 +161,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             warmup: warmup.max(8),
             max_offset_ns,
             pending: Vec::new(),
+            with_highlights: Vec::new(),
             history: Vec::new(),
             cfg: cfg.clone(),
         }),
@@ -159,6 +174,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     let state = Rc::new(RefCell::new(State {
         kinematics: PoseHistory::new(capacity),
         tracked: Vec::new(),
+        with_highlights: Vec::new(),
         online,
         out,
         frame_id: node.param("frame_id", "camera_optical_frame".to_owned())?,
@@ -198,6 +214,31 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         }
         st.drain()
     })?;
+    let s = state.clone();
+    node.subscribe::<PoseStamped, _>(
+        "/tracker/pose_with_highlights",
+        Qos::RELIABLE.with_depth(50),
+        move |msg| {
+            let p = stamped(&msg).context("/tracker/pose_with_highlights")?;
+            let mut st = s.borrow_mut();
+            let list = match &mut st.online {
+                // Only needed until the offset is known.
+                Some(on) if !on.find_offset => return Ok(()),
+                Some(on) => &mut on.with_highlights,
+                None => &mut st.with_highlights,
+            };
+            if let Some(last) = list.last()
+                && p.stamp_ns <= last.stamp_ns
+            {
+                bail!(
+                    "pose with highlights stamped {} ns is not after the previous one",
+                    p.stamp_ns
+                );
+            }
+            list.push(p);
+            Ok(())
+        },
+    )?;
     let s = state;
     node.on_finish(move || {
         let st = s.borrow();
@@ -206,10 +247,15 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         }
         let mut offset = cfg.time_offset_ns;
         if find_offset {
-            match estimate_time_offset(&st.tracked, &st.kinematics, max_offset_ns, 1_000_000) {
+            let (poses, source) = if st.with_highlights.is_empty() {
+                (&st.tracked, "/tracker/pose")
+            } else {
+                (&st.with_highlights, "/tracker/pose_with_highlights")
+            };
+            match estimate_time_offset(poses, &st.kinematics, max_offset_ns, 1_000_000) {
                 Some((off, c)) => {
                     log::info!(
-                        "time offset kinematics − video: {:.1} ms (motion correlation {c:.2})",
+                        "time offset kinematics − video: {:.1} ms (motion correlation {c:.2}, {source})",
                         off as f64 / 1e6
                     );
                     offset = off;

@@ -1,10 +1,10 @@
-//! DDSO with the shipped depth network: on simulated sequences none of the weights were
-//! trained on, the tracker runs on the network's relative depth (with the
-//! `TrackerConfig::network_depth` weighting the pipeline ships), the kinematics are
+//! DDSO with the shipped depth network: on six simulated sequences none of the weights
+//! were trained on, the tracker runs on the network's relative depth as the pipeline
+//! ships it (`TrackerConfig::network_depth`, specular highlights left out, the frames
+//! tracked a second time with all pixels for the time offset), the kinematics are
 //! delayed by 40 ms, and the pipeline must recover the time offset to within one frame
 //! and the true scale (median over frames of median(GT depth) / median(relative depth))
-//! to within 3 %. The offset part passes; the scale part does not yet and is ignored
-//! (see the note on that test).
+//! to within 3 %. An ignored test prints the error by cause.
 
 mod common;
 
@@ -33,17 +33,18 @@ const FRAMES: usize = 150;
 /// What the tracker is given as depth.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum DepthSource {
-    /// The shipped network's relative depth (the pipeline).
+    /// The pipeline: the shipped network's relative depth with the highlights left out
+    /// (`HIGHLIGHTS`), and all pixels for the offset poses.
     Network,
+    /// The network's depth with all pixels (the pipeline before highlights were masked).
+    NetworkAllPixels,
     /// Ground-truth depth divided by each frame's true scale: the network's drifting unit
     /// with the true relief (separates the relief's errors from the drift's).
     TruthInNetworkUnits,
-    /// The network's depth with the specular highlights left out (`HIGHLIGHTS`).
-    NetworkWithoutHighlights,
 }
 
-/// The highlight mask the ignored test measures (`rgbd_tracker` `highlight_threshold:
-/// 245`, `highlight_dilation: 2`).
+/// The pipeline's highlight mask (`rgbd_tracker` `highlight_threshold: 245`,
+/// `highlight_dilation: 2`).
 const HIGHLIGHTS: HighlightMask = HighlightMask {
     threshold: 245,
     dilation: 2,
@@ -54,6 +55,9 @@ struct Run {
     frames: usize,
     failures: usize,
     tracked: Vec<StampedPose>,
+    /// The poses the time offset is estimated from: `rgbd_tracker`'s
+    /// `/tracker/pose_with_highlights` for `Network`, else `tracked`.
+    offset_poses: Vec<StampedPose>,
     /// What a perfect tracker would output: the true camera motion, each step in its
     /// frame's network unit (divided by that frame's true scale).
     ideal: Vec<StampedPose>,
@@ -81,7 +85,10 @@ fn run(scenario: Scenario, seed: u64, tracker: TrackerConfig, depth: DepthSource
     let frame_ns = 1e9 / cfg.fps;
     let mut sim = Simulation::new(cfg).expect("sim");
     let cam = common::tracker_camera(sim.camera());
-    let mut odo = Odometry::new(Tracker::new(tracker), KeyframePolicy::default());
+    let mut odo = Odometry::new(Tracker::new(tracker.clone()), KeyframePolicy::default());
+    let mut all_pixels = (depth == DepthSource::Network)
+        .then(|| Odometry::new(Tracker::new(tracker), KeyframePolicy::default()));
+    let mut offset_poses = Vec::new();
     let (mut est, mut truth) = (Vec::new(), Vec::new());
     let mut tracked = Vec::new();
     let mut ideal: Vec<StampedPose> = Vec::new();
@@ -116,11 +123,20 @@ fn run(scenario: Scenario, seed: u64, tracker: TrackerConfig, depth: DepthSource
         });
         previous_truth = Some(f.camera_pose);
         let input: Vec<f32> = match depth {
-            DepthSource::Network => rel,
+            DepthSource::NetworkAllPixels => rel,
             DepthSource::TruthInNetworkUnits => {
                 f.depth.iter().map(|&d| d / true_scale as f32).collect()
             }
-            DepthSource::NetworkWithoutHighlights => {
+            DepthSource::Network => {
+                if let Some(o) = &mut all_pixels {
+                    let frame = Frame::new(&cam, &f.rgb, &rel, 3).expect("frame");
+                    if let Ok((pose, _)) = o.push(frame) {
+                        offset_poses.push(StampedPose {
+                            stamp_ns: f.stamp_ns,
+                            pose,
+                        });
+                    }
+                }
                 let mut d = rel;
                 HIGHLIGHTS
                     .mask_depth(cam.width, cam.height, &f.rgb, &mut d)
@@ -153,11 +169,15 @@ fn run(scenario: Scenario, seed: u64, tracker: TrackerConfig, depth: DepthSource
             })
             .expect("kinematics");
     }
+    if all_pixels.is_none() {
+        offset_poses = tracked.clone();
+    }
     Run {
         frame_ns,
         frames,
         failures,
         tracked,
+        offset_poses,
         ideal,
         kinematics,
         true_scales,
@@ -187,13 +207,21 @@ fn filtered_scale(r: &Run, tracked: &[StampedPose], offset: i64) -> (f64, f64) {
     (median(&mut valid), median(&mut per_frame))
 }
 
+const SCENES: [(Scenario, u64); 6] = [
+    (Scenario::Abdomen, 71),
+    (Scenario::Folds, 72),
+    (Scenario::Abdomen, 73),
+    (Scenario::Folds, 74),
+    (Scenario::Cavity, 75),
+    (Scenario::Abdomen, 76),
+];
+
+/// The issue's criterion on the pipeline as shipped: the offset from the all-pixel poses
+/// within one frame, the filtered scale from the poses without highlights within 3 %.
 #[test]
-fn network_depth_gives_the_offset_within_one_frame_and_a_bounded_scale() {
-    for (scenario, seed) in [
-        (Scenario::Abdomen, 71),
-        (Scenario::Folds, 72),
-        (Scenario::Cavity, 75),
-    ] {
+fn network_depth_gives_the_offset_within_one_frame_and_the_scale_within_3_percent() {
+    let mut worst = 0.0f64;
+    for (scenario, seed) in SCENES {
         let r = run(
             scenario,
             seed,
@@ -201,78 +229,61 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_bounded_scale() {
             DepthSource::Network,
         );
         assert!(
-            r.tracked.len() >= r.frames * 9 / 10,
+            r.tracked.len() >= r.frames * 9 / 10 && r.offset_poses.len() >= r.frames * 9 / 10,
             "{} failures",
             r.failures
         );
         let (offset, corr) =
-            estimate_time_offset(&r.tracked, &r.kinematics, 200_000_000, 1_000_000)
+            estimate_time_offset(&r.offset_poses, &r.kinematics, 200_000_000, 1_000_000)
                 .expect("offset");
         let truth = median(&mut r.true_scales.clone());
         let (filtered, per_frame) = filtered_scale(&r, &r.tracked, offset);
+        let err = filtered / truth - 1.0;
         eprintln!(
             "{scenario:?} {seed}: offset {:.1} ms (true {:.0}, correlation {corr:.3}); \
              filtered scale {:+.2} % from the true one (per frame {:.1} %)",
             offset as f64 / 1e6,
             TRUE_OFFSET_NS as f64 / 1e6,
-            (filtered / truth - 1.0) * 100.0,
+            err * 100.0,
             per_frame * 100.0
         );
         assert!(
             ((offset - TRUE_OFFSET_NS) as f64).abs() <= r.frame_ns,
-            "offset {offset} ns"
+            "{scenario:?} {seed}: offset {offset} ns"
         );
-        // A regression bound, not the issue's 3 % (that is the ignored test below): with
-        // offset motions over 3 frames Cavity 75's offset came out at 81 ms and its
-        // scale 19–21 % low.
-        assert!(
-            (filtered / truth - 1.0).abs() <= 0.10,
-            "filtered scale {filtered} vs {truth}"
-        );
+        worst = worst.max(err.abs());
     }
+    assert!(
+        worst <= 0.03,
+        "filtered scale off by up to {:.2} %",
+        worst * 100.0
+    );
 }
 
-// Not met yet (issue 6 stays open). The offsets are found (47.6–52.7 ms for a true 50
-// on all six scenes), but the filtered scale is off by +0.7, +3.6, +1.0, −2.2, +7.1 and
-// +1.6 % (Abdomen 71, Folds 72, Abdomen 73, Folds 74, Cavity 75, Abdomen 76); each valid
-// estimate against its own frame's true scale by a median 2.4–7.2 %. The network's own
-// scale drifts by up to 27 % within a sequence. The test also prints the error by cause
-// at the true offset: DDSO on an ideal trajectory in the network's drifting units is
-// itself off by up to +4.5 % (Cavity 75: the scale falls by a fifth while the scope
-// moves, the ratios over multi-frame baselines mix the units of their frames, and the
-// last value is held while the scope then stands still); the tracker on true relief in
-// those units stays within 3 points of that; the network's relief moves it by −3.9 …
-// +6.3 points (Folds 72 +4.5, Folds 74 −3.1, Cavity 75 +6.3, Abdomen 76 −3.9). Last, it
-// tracks with the specular highlights left out (`HIGHLIGHTS`): the scale at the offset
-// that tracking gives is +0.7, +2.5, +0.3, −1.0 and −0.3 % on the five other scenes, and
-// Cavity 75 is +2.3 % at the true offset, but there the rotation tracked without the
-// highlights no longer finds the offset (121.5 ms), so the pipeline keeps them for now.
-// README, "RGB-D tracker and DDSO scale". Run with
-// `cargo test --release -p ddso_scale --test network_scale -- --ignored --nocapture`.
+/// Where the error comes from (printed; run with
+/// `cargo test --release -p ddso_scale --test network_scale -- --ignored --nocapture`,
+/// README "RGB-D tracker and DDSO scale"): the pipeline before the highlights were
+/// masked, and each cause at the true offset — DDSO on an ideal trajectory in the
+/// network's drifting units (the filter alone), the tracker on true relief in those
+/// units, on the network's depth with all pixels, and without the highlights; also the
+/// offset the poses without highlights would give (the reason for the all-pixel poses).
 #[test]
-#[ignore = "issue 6: scale from network depth is up to 7 % off (3 % required); see README"]
-fn scale_from_network_depth_is_the_true_scale() {
-    let mut worst_scene = 0.0f64;
-    for (scenario, seed) in [
-        (Scenario::Abdomen, 71),
-        (Scenario::Folds, 72),
-        (Scenario::Abdomen, 73),
-        (Scenario::Folds, 74),
-        (Scenario::Cavity, 75),
-        (Scenario::Abdomen, 76),
-    ] {
+#[ignore = "diagnostic printout (four tracking runs per scene); the criterion is the test above"]
+fn scale_error_by_cause() {
+    let (mut worst_pipeline, mut worst_all_pixels) = (0.0f64, 0.0f64);
+    for (scenario, seed) in SCENES {
         // The even weighting only for its ATE: the reason for `network_depth`.
         let even = run(
             scenario,
             seed,
             TrackerConfig::default(),
-            DepthSource::Network,
+            DepthSource::NetworkAllPixels,
         );
-        let r = run(
+        let all = run(
             scenario,
             seed,
             TrackerConfig::network_depth(),
-            DepthSource::Network,
+            DepthSource::NetworkAllPixels,
         );
         let true_relief = run(
             scenario,
@@ -280,11 +291,11 @@ fn scale_from_network_depth_is_the_true_scale() {
             TrackerConfig::network_depth(),
             DepthSource::TruthInNetworkUnits,
         );
-        let masked = run(
+        let r = run(
             scenario,
             seed,
             TrackerConfig::network_depth(),
-            DepthSource::NetworkWithoutHighlights,
+            DepthSource::Network,
         );
         let truth = median(&mut r.true_scales.clone());
         // How much the network's own scale moves within the sequence: the 10–90 %
@@ -298,58 +309,61 @@ fn scale_from_network_depth_is_the_true_scale() {
             .map(|w| (w[1] / w[0]).ln().abs())
             .collect();
         let step = median(&mut steps);
-        let (offset, _) = estimate_time_offset(&r.tracked, &r.kinematics, 200_000_000, 1_000_000)
-            .expect("offset");
-        let (filtered, per_frame) = filtered_scale(&r, &r.tracked, offset);
-        let err = filtered / truth - 1.0;
-        // The error by cause, all at the true offset: DDSO on a perfect trajectory in the
-        // network's drifting units (the filter's own error), the tracker on true relief
-        // in those units (+ the tracker's), the tracker on the network's depth (+ the
-        // relief's).
+        let offset_of = |poses: &[StampedPose]| {
+            estimate_time_offset(poses, &r.kinematics, 200_000_000, 1_000_000)
+                .expect("offset")
+                .0
+        };
+        let pct = |(f, pf): (f64, f64)| {
+            format!("{:+.2} % ({:.1})", (f / truth - 1.0) * 100.0, pf * 100.0)
+        };
+        let (offset, masked_offset, all_offset) = (
+            offset_of(&r.offset_poses),
+            offset_of(&r.tracked),
+            offset_of(&all.tracked),
+        );
         let by_cause = [
             filtered_scale(&r, &r.ideal, TRUE_OFFSET_NS),
             filtered_scale(&true_relief, &true_relief.tracked, TRUE_OFFSET_NS),
+            filtered_scale(&all, &all.tracked, TRUE_OFFSET_NS),
             filtered_scale(&r, &r.tracked, TRUE_OFFSET_NS),
         ]
-        .map(|(f, pf)| format!("{:+.2} % ({:.1})", (f / truth - 1.0) * 100.0, pf * 100.0));
-        // Highlights left out: the offset found from that tracking, the scale there and
-        // at the true offset.
-        let (masked_offset, _) =
-            estimate_time_offset(&masked.tracked, &masked.kinematics, 200_000_000, 1_000_000)
-                .expect("offset");
-        let without_highlights = [
-            filtered_scale(&masked, &masked.tracked, masked_offset),
-            filtered_scale(&masked, &masked.tracked, TRUE_OFFSET_NS),
-        ]
-        .map(|(f, pf)| format!("{:+.2} % ({:.1})", (f / truth - 1.0) * 100.0, pf * 100.0));
+        .map(pct);
+        let pipeline = filtered_scale(&r, &r.tracked, offset);
+        let all_pixels = filtered_scale(&all, &all.tracked, all_offset);
+        worst_pipeline = worst_pipeline.max((pipeline.0 / truth - 1.0).abs());
+        worst_all_pixels = worst_all_pixels.max((all_pixels.0 / truth - 1.0).abs());
         eprintln!(
-            "{scenario:?} {seed}: {} tracking failures; true scale {truth:.5} (per frame: \
-             10–90 % {:+.1} … {:+.1} %, frame-to-frame {:.2} %), filtered {filtered:.5} \
-             ({:+.2} %, per frame {:.1} %); offset {:.1} ms; tracker ATE {:.2} % of the path \
-             (even weighting {:.2} %); at the true offset: ideal trajectory {}, tracker on \
-             true relief {}, on network depth {}; highlights left out: offset {:.1} ms, \
-             scale there {}, at the true offset {}",
-            r.failures,
+            "{scenario:?} {seed}: true scale {truth:.5} (per frame: 10–90 % {:+.1} … {:+.1} %, \
+             frame-to-frame {:.2} %); pipeline: offset {:.1} ms, scale {}, {} + {} tracking \
+             failures, ATE {:.2} % of the path; all pixels (before): offset {:.1} ms, scale {}, \
+             ATE {:.2} % (even weighting {:.2} %); at the true offset: ideal trajectory {}, \
+             tracker on true relief {}, on network depth {}, without highlights {}; offset \
+             from the poses without highlights {:.1} ms",
             (p10 / truth - 1.0) * 100.0,
             (p90 / truth - 1.0) * 100.0,
             step * 100.0,
-            err * 100.0,
-            per_frame * 100.0,
             offset as f64 / 1e6,
+            pct(pipeline),
+            r.failures,
+            r.frames - r.offset_poses.len(),
             r.ate_percent,
+            all_offset as f64 / 1e6,
+            pct(all_pixels),
+            all.ate_percent,
             even.ate_percent,
             by_cause[0],
             by_cause[1],
             by_cause[2],
-            masked_offset as f64 / 1e6,
-            without_highlights[0],
-            without_highlights[1]
+            by_cause[3],
+            masked_offset as f64 / 1e6
         );
-        worst_scene = worst_scene.max(err.abs());
     }
+    // What the masking is for.
     assert!(
-        worst_scene <= 0.03,
-        "filtered scale off by up to {:.1} %",
-        worst_scene * 100.0
+        worst_pipeline < worst_all_pixels,
+        "worst scene {:.2} % with the highlights masked, {:.2} % without",
+        worst_pipeline * 100.0,
+        worst_all_pixels * 100.0
     );
 }

@@ -149,3 +149,89 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
         assert!(worst <= 0.02, "{mode}: {:.2} %", worst * 100.0);
     }
 }
+
+/// With `/tracker/pose_with_highlights` present, the time offset comes from it: here
+/// `/tracker/pose` is the true trajectory five frames late (an offset found from it
+/// would be ~200 ms off), the poses with highlights are the true trajectory, and the
+/// kinematics are 40 ms late.
+#[test]
+fn time_offset_comes_from_the_poses_with_highlights() {
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bags/sim_folds_s22.mcap");
+    let dir = tempfile::tempdir().expect("tmp");
+    let mut truth = Vec::new();
+    let mut kinematics = Vec::new();
+    for m in BagReader::open(&shipped).expect("shipped") {
+        let m = m.expect("message");
+        if m.topic.name == "/ground_truth/camera_pose" {
+            let p: PoseStamped = m.decode().expect("pose");
+            kinematics.push(p.clone());
+            truth.push(p);
+        }
+    }
+    let delay = 40_000_000i64;
+    for (with_highlights, want_ms) in [(true, 40.0), (false, f64::NAN)] {
+        let input = dir.path().join(format!("in_{with_highlights}.mcap"));
+        let mut w = BagWriter::create(&input).expect("bag");
+        for p in &kinematics {
+            let mut p = p.clone();
+            let s = p.header.stamp.to_nanos() + delay;
+            p.header.stamp = metriscope_msgs::builtin_interfaces::Time::from_nanos(s);
+            w.write(
+                "/kinematics/camera_pose",
+                s as u64,
+                &p,
+                OfferedQos::reliable(10),
+            )
+            .expect("write");
+        }
+        for (i, p) in truth.iter().enumerate() {
+            let stamp = p.header.stamp.to_nanos();
+            let t = (stamp + 30_000_000) as u64;
+            if with_highlights {
+                let mut q = p.clone();
+                q.header.frame_id = "tracker_odom".into();
+                w.write(
+                    "/tracker/pose_with_highlights",
+                    t,
+                    &q,
+                    OfferedQos::reliable(10),
+                )
+                .expect("write");
+            }
+            let Some(late) = truth.get(i + 5) else { break };
+            let mut q = late.clone();
+            q.header = Header::new(stamp, "tracker_odom");
+            w.write("/tracker/pose", t + 1, &q, OfferedQos::reliable(10))
+                .expect("write");
+        }
+        w.finish().expect("finish");
+        let output = dir.path().join(format!("out_{with_highlights}.mcap"));
+        let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
+            .args(["--input", input.to_str().expect("utf8")])
+            .args(["--output", output.to_str().expect("utf8")])
+            .args(["--ros-args", "-p", "mode:=offline"])
+            .args(["-p", "estimate_time_offset:=true", "-p", "min_ratios:=8"])
+            .output()
+            .expect("run");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stderr}");
+        let line = stderr
+            .lines()
+            .find(|l| l.contains("time offset kinematics − video"))
+            .unwrap_or_else(|| panic!("no offset logged: {stderr}"));
+        let ms: f64 = line
+            .split("video: ")
+            .nth(1)
+            .and_then(|r| r.split(" ms").next())
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or_else(|| panic!("unparsable: {line}"));
+        if with_highlights {
+            assert!(line.contains("/tracker/pose_with_highlights"), "{line}");
+            assert!((ms - want_ms).abs() <= 2.0, "{line}");
+        } else {
+            // From the late poses: far from the true 40 ms.
+            assert!(line.contains("/tracker/pose)"), "{line}");
+            assert!((ms - 40.0).abs() >= 100.0, "{line}");
+        }
+    }
+}

@@ -5,6 +5,12 @@
 //! and skipped (the next one is tracked against the same keyframe); after
 //! `max_failures` failures in a row the odometry restarts at the newest frame from the
 //! last published pose, so downstream sees one implausible step, never garbage.
+//!
+//! With `highlight_threshold` ≤ 255 the specular highlights are left out of the tracking
+//! behind `/tracker/pose` (they bias the translation, hence the scale), and the frames
+//! are tracked a second time with all pixels onto `/tracker/pose_with_highlights`, whose
+//! rotation `ddso_scale` uses to find the time offset (without the highlights a
+//! low-texture view's rotation is too weak for that). This doubles the tracking cost.
 
 use std::collections::BTreeMap;
 
@@ -14,7 +20,7 @@ use metriscope_msgs::image_convert::{depth_mm, rgb8};
 use metriscope_msgs::pose_convert::pose_stamped;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
 use metriscope_msgs::std_msgs::Header;
-use metriscope_node_kit::{Node, Qos};
+use metriscope_node_kit::{Node, Publisher, Qos};
 use nalgebra::Isometry3;
 use rgbd_tracker::{
     Camera, Frame, HighlightMask, KeyframePolicy, Odometry, Tracker, TrackerConfig,
@@ -25,25 +31,66 @@ use std::rc::Rc;
 /// Images or depths waiting for their partner (by stamp); older ones are dropped.
 const PENDING: usize = 8;
 
-struct State {
+/// One odometry and where its poses go.
+struct Track {
     odometry: Odometry,
+    out: Publisher<PoseStamped>,
+    /// The last published camera pose in the odometry frame.
+    pose: Isometry3<f64>,
+    failures: usize,
+}
+
+impl Track {
+    fn new(odometry: Odometry, out: Publisher<PoseStamped>) -> Self {
+        Self {
+            odometry,
+            out,
+            pose: Isometry3::identity(),
+            failures: 0,
+        }
+    }
+
+    /// Tracks `frame` and publishes its pose, or restarts after `max_failures` failures.
+    fn push(&mut self, frame: Frame, header: Header, max_failures: usize) -> anyhow::Result<()> {
+        match self.odometry.push(frame) {
+            Ok((pose, _)) => {
+                self.pose = pose;
+                self.failures = 0;
+                self.out.publish(pose_stamped(header, &pose))
+            }
+            Err(e) => {
+                self.failures += 1;
+                if self.failures >= max_failures {
+                    self.odometry.reset(self.pose);
+                    self.failures = 0;
+                    bail!("{e}; {max_failures} failures in a row: odometry restarted");
+                }
+                Err(e.into())
+            }
+        }
+    }
+}
+
+struct State {
+    /// Behind `/tracker/pose` (without the highlights when they are masked).
+    main: Track,
+    /// With all pixels, behind `/tracker/pose_with_highlights` (only when masking).
+    with_highlights: Option<Track>,
     highlights: HighlightMask,
     camera: Option<Camera>,
     images: BTreeMap<i64, Image>,
     depths: BTreeMap<i64, Image>,
-    /// The last published camera pose in the odometry frame.
-    pose: Isometry3<f64>,
-    failures: usize,
     max_failures: usize,
     frame_id: String,
     last_stamp: i64,
 }
 
 impl State {
-    fn pair(&mut self) -> anyhow::Result<Option<(i64, Isometry3<f64>)>> {
+    /// Tracks the newest image–depth pair, if any, and publishes its pose(s).
+    fn pair(&mut self) -> anyhow::Result<()> {
         // Frames wait (bounded) for the first camera_info rather than being lost.
         let Some(cam) = self.camera else {
-            return Ok(None);
+            return Ok(());
         };
         // The newest stamp present in both queues.
         let Some(&stamp) = self
@@ -52,7 +99,7 @@ impl State {
             .rev()
             .find(|s| self.depths.contains_key(s))
         else {
-            return Ok(None);
+            return Ok(());
         };
         let img = self.images.remove(&stamp).context("image")?;
         let depth = self.depths.remove(&stamp).context("depth")?;
@@ -77,35 +124,29 @@ impl State {
         }
         let rgb = rgb8(&img).context("/camera/image_raw")?;
         // depth_mm reads 32FC1 as metres → mm; undo the unit so the pose keeps the depth's.
-        let mut d: Vec<f32> = depth_mm(&depth)
+        let d: Vec<f32> = depth_mm(&depth)
             .context("/depth/relative")?
             .iter()
             .map(|&v| (v / 1000.0) as f32)
             .collect();
-        self.highlights
-            .mask_depth(cam.width, cam.height, &rgb, &mut d)
-            .context("specular highlights")?;
-        let frame = Frame::new(&cam, &rgb, &d, self.odometry.tracker.cfg.levels)?;
+        let levels = self.main.odometry.tracker.cfg.levels;
+        let header = Header::new(stamp, self.frame_id.as_str());
         self.last_stamp = stamp;
-        match self.odometry.push(frame) {
-            Ok((pose, _)) => {
-                self.pose = pose;
-                self.failures = 0;
-                Ok(Some((stamp, pose)))
-            }
-            Err(e) => {
-                self.failures += 1;
-                if self.failures >= self.max_failures {
-                    self.odometry.reset(self.pose);
-                    self.failures = 0;
-                    bail!(
-                        "{e}; {} failures in a row: odometry restarted",
-                        self.max_failures
-                    );
-                }
-                Err(e.into())
-            }
-        }
+        // The all-pixel track first, so that its pose is out even when the main one fails.
+        let with_highlights = match &mut self.with_highlights {
+            Some(t) => Frame::new(&cam, &rgb, &d, levels)
+                .map_err(anyhow::Error::from)
+                .and_then(|f| t.push(f, header.clone(), self.max_failures))
+                .context("tracking with the highlights"),
+            None => Ok(()),
+        };
+        let mut masked = d;
+        self.highlights
+            .mask_depth(cam.width, cam.height, &rgb, &mut masked)
+            .context("specular highlights")?;
+        let frame = Frame::new(&cam, &rgb, &masked, levels)?;
+        self.main.push(frame, header, self.max_failures)?;
+        with_highlights
     }
 }
 
@@ -128,29 +169,37 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         max_rotation: node.param("keyframe_rotation", kd.max_rotation)?,
         min_overlap: node.param("keyframe_overlap", kd.min_overlap)?,
     };
-    // Off by default: masking fixes the scale's highlight bias but leaves a low-texture
-    // cavity too little to estimate the time offset from (README).
-    let threshold: usize = node.param("highlight_threshold", 256usize)?;
+    // 245 with 2 px: README, "Specular highlights".
+    let threshold: usize = node.param("highlight_threshold", 245usize)?;
     let highlights = HighlightMask {
         threshold: threshold.min(256) as u16,
         dilation: node.param("highlight_dilation", 2usize)?,
     };
+    let main = Track::new(
+        Odometry::new(Tracker::new(cfg.clone()), policy.clone()),
+        node.publisher::<PoseStamped>("/tracker/pose", Qos::RELIABLE)?,
+    );
+    let with_highlights = if highlights.threshold <= 255 {
+        Some(Track::new(
+            Odometry::new(Tracker::new(cfg), policy),
+            node.publisher::<PoseStamped>("/tracker/pose_with_highlights", Qos::RELIABLE)?,
+        ))
+    } else {
+        None
+    };
     let state = Rc::new(RefCell::new(State {
-        odometry: Odometry::new(Tracker::new(cfg), policy),
+        main,
+        with_highlights,
         highlights,
         camera: None,
         images: BTreeMap::new(),
         depths: BTreeMap::new(),
-        pose: Isometry3::identity(),
-        failures: 0,
         max_failures: node.param("max_failures", 5usize)?.max(1),
         frame_id: node.param("odom_frame", "tracker_odom".to_owned())?,
         last_stamp: i64::MIN,
     }));
-    let out = Rc::new(node.publisher::<PoseStamped>("/tracker/pose", Qos::RELIABLE)?);
 
     let s = state.clone();
-    let o = out.clone();
     node.subscribe::<CameraInfo, _>("/camera/camera_info", Qos::SENSOR_DATA, move |ci| {
         let cam = Camera::from_camera_info(&ci)
             .map_err(anyhow::Error::msg)
@@ -158,17 +207,13 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         let mut st = s.borrow_mut();
         let first = st.camera.is_none();
         st.camera = Some(cam);
-        if first && let Some((stamp, pose)) = st.pair()? {
-            o.publish(pose_stamped(
-                Header::new(stamp, st.frame_id.as_str()),
-                &pose,
-            ))?;
+        if first {
+            st.pair()?;
         }
         Ok(())
     })?;
     for topic in ["/camera/image_raw", "/depth/relative"] {
         let s = state.clone();
-        let out = out.clone();
         let is_image = topic == "/camera/image_raw";
         node.subscribe::<Image, _>(topic, Qos::SENSOR_DATA.with_depth(5), move |img| {
             let mut st = s.borrow_mut();
@@ -181,13 +226,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             while q.len() > PENDING {
                 q.pop_first();
             }
-            if let Some((stamp, pose)) = st.pair()? {
-                out.publish(pose_stamped(
-                    Header::new(stamp, st.frame_id.as_str()),
-                    &pose,
-                ))?;
-            }
-            Ok(())
+            st.pair()
         })?;
     }
     Ok(())

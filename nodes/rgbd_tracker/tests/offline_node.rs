@@ -103,10 +103,16 @@ fn offline_node_tracks_the_shipped_bag() {
     let mut est = Vec::new();
     let mut truth = Vec::new();
     let mut stamps = Vec::new();
+    let mut with_highlights = Vec::new();
     for m in BagReader::open(&output).expect("output") {
         let m = m.expect("message");
-        assert_eq!(m.topic.name, "/tracker/pose");
         let p: PoseStamped = m.decode().expect("pose");
+        if m.topic.name == "/tracker/pose_with_highlights" {
+            // The shipped file masks highlights: the all-pixel track comes alongside.
+            with_highlights.push(p.header.stamp.to_nanos());
+            continue;
+        }
+        assert_eq!(m.topic.name, "/tracker/pose");
         assert_eq!(p.header.frame_id, "tracker_odom");
         let stamp = p.header.stamp.to_nanos();
         stamps.push(stamp);
@@ -123,6 +129,7 @@ fn offline_node_tracks_the_shipped_bag() {
         stamps, expected,
         "one pose per matched frame, with its stamp"
     );
+    assert_eq!(with_highlights, expected, "and one with the highlights");
     assert!(est[0].translation.vector.norm() == 0.0);
     let first = truth[0].inverse();
     let truth: Vec<_> = truth.iter().map(|t| first * t).collect();
@@ -136,8 +143,8 @@ fn offline_node_tracks_the_shipped_bag() {
 }
 
 /// `highlight_threshold` reaches the tracker: at 0 every pixel is a highlight, so every
-/// frame is refused by name; at 245 the shipped bag's highlights are left out and every
-/// frame is still tracked.
+/// frame is refused by name on `/tracker/pose` while the all-pixel track still runs; at
+/// 245 both track every frame; at 256 (off) only `/tracker/pose` is published.
 #[test]
 fn highlight_threshold_masks_what_it_names() {
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bags/sim_abdomen_s11.mcap");
@@ -146,7 +153,9 @@ fn highlight_threshold_masks_what_it_names() {
         .filter(|m| m.as_ref().expect("message").topic.name == "/camera/image_raw")
         .count();
     let dir = tempfile::tempdir().expect("tmp");
-    for (threshold, poses) in [(0, 0), (245, images)] {
+    for (threshold, poses, all_pixel_poses) in
+        [(0, 0, images), (245, images, images), (256, images, 0)]
+    {
         let output = dir.path().join(format!("out_{threshold}.mcap"));
         let out = Command::new(env!("CARGO_BIN_EXE_rgbd_tracker"))
             .args(["--input", shipped.to_str().expect("utf8")])
@@ -163,10 +172,21 @@ fn highlight_threshold_masks_what_it_names() {
             threshold == 0,
             "{stderr}"
         );
-        let n = BagReader::open(&output)
-            .expect("output")
-            .filter(|m| m.as_ref().expect("message").topic.name == "/tracker/pose")
-            .count();
-        assert_eq!(n, poses, "threshold {threshold}: {stderr}");
+        let count = |topic: &str| {
+            BagReader::open(&output)
+                .expect("output")
+                .filter(|m| m.as_ref().expect("message").topic.name == topic)
+                .count()
+        };
+        assert_eq!(
+            count("/tracker/pose"),
+            poses,
+            "threshold {threshold}: {stderr}"
+        );
+        assert_eq!(
+            count("/tracker/pose_with_highlights"),
+            all_pixel_poses,
+            "threshold {threshold}: {stderr}"
+        );
     }
 }
