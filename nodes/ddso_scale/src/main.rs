@@ -33,6 +33,17 @@ fn stamped(msg: &PoseStamped) -> anyhow::Result<StampedPose> {
     })
 }
 
+/// Refuses a pose that is not newer than the last one received on its topic.
+fn ensure_after(last: Option<&StampedPose>, p: &StampedPose, what: &str) -> anyhow::Result<()> {
+    match last {
+        Some(last) if p.stamp_ns <= last.stamp_ns => bail!(
+            "{what} stamped {} ns is not after the previous one",
+            p.stamp_ns
+        ),
+        _ => Ok(()),
+    }
+}
+
 fn message(e: &Estimate, frame_id: &str) -> ScaleEstimate {
     ScaleEstimate {
         header: Header::new(e.stamp_ns, frame_id),
@@ -199,14 +210,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             Some(on) => on.pending.last().or(on.history.last()),
             None => st.tracked.last(),
         };
-        if let Some(last) = last
-            && p.stamp_ns <= last.stamp_ns
-        {
-            bail!(
-                "tracker pose stamped {} ns is not after the previous one",
-                p.stamp_ns
-            );
-        }
+        ensure_after(last, &p, "tracker pose")?;
         if let Some(on) = &mut st.online {
             on.pending.push(p);
         } else {
@@ -227,14 +231,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
                 Some(on) => &mut on.with_highlights,
                 None => &mut st.with_highlights,
             };
-            if let Some(last) = list.last()
-                && p.stamp_ns <= last.stamp_ns
-            {
-                bail!(
-                    "pose with highlights stamped {} ns is not after the previous one",
-                    p.stamp_ns
-                );
-            }
+            ensure_after(list.last(), &p, "pose with highlights")?;
             list.push(p);
             Ok(())
         },

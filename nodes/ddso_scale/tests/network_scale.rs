@@ -65,8 +65,8 @@ struct Run {
     /// Per-frame median(GT depth) / median(network depth), by image stamp.
     true_scales: Vec<f64>,
     stamps: Vec<i64>,
-    /// Tracker ATE after Sim(3) alignment, % of the path.
-    ate_percent: f64,
+    /// The true camera pose of every frame, by image stamp.
+    camera_poses: Vec<nalgebra::Isometry3<f64>>,
 }
 
 /// Renders `FRAMES` frames, predicts their depth with the shipped network, tracks them
@@ -89,8 +89,8 @@ fn run(scenario: Scenario, seed: u64, tracker: TrackerConfig, depth: DepthSource
     let mut all_pixels = (depth == DepthSource::Network)
         .then(|| Odometry::new(Tracker::new(tracker), KeyframePolicy::default()));
     let mut offset_poses = Vec::new();
-    let (mut est, mut truth) = (Vec::new(), Vec::new());
     let mut tracked = Vec::new();
+    let mut camera_poses = Vec::new();
     let mut ideal: Vec<StampedPose> = Vec::new();
     let mut previous_truth: Option<nalgebra::Isometry3<f64>> = None;
     let mut true_scales = Vec::new();
@@ -109,6 +109,7 @@ fn run(scenario: Scenario, seed: u64, tracker: TrackerConfig, depth: DepthSource
         let true_scale = median(&mut gt) / median(&mut pr);
         true_scales.push(true_scale);
         stamps.push(f.stamp_ns);
+        camera_poses.push(f.camera_pose);
         let pose = match (ideal.last(), previous_truth) {
             (Some(last), Some(prev)) => {
                 let mut step = prev.inverse() * f.camera_pose;
@@ -151,15 +152,10 @@ fn run(scenario: Scenario, seed: u64, tracker: TrackerConfig, depth: DepthSource
                     stamp_ns: f.stamp_ns,
                     pose,
                 });
-                est.push(pose);
-                truth.push(f.camera_pose);
             }
             Err(_) => failures += 1,
         }
     }
-    let first = truth[0].inverse();
-    let truth: Vec<_> = truth.iter().map(|t| first * t).collect();
-    let (e, _) = evaluate(&est, &truth, Alignment::Sim3).expect("evaluate");
     let mut kinematics = PoseHistory::new(10_000);
     for j in sim.joint_samples() {
         kinematics
@@ -182,8 +178,27 @@ fn run(scenario: Scenario, seed: u64, tracker: TrackerConfig, depth: DepthSource
         kinematics,
         true_scales,
         stamps,
-        ate_percent: e.ate_rmse_m / e.path_length_m * 100.0,
+        camera_poses,
     }
+}
+
+/// ATE of `poses` (one run's tracking) after Sim(3) alignment, % of the path.
+fn ate_percent(r: &Run, poses: &[StampedPose]) -> f64 {
+    let truth: Vec<_> = poses
+        .iter()
+        .map(|p| {
+            let i = r
+                .stamps
+                .binary_search(&p.stamp_ns)
+                .expect("a frame's stamp");
+            r.camera_poses[i]
+        })
+        .collect();
+    let first = truth[0].inverse();
+    let truth: Vec<_> = truth.iter().map(|t| first * t).collect();
+    let est: Vec<_> = poses.iter().map(|p| p.pose).collect();
+    let (e, _) = evaluate(&est, &truth, Alignment::Sim3).expect("evaluate");
+    e.ate_rmse_m / e.path_length_m * 100.0
 }
 
 /// DDSO's filtered scale on a run's `tracked` trajectory: the sequence's median, and the
@@ -265,10 +280,11 @@ fn network_depth_gives_the_offset_within_one_frame_and_the_scale_within_3_percen
 /// README "RGB-D tracker and DDSO scale"): the pipeline before the highlights were
 /// masked, and each cause at the true offset — DDSO on an ideal trajectory in the
 /// network's drifting units (the filter alone), the tracker on true relief in those
-/// units, on the network's depth with all pixels, and without the highlights; also the
-/// offset the poses without highlights would give (the reason for the all-pixel poses).
+/// units, on the network's depth with all pixels (the pipeline's all-pixel track), and
+/// without the highlights; also the offset the poses without highlights would give, and
+/// the scale there (the reason for the all-pixel poses).
 #[test]
-#[ignore = "diagnostic printout (four tracking runs per scene); the criterion is the test above"]
+#[ignore = "diagnostic printout (three runs, four trackings per scene); the criterion is the test above"]
 fn scale_error_by_cause() {
     let (mut worst_pipeline, mut worst_all_pixels) = (0.0f64, 0.0f64);
     for (scenario, seed) in SCENES {
@@ -277,12 +293,6 @@ fn scale_error_by_cause() {
             scenario,
             seed,
             TrackerConfig::default(),
-            DepthSource::NetworkAllPixels,
-        );
-        let all = run(
-            scenario,
-            seed,
-            TrackerConfig::network_depth(),
             DepthSource::NetworkAllPixels,
         );
         let true_relief = run(
@@ -310,36 +320,34 @@ fn scale_error_by_cause() {
             .collect();
         let step = median(&mut steps);
         let offset_of = |poses: &[StampedPose]| {
-            estimate_time_offset(poses, &r.kinematics, 200_000_000, 1_000_000)
-                .expect("offset")
-                .0
+            estimate_time_offset(poses, &r.kinematics, 200_000_000, 1_000_000).expect("offset")
         };
         let pct = |(f, pf): (f64, f64)| {
             format!("{:+.2} % ({:.1})", (f / truth - 1.0) * 100.0, pf * 100.0)
         };
-        let (offset, masked_offset, all_offset) = (
-            offset_of(&r.offset_poses),
-            offset_of(&r.tracked),
-            offset_of(&all.tracked),
-        );
+        // The pipeline's all-pixel track is the tracking before highlights were masked.
+        let all = &r.offset_poses;
+        let ((offset, corr), (masked_offset, masked_corr)) =
+            (offset_of(all), offset_of(&r.tracked));
         let by_cause = [
             filtered_scale(&r, &r.ideal, TRUE_OFFSET_NS),
             filtered_scale(&true_relief, &true_relief.tracked, TRUE_OFFSET_NS),
-            filtered_scale(&all, &all.tracked, TRUE_OFFSET_NS),
+            filtered_scale(&r, all, TRUE_OFFSET_NS),
             filtered_scale(&r, &r.tracked, TRUE_OFFSET_NS),
         ]
         .map(pct);
         let pipeline = filtered_scale(&r, &r.tracked, offset);
-        let all_pixels = filtered_scale(&all, &all.tracked, all_offset);
+        let all_pixels = filtered_scale(&r, all, offset);
         worst_pipeline = worst_pipeline.max((pipeline.0 / truth - 1.0).abs());
         worst_all_pixels = worst_all_pixels.max((all_pixels.0 / truth - 1.0).abs());
         eprintln!(
             "{scenario:?} {seed}: true scale {truth:.5} (per frame: 10–90 % {:+.1} … {:+.1} %, \
-             frame-to-frame {:.2} %); pipeline: offset {:.1} ms, scale {}, {} + {} tracking \
-             failures, ATE {:.2} % of the path; all pixels (before): offset {:.1} ms, scale {}, \
-             ATE {:.2} % (even weighting {:.2} %); at the true offset: ideal trajectory {}, \
-             tracker on true relief {}, on network depth {}, without highlights {}; offset \
-             from the poses without highlights {:.1} ms",
+             frame-to-frame {:.2} %); pipeline: offset {:.1} ms (correlation {corr:.3}), scale \
+             {}, {} + {} tracking failures, ATE {:.2} % of the path; all pixels (before): \
+             scale {}, ATE {:.2} % (even weighting {:.2} %); at the true offset: ideal \
+             trajectory {}, tracker on true relief {}, on network depth {}, without \
+             highlights {}; offset from the poses without highlights {:.1} ms (correlation \
+             {masked_corr:.3}), scale there {}",
             (p10 / truth - 1.0) * 100.0,
             (p90 / truth - 1.0) * 100.0,
             step * 100.0,
@@ -347,16 +355,16 @@ fn scale_error_by_cause() {
             pct(pipeline),
             r.failures,
             r.frames - r.offset_poses.len(),
-            r.ate_percent,
-            all_offset as f64 / 1e6,
+            ate_percent(&r, &r.tracked),
             pct(all_pixels),
-            all.ate_percent,
-            even.ate_percent,
+            ate_percent(&r, all),
+            ate_percent(&even, &even.tracked),
             by_cause[0],
             by_cause[1],
             by_cause[2],
             by_cause[3],
-            masked_offset as f64 / 1e6
+            masked_offset as f64 / 1e6,
+            pct(filtered_scale(&r, &r.tracked, masked_offset))
         );
     }
     // What the masking is for.

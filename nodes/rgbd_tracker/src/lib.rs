@@ -298,11 +298,10 @@ pub struct HighlightMask {
 }
 
 impl HighlightMask {
-    /// Masks nothing.
-    pub const OFF: Self = Self {
-        threshold: 256,
-        dilation: 0,
-    };
+    /// Whether any pixel can be a highlight (a threshold above 255 turns the mask off).
+    pub fn is_on(&self) -> bool {
+        self.threshold <= 255
+    }
 
     /// The highlights of a `width` × `height` rgb8 (or mono8) image, row major.
     pub fn pixels(
@@ -958,9 +957,13 @@ mod tests {
         assert_eq!(m.mask_depth(w, h, &mono, &mut depth).expect("depth"), 4);
         assert!(depth[w + 1].is_nan() && depth[2] == 1.0);
         // Off masks nothing, even saturated pixels.
+        let off = HighlightMask {
+            threshold: 256,
+            dilation: 2,
+        };
+        assert!(!off.is_on() && m.is_on());
         assert!(
-            !HighlightMask::OFF
-                .pixels(w, h, &vec![255u8; w * h])
+            !off.pixels(w, h, &vec![255u8; w * h])
                 .expect("off")
                 .iter()
                 .any(|&b| b)

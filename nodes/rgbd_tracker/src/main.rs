@@ -141,9 +141,11 @@ impl State {
             None => Ok(()),
         };
         let mut masked = d;
-        self.highlights
-            .mask_depth(cam.width, cam.height, &rgb, &mut masked)
-            .context("specular highlights")?;
+        if self.highlights.is_on() {
+            self.highlights
+                .mask_depth(cam.width, cam.height, &rgb, &mut masked)
+                .context("specular highlights")?;
+        }
         let frame = Frame::new(&cam, &rgb, &masked, levels)?;
         self.main.push(frame, header, self.max_failures)?;
         with_highlights
@@ -179,7 +181,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         Odometry::new(Tracker::new(cfg.clone()), policy.clone()),
         node.publisher::<PoseStamped>("/tracker/pose", Qos::RELIABLE)?,
     );
-    let with_highlights = if highlights.threshold <= 255 {
+    let with_highlights = if highlights.is_on() {
         Some(Track::new(
             Odometry::new(Tracker::new(cfg), policy),
             node.publisher::<PoseStamped>("/tracker/pose_with_highlights", Qos::RELIABLE)?,
