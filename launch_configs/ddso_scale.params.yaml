@@ -3,13 +3,23 @@
   ros__parameters:
     # online: causal estimate per frame; offline: centred window, published at the end.
     mode: online
-    # Ratios in the sliding window (N) and the fewest for a valid estimate.
+    # Frame pairs in the sliding window (N), the fewest for a valid estimate, and the largest
+    # relative standard error of a valid estimate.
     window: 40
-    min_ratios: 15
-    # Kinematic baseline of each ratio (m) and how many frames back it may reach.
-    min_translation: 0.001
+    min_pairs: 15
+    max_relative_error: 0.02
+    # The window's scale: energy_ratio (noise-corrected sum of squared norms) or regression.
+    estimator: energy_ratio
+    # How pairs are chosen (never by the noisy kinematics). tracked_motion, for depth from
+    # mono_depth: from the latest earlier frame whose tracked translation, at the current
+    # scale, is at least min_translation (m), at most max_span frames back (baseline_frames
+    # back before any estimate). fixed, for sensor or ground-truth depth: baseline_frames
+    # back.
+    pairing: tracked_motion
+    min_translation: 0.003
     max_span: 25
-    # Ratios further than this many robust sigmas (log domain) are outliers.
+    baseline_frames: 10
+    # Pairs whose norm residual exceeds this many robust sigmas are outliers.
     outlier_sigmas: 3.0
     # Kinematics-to-video offset (s, added to image stamps), or estimate it.
     time_offset: 0.0

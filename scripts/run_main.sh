@@ -44,7 +44,7 @@ $bin/metriscope eval poses out/main/tracker.mcap $bag --pred-topic /tracker/pose
 
 echo "== ddso_scale, offline: /kinematics/camera_pose + /tracker/pose -> /scale (centred window)"
 $bin/ddso_scale --input out/main/kinematics.mcap --input out/main/tracker.mcap --output out/main/scale.mcap \
-  --ros-args -p mode:=offline -p min_ratios:=8
+  --ros-args --params-file launch_configs/ddso_scale.params.yaml -p mode:=offline -p min_pairs:=8
 $bin/metriscope bag info out/main/scale.mcap
 
 echo "== replay bags/samples.mcap over DDS and record it"

@@ -10,8 +10,9 @@ use metriscope_msgs::geometry_msgs::TransformStamped;
 use metriscope_msgs::pose_convert;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image, JointState, RegionOfInterest};
 use metriscope_msgs::std_msgs::Header;
+use metriscope_msgs::std_msgs::String as StringMsg;
 use metriscope_msgs::tf2_msgs::TFMessage;
-use metriscope_sim::{JOINTS, Scenario, SimConfig, Simulation};
+use metriscope_sim::{JOINTS, KinematicErrorModel, Scenario, SimConfig, Simulation, Style};
 
 use crate::frame_names::{BASE_FRAME, CAMERA_FRAME};
 
@@ -21,6 +22,11 @@ pub struct SimArgs {
     /// Scene: abdomen, folds or cavity.
     #[arg(long, default_value = "abdomen")]
     pub scenario: Scenario,
+    /// Appearance family: mottled (the shipped bags'), glossy (wet red mucosa, cellular
+    /// texture, strong highlights) or fatty (pale lobules, rough diffuse, sub-surface
+    /// light).
+    #[arg(long, default_value = "mottled")]
+    pub style: Style,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     #[arg(long, default_value_t = 100)]
@@ -39,6 +45,15 @@ pub struct SimArgs {
     /// Also write frame 0 (image | depth) as a PNG.
     #[arg(long)]
     pub preview: Option<PathBuf>,
+    /// Kinematic error model: realistic (a real arm's jitter, drift, hand-eye error,
+    /// 0–50 ms latency, dropped and repeated samples; each drawn per seed from its range),
+    /// encoder (encoder noise and 10 ms latency only) or none.
+    #[arg(long, default_value = "realistic", value_parser = KinematicErrorModel::named)]
+    pub kinematic_error: KinematicErrorModel,
+    /// Fix every kinematic error range at this fraction into it (0 = low end, 1 = high
+    /// end) instead of drawing per seed: one point of the range, for sweeps.
+    #[arg(long, value_parser = unit_fraction)]
+    pub kinematic_error_level: Option<f64>,
     /// zstd level of the bag's chunks (19 for the shipped bags: smallest, slower).
     #[arg(long, default_value_t = 3)]
     pub compression_level: u32,
@@ -57,8 +72,21 @@ pub fn surface_path(bag: &Path) -> PathBuf {
     bag.with_file_name(format!("{stem}.surface.ply"))
 }
 
+fn unit_fraction(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(f) if (0.0..=1.0).contains(&f) => Ok(f),
+        _ => Err(format!("`{s}` is not a number in [0, 1]")),
+    }
+}
+
 pub fn run(args: &SimArgs) -> anyhow::Result<()> {
+    let kinematic_error = match args.kinematic_error_level {
+        Some(f) => args.kinematic_error.at_level(f),
+        None => args.kinematic_error,
+    };
     let cfg = SimConfig {
+        kinematic_error,
+        style: args.style,
         scenario: args.scenario,
         seed: args.seed,
         frames: args.frames,
@@ -101,6 +129,15 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
     };
     let t0 = cfg.start_ns as u64;
     w.write("/tf_static", t0, &statics, OfferedQos::latched(1))?;
+    // What is wrong with /joint_states (ground truth, so that tests can check against it).
+    w.write(
+        "/ground_truth/kinematic_error",
+        t0,
+        &StringMsg {
+            data: sim.kinematic_error.to_yaml(),
+        },
+        OfferedQos::latched(1),
+    )?;
     let info = CameraInfo {
         header: Header {
             stamp: start,

@@ -62,6 +62,7 @@ fn gt_depth_and_poses_reproject_consistently() {
     let mut images: BTreeMap<i64, Vec<f64>> = BTreeMap::new();
     let mut depths: BTreeMap<i64, Vec<f32>> = BTreeMap::new();
     let mut poses: BTreeMap<i64, Isometry3<f64>> = BTreeMap::new();
+    let mut kinematic_error = None;
     for m in BagReader::open(&bag).expect("bag") {
         let m = m.expect("msg");
         match m.topic.name.as_str() {
@@ -88,6 +89,10 @@ fn gt_depth_and_poses_reproject_consistently() {
                     .collect();
                 depths.insert(im.header.stamp.to_nanos(), d);
             }
+            "/ground_truth/kinematic_error" => {
+                let s: metriscope_msgs::std_msgs::String = m.decode().expect("record");
+                kinematic_error = Some(s.data);
+            }
             "/ground_truth/camera_pose" => {
                 let p: PoseStamped = m.decode().expect("pose");
                 assert_eq!(p.header.frame_id, "base_link");
@@ -104,6 +109,31 @@ fn gt_depth_and_poses_reproject_consistently() {
             _ => {}
         }
     }
+    // The realistic kinematic error is on by default and recorded as YAML (the values of
+    // libs/sim's own draw for this seed: each inside the realistic ranges).
+    let record: serde_yaml::Value =
+        serde_yaml::from_str(&kinematic_error.expect("/ground_truth/kinematic_error"))
+            .expect("YAML");
+    let field = |k: &str| {
+        record[k]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{k} in {record:?}"))
+    };
+    assert!((0.0..=0.05).contains(&field("latency_s")));
+    assert!((1e-3..=3e-3).contains(&field("jitter_rad")));
+    assert!((0.0..=0.03).contains(&field("drop_rate")));
+    let he = record["hand_eye_rotation_vector_rad"]
+        .as_sequence()
+        .expect("rotation");
+    let angle = he
+        .iter()
+        .map(|v| v.as_f64().expect("f64").powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(
+        (0.2f64.to_radians()..=0.6f64.to_radians()).contains(&angle),
+        "{angle}"
+    );
     let info = info.expect("camera_info");
     let (w, h) = (info.width as usize, info.height as usize);
     let (fx, fy, cx, cy) = (info.k[0], info.k[4], info.k[2], info.k[5]);

@@ -1,11 +1,13 @@
 # Metric scale of a relative depth stream: metric depth = scale * relative depth.
 # Published by the ddso_scale node on /scale.
 std_msgs/Header header
-# Latest raw ratio |t_robot| / |t_image| of one frame pair (NaN when the pair was skipped).
+# This frame pair's own scale, t_robot . t_image / |t_image|^2 (NaN when the pair does not
+# move).
 float64 raw_ratio
-# Filtered scale: geometric mean of the accepted ratios in the window.
+# Filtered scale: the least-squares scale of the robot translations on the tracked ones
+# over the window.
 float64 scale
-# Number of ratios the filter used.
+# Number of frame pairs the filter used.
 uint32 window
 # Confidence in [0, 1].
 float64 confidence

@@ -8,11 +8,13 @@ use crate::std_msgs::Header;
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ScaleEstimate {
     pub header: Header,
-    /// Latest raw ratio ‖t_robot‖ / ‖t_image‖ of one frame pair (NaN when skipped).
+    /// This frame pair's own scale, t_robot·t_image / ‖t_image‖² (NaN when the pair does
+    /// not move).
     pub raw_ratio: f64,
-    /// Filtered scale: geometric mean of the accepted ratios in the window.
+    /// Filtered scale: least-squares scale of the robot translations on the tracked ones
+    /// over the window.
     pub scale: f64,
-    /// Number of ratios the filter used.
+    /// Number of frame pairs the filter used.
     pub window: u32,
     /// Confidence in [0, 1].
     pub confidence: f64,

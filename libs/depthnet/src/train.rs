@@ -384,7 +384,12 @@ impl Trainer {
             }
             let diff = ((depth.log()? - lr)? * &m)?;
             let mean = (diff.sum_all()? / n)?;
-            let var = ((diff.sqr()?.sum_all()? / n)? - mean.sqr()?)?;
+            // Two passes (Σ(x − x̄)² rather than Σx² − x̄²): the log error carries the
+            // reference's unit as an offset (ln 1000 ≈ 6.9 for millimetres), and the
+            // one-pass form loses that offset's square to f32 cancellation, so the loss
+            // would depend on the unit by rounding.
+            let centred = (diff.broadcast_sub(&mean)? * &m)?;
+            let var = (centred.sqr()?.sum_all()? / n)?;
             // Gradient matching (MiDaS): first differences of the log-depth error between
             // valid neighbours. The variance alone let the network compress relief
             // (log-log slope 0.81 on a held-out bag), which biases everything that uses

@@ -169,31 +169,44 @@ fn depth_supervision_learns_the_shape_not_the_unit() {
             }
         })
         .collect();
-    let run = |unit: f32| -> Vec<f64> {
-        let mut t = trainer(6);
-        let scaled: Vec<_> = samples
+    let scaled = |unit: f32| -> Vec<metriscope_depthnet::train::DepthSample> {
+        samples
             .iter()
             .map(|s| metriscope_depthnet::train::DepthSample {
                 rgb: s.rgb.clone(),
                 depth: s.depth.iter().map(|d| d * unit).collect(),
             })
-            .collect();
-        (0..18)
-            .map(|k| {
-                t.train_step_depth(&scaled[k % 3..k % 3 + 1], 18)
-                    .expect("step")
-                    .loss
-            })
             .collect()
     };
-    let metres = run(1.0);
-    let first: f64 = metres[..3].iter().sum::<f64>() / 3.0;
-    let last: f64 = metres[15..].iter().sum::<f64>() / 3.0;
+    // Training reduces the loss.
+    let mut t = trainer(6);
+    let metres = scaled(1.0);
+    let losses: Vec<f64> = (0..18)
+        .map(|k| {
+            t.train_step_depth(&metres[k % 3..k % 3 + 1], 18)
+                .expect("step")
+                .loss
+        })
+        .collect();
+    let first: f64 = losses[..3].iter().sum::<f64>() / 3.0;
+    let last: f64 = losses[15..].iter().sum::<f64>() / 3.0;
     assert!(last < 0.7 * first, "loss did not fall: {first} → {last}");
-    // Scale-invariant: the same depth in millimetres gives the same losses (up to f32
-    // rounding of the larger logs; a loss that saw the unit would differ by ~(ln 1000)²).
-    let mm = run(1000.0);
-    for (a, b) in metres.iter().zip(&mm) {
-        assert!((a - b).abs() <= 1e-2 * a.abs(), "{a} vs {b}");
+    // Scale-invariant: one loss evaluation of the same network on the same frame gives the
+    // same value for depth in metres and in millimetres. (Compared after training steps,
+    // rounding grows through the optimiser and the comparison held to 1 % on one CPU and
+    // not on another.) The network's output is bit-identical in both; only ln(reference)
+    // differs, by ln 1000 plus ≤ ~3e-7 of f32 rounding per pixel. The offset cancels in the
+    // variance and in the gradient term exactly; the rounding moves the loss (≈ 0.01–0.1)
+    // by at most ~2·σ·3e-7 + 4·3e-7 ≈ 2e-6, so 1e-4 relative is a safe bound. A loss that
+    // saw the unit would differ by ~(ln 1000)² ≈ 48.
+    for (i, (m, mm)) in metres.iter().zip(&scaled(1000.0)).enumerate() {
+        let loss = |s: &metriscope_depthnet::train::DepthSample| -> f64 {
+            let mut t = trainer(6);
+            let (l, _) = t.depth_loss(s).expect("loss");
+            f64::from(l.to_scalar::<f32>().expect("scalar"))
+        };
+        let (a, b) = (loss(m), loss(mm));
+        assert!(a > 1e-4, "frame {i}: degenerate loss {a}");
+        assert!((a - b).abs() <= 1e-4 * a, "frame {i}: {a} (m) vs {b} (mm)");
     }
 }

@@ -7,6 +7,7 @@
 //! (`metriscope sim`) writes them to a bag.
 
 pub mod camera;
+pub mod kinematic_error;
 pub mod ply;
 pub mod render;
 pub mod rng;
@@ -17,11 +18,31 @@ pub mod trajectory;
 use nalgebra::Isometry3;
 
 pub use camera::Camera;
+pub use kinematic_error::{KinematicError, KinematicErrorModel, Range};
 pub use render::{Frame, Lighting, Renderer, Sensor};
 pub use surface::{HeightField, Mesh, Shape};
+pub use texture::Style;
 pub use trajectory::{ArmView, JOINTS, Move, Trajectory};
 
 use rng::SimRng;
+
+/// Which seeds are for what (the evaluation protocol). Settings — filter constants,
+/// thresholds, training choices — may be chosen on training and tuning seeds; numbers are
+/// reported from test seeds, on which nothing is chosen. Seeds below 100 (the shipped bags
+/// 11 and 22, and older tests' scenes) have been looked at while choosing settings: they
+/// count as tuning seeds.
+pub mod seeds {
+    use std::ops::Range;
+
+    /// Sequences depth networks are trained on.
+    pub const TRAINING: Range<u64> = 100..900;
+    /// Validation during training (checkpoint choice).
+    pub const VALIDATION: Range<u64> = 900..1000;
+    /// Anything may be chosen on these.
+    pub const TUNING: Range<u64> = 1000..2000;
+    /// Reported numbers; nothing is chosen on these.
+    pub const TEST: Range<u64> = 5000..6000;
+}
 
 /// Named scenes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -73,6 +94,8 @@ impl std::str::FromStr for Scenario {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
     pub scenario: Scenario,
+    /// Appearance family (texture, reflectance, colour, lighting).
+    pub style: Style,
     pub seed: u64,
     pub frames: usize,
     pub width: u32,
@@ -80,10 +103,9 @@ pub struct SimConfig {
     pub fps: f64,
     /// Joint state rate (Hz).
     pub joint_rate: f64,
-    /// The joint values stamped t were measured at t − latency (s).
-    pub joint_latency: f64,
-    /// Encoder noise σ: revolute (rad) and prismatic (m).
-    pub encoder_noise: (f64, f64),
+    /// What is wrong with the reported kinematics (jitter, drift, hand-eye error,
+    /// latency, dropped and repeated samples), drawn per seed.
+    pub kinematic_error: KinematicErrorModel,
     /// Stamp of the first frame, ns since the epoch.
     pub start_ns: i64,
     /// Mesh grid vertices per side.
@@ -94,14 +116,14 @@ impl Default for SimConfig {
     fn default() -> Self {
         Self {
             scenario: Scenario::Abdomen,
+            style: Style::Mottled,
             seed: 0,
             frames: 100,
             width: 320,
             height: 256,
             fps: 25.0,
             joint_rate: 100.0,
-            joint_latency: 0.01,
-            encoder_noise: (1e-4, 2e-5),
+            kinematic_error: KinematicErrorModel::REALISTIC,
             start_ns: 1_700_000_000_000_000_000,
             mesh_resolution: 321,
         }
@@ -133,9 +155,7 @@ impl SimConfig {
         if !(positive(self.fps) && positive(self.joint_rate)) {
             return bad("fps and joint_rate must be positive".into());
         }
-        if !(self.joint_latency.is_finite() && self.joint_latency >= 0.0) {
-            return bad("joint_latency must be >= 0".into());
-        }
+        self.kinematic_error.validate().map_err(SimError::Config)?;
         if self.mesh_resolution < 8 {
             return bad("mesh_resolution must be at least 8".into());
         }
@@ -151,7 +171,8 @@ pub struct SimFrame {
     pub rgb: Vec<u8>,
     /// z-depth, metres, NaN = no surface.
     pub depth: Vec<f32>,
-    /// True camera optical frame in `base_link`.
+    /// True camera optical frame in `base_link` (the model's optical frame at the true
+    /// joints, times the hand-eye error).
     pub camera_pose: Isometry3<f64>,
     /// True joints (yaw, pitch, insertion, roll).
     pub joints: [f64; 4],
@@ -171,6 +192,8 @@ pub struct Simulation {
     pub arm: ArmView,
     pub field: HeightField,
     pub trajectory: Trajectory,
+    /// This sequence's kinematic error (ground truth).
+    pub kinematic_error: KinematicError,
     renderer: Renderer,
     noise_rng: SimRng,
 }
@@ -214,36 +237,100 @@ impl Simulation {
         let half_extent = 0.12;
         let mesh = Mesh::from_field(&field, half_extent, config.mesh_resolution);
         let mut look_rng = SimRng::derive(seed, "appearance");
-        let appearance = texture::Appearance::random(&mut look_rng, centre, half_extent);
+        let style = config.style;
+        let appearance =
+            texture::Appearance::random_style(&mut look_rng, centre, half_extent, style);
         let camera = base_camera(&mut look_rng).scaled(config.width, config.height);
-        let lighting = Lighting {
-            power: look_rng.uniform(0.6, 1.4),
-            falloff: look_rng.uniform(1.85, 2.15),
-            offset: [
-                look_rng.uniform(-2e-3, 2e-3),
-                look_rng.uniform(-2e-3, 2e-3),
-                0.0,
-            ],
-            specular: look_rng.uniform(0.05, 0.6),
-            shininess: look_rng.uniform(20.0, 120.0),
-            ambient: look_rng.uniform(0.005, 0.03),
-        };
-        let sensor = Sensor {
-            target: look_rng.uniform(0.18, 0.32),
-            speed: look_rng.uniform(0.05, 0.25),
-            vignetting: look_rng.uniform(0.15, 0.5),
-            read_noise: look_rng.uniform(0.002, 0.01),
-            shot_noise: look_rng.uniform(0.0002, 0.002),
+        let (lighting, sensor) = match style {
+            // The first family's draws, unchanged (its renders are byte for byte those
+            // before styles existed).
+            Style::Mottled => (
+                Lighting {
+                    power: look_rng.uniform(0.6, 1.4),
+                    falloff: look_rng.uniform(1.85, 2.15),
+                    offset: [
+                        look_rng.uniform(-2e-3, 2e-3),
+                        look_rng.uniform(-2e-3, 2e-3),
+                        0.0,
+                    ],
+                    specular: look_rng.uniform(0.05, 0.6),
+                    shininess: look_rng.uniform(20.0, 120.0),
+                    ambient: look_rng.uniform(0.005, 0.03),
+                    wrap: 0.0,
+                    fresnel: 0.0,
+                },
+                Sensor {
+                    target: look_rng.uniform(0.18, 0.32),
+                    speed: look_rng.uniform(0.05, 0.25),
+                    vignetting: look_rng.uniform(0.15, 0.5),
+                    read_noise: look_rng.uniform(0.002, 0.01),
+                    shot_noise: look_rng.uniform(0.0002, 0.002),
+                    exposure_flicker: 0.0,
+                },
+            ),
+            // Newer families: a wider light power and fall-off, a light further off the
+            // lens, exposure flicker — brightness alone must not tell distance.
+            Style::Glossy | Style::Fatty => {
+                let glossy = style == Style::Glossy;
+                (
+                    Lighting {
+                        power: look_rng.uniform(0.4, 2.0),
+                        falloff: look_rng.uniform(1.7, 2.3),
+                        offset: [
+                            look_rng.uniform(-4e-3, 4e-3),
+                            look_rng.uniform(-4e-3, 4e-3),
+                            0.0,
+                        ],
+                        specular: if glossy {
+                            look_rng.uniform(0.5, 1.2)
+                        } else {
+                            look_rng.uniform(0.02, 0.15)
+                        },
+                        shininess: if glossy {
+                            look_rng.uniform(30.0, 250.0)
+                        } else {
+                            look_rng.uniform(8.0, 40.0)
+                        },
+                        ambient: if glossy {
+                            look_rng.uniform(0.005, 0.03)
+                        } else {
+                            look_rng.uniform(0.03, 0.08)
+                        },
+                        wrap: if glossy {
+                            0.0
+                        } else {
+                            look_rng.uniform(0.3, 0.8)
+                        },
+                        fresnel: if glossy {
+                            look_rng.uniform(0.5, 2.0)
+                        } else {
+                            0.0
+                        },
+                    },
+                    Sensor {
+                        target: look_rng.uniform(0.15, 0.35),
+                        speed: look_rng.uniform(0.05, 0.3),
+                        vignetting: look_rng.uniform(0.2, 0.6),
+                        read_noise: look_rng.uniform(0.003, 0.012),
+                        shot_noise: look_rng.uniform(0.0005, 0.003),
+                        exposure_flicker: look_rng.uniform(0.03, 0.1),
+                    },
+                )
+            }
         };
         let renderer = Renderer::new(camera, lighting, sensor, mesh, appearance, seed);
         let mut motion_rng = SimRng::derive(seed, "motion");
         let duration = config.frames as f64 / config.fps + 0.5;
         let trajectory = Trajectory::random(&arm, &field, duration, &mut motion_rng);
+        let kinematic_error = config
+            .kinematic_error
+            .draw(&mut SimRng::derive(seed, "kinematic error"));
         Ok(Self {
             config,
             arm,
             field,
             trajectory,
+            kinematic_error,
             renderer,
             noise_rng: SimRng::derive(seed, "encoders"),
         })
@@ -270,7 +357,7 @@ impl Simulation {
     pub fn render(&mut self, i: usize) -> SimFrame {
         let t = self.frame_time(i);
         let joints = self.trajectory.at(t);
-        let camera_pose = self.arm.camera_pose(&joints);
+        let camera_pose = self.true_camera_pose(&joints);
         let frame = self.renderer.render(&camera_pose);
         SimFrame {
             index: i,
@@ -282,30 +369,48 @@ impl Simulation {
         }
     }
 
-    /// Joint states over the video's span: stamped t, measured at t − latency, with
-    /// encoder noise.
+    /// The true optical frame at joints `q`: the model's, times the hand-eye error.
+    pub fn true_camera_pose(&self, q: &[f64; 4]) -> Isometry3<f64> {
+        self.arm.camera_pose(q) * self.kinematic_error.hand_eye
+    }
+
+    /// Joint states over the video's span at `joint_rate`, as the arm reports them:
+    /// stamped t, measured at t − latency, with drift and jitter; a dropped sample is
+    /// missing, a repeated one carries the previous sample's values (the first is never
+    /// dropped or repeated). Values are clamped to the joint limits, as encoders report.
     pub fn joint_samples(&mut self) -> Vec<JointSample> {
         let end = self.frame_time(self.config.frames - 1);
         let n = (end * self.config.joint_rate).floor() as usize + 1;
-        let (rev, pri) = self.config.encoder_noise;
-        (0..n)
-            .map(|k| {
-                let t = k as f64 / self.config.joint_rate;
-                let mut q = self.trajectory.at(t - self.config.joint_latency);
-                for (j, v) in q.iter_mut().enumerate() {
-                    let sigma = if j == 2 { pri } else { rev };
-                    *v += sigma * self.noise_rng.normal();
-                }
-                // Encoders report inside the limits.
-                for (j, v) in q.iter_mut().enumerate() {
-                    let (lo, hi) = self.arm.limits()[j];
-                    *v = v.clamp(lo, hi);
-                }
-                JointSample {
-                    stamp_ns: self.stamp(t),
-                    positions: q,
-                }
-            })
-            .collect()
+        let e = self.kinematic_error;
+        let (rev, pri) = e.jitter;
+        let limits = self.arm.limits();
+        let mut out: Vec<JointSample> = Vec::with_capacity(n);
+        let mut previous: Option<[f64; 4]> = None;
+        for k in 0..n {
+            let t = k as f64 / self.config.joint_rate;
+            let mut q = self.trajectory.at(t - e.latency_s);
+            for (j, v) in q.iter_mut().enumerate() {
+                let sigma = if j == 2 { pri } else { rev };
+                *v += e.drift_per_s[j] * t + sigma * self.noise_rng.normal();
+                let (lo, hi) = limits[j];
+                *v = v.clamp(lo, hi);
+            }
+            // No draw for a zero rate, so that the encoder-only model reproduces the
+            // shipped bags byte for byte.
+            let drop = e.drop_rate > 0.0 && self.noise_rng.chance(e.drop_rate);
+            let repeat = e.repeat_rate > 0.0 && self.noise_rng.chance(e.repeat_rate);
+            let positions = match previous {
+                None => q,
+                Some(_) if drop => continue,
+                Some(p) if repeat => p,
+                Some(_) => q,
+            };
+            previous = Some(positions);
+            out.push(JointSample {
+                stamp_ns: self.stamp(t),
+                positions,
+            });
+        }
+        out
     }
 }

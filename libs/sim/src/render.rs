@@ -24,6 +24,11 @@ pub struct Lighting {
     pub shininess: f64,
     /// Faint ambient/sub-surface term, relative to the direct light at 50 mm.
     pub ambient: f64,
+    /// Wrapped diffuse lighting, (n·l + w)/(1 + w): 0 = Lambert; larger = a rougher,
+    /// more translucent surface whose shading says less about its shape.
+    pub wrap: f64,
+    /// Fresnel rise of the highlights at grazing angles: × (1 + fresnel·(1 − n·v)⁵).
+    pub fresnel: f64,
 }
 
 /// Sensor and exposure behaviour.
@@ -38,6 +43,8 @@ pub struct Sensor {
     /// Read noise σ and shot-noise factor (σ² = shot · value), linear units.
     pub read_noise: f64,
     pub shot_noise: f64,
+    /// Frame-to-frame exposure flicker: the gain × exp(σ·N(0, 1)) per frame (0 = none).
+    pub exposure_flicker: f64,
 }
 
 /// One rendered frame.
@@ -273,6 +280,14 @@ impl Renderer {
             Some(g) => g + self.sensor.speed * (wanted - g),
         };
         self.gain = Some(gain);
+        // Flicker multiplies this frame's exposure only (the loop does not see it).
+        let gain = if self.sensor.exposure_flicker > 0.0 {
+            gain * (self.sensor.exposure_flicker
+                * pixel_normal(self.seed ^ 0xF11C, self.frame_index, 0))
+            .exp()
+        } else {
+            gain
+        };
         let mut rgb = vec![0u8; w * h * 3];
         for (i, p) in linear.iter().enumerate() {
             for c in 0..3 {
@@ -308,11 +323,14 @@ impl Renderer {
         let r = to_light.norm().max(1e-4);
         let l = to_light / r;
         let view = (eye - p).normalize();
-        let ndl = n.dot(&l).max(0.0);
+        let ndl = ((n.dot(&l) + self.lighting.wrap) / (1.0 + self.lighting.wrap)).max(0.0);
         let lit = &self.lighting;
         let irradiance = lit.power / r.powf(lit.falloff);
         let half = (l + view).normalize();
-        let spec = lit.specular * n.dot(&half).max(0.0).powf(lit.shininess) * irradiance;
+        let mut spec = lit.specular * n.dot(&half).max(0.0).powf(lit.shininess) * irradiance;
+        if lit.fresnel > 0.0 {
+            spec *= 1.0 + lit.fresnel * (1.0 - n.dot(&view).max(0.0)).powi(5);
+        }
         let ambient = lit.ambient * lit.power / 0.05f64.powf(lit.falloff);
         let mut out = [0f32; 3];
         for c in 0..3 {

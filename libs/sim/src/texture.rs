@@ -1,6 +1,7 @@
-//! Procedural tissue appearance over the surface's (x, y): mottled mucosa, darker
-//! vessel-like curves, yellowish fat patches and low-texture regions. Colours are linear
-//! RGB albedo in [0, 1].
+//! Procedural tissue appearance over the surface's (x, y), in one of three styles
+//! ([`Style`]): mottled or cellular mucosa, darker vessel-like curves, yellowish fat
+//! patches or lobules, low-texture regions, and (for the newer styles) a low-frequency
+//! albedo gain. Colours are linear RGB albedo in [0, 1].
 
 use crate::rng::SimRng;
 
@@ -43,6 +44,129 @@ pub fn fbm(x: f64, y: f64, octaves: u32, seed: u64) -> f64 {
         freq *= 2.03;
     }
     sum / norm
+}
+
+/// Cellular (Worley) noise on a unit lattice with one feature point per cell: the
+/// distances to the nearest and the second-nearest point (F1, F2).
+pub fn worley(x: f64, y: f64, seed: u64) -> (f64, f64) {
+    let (fx, fy) = (x.floor(), y.floor());
+    let (ix, iy) = (fx as i64, fy as i64);
+    let (mut f1, mut f2) = (f64::INFINITY, f64::INFINITY);
+    for dy in -1..=1 {
+        for dx in -1..=1 {
+            let (cx, cy) = (ix + dx, iy + dy);
+            let px = cx as f64 + lattice(cx, cy, seed);
+            let py = cy as f64 + lattice(cx, cy, seed ^ 0x5EED);
+            let d = ((px - x).powi(2) + (py - y).powi(2)).sqrt();
+            if d < f1 {
+                f2 = f1;
+                f1 = d;
+            } else if d < f2 {
+                f2 = d;
+            }
+        }
+    }
+    (f1, f2)
+}
+
+/// Appearance families, clearly different in texture synthesis, reflectance, colour and
+/// lighting, so that a network can be trained on some and scored on another.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Style {
+    /// Mottled mucosa (fBm), branching vessels, fat patches; Blinn–Phong (the simulator's
+    /// first and only family before styles; the shipped bags use it).
+    #[default]
+    Mottled,
+    /// Wet, glossy red mucosa: a cellular (crypt-like) pattern, dense fine vessels, strong
+    /// highlights with a Fresnel rise at grazing angles.
+    Glossy,
+    /// Pale, fatty tissue: yellow lobules separated by pink septa, few vessels, rough
+    /// diffuse reflectance (wrapped lighting) with strong sub-surface light, weak highlights.
+    Fatty,
+}
+
+impl Style {
+    pub const ALL: [Style; 3] = [Style::Mottled, Style::Glossy, Style::Fatty];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Style::Mottled => "mottled",
+            Style::Glossy => "glossy",
+            Style::Fatty => "fatty",
+        }
+    }
+}
+
+impl std::str::FromStr for Style {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|x| x.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown style `{s}` (known: {})",
+                    Self::ALL.map(Style::name).join(", ")
+                )
+            })
+    }
+}
+
+/// A style's colour and texture ranges (drawn per seed in a fixed order).
+struct Recipe {
+    base: [f64; 3],
+    dark: [f64; 3],
+    vessel: [f64; 3],
+    fat: [f64; 3],
+    vessel_count: (usize, usize),
+    vessel_width: (f64, f64),
+    fat_amount: (f64, f64),
+    flat_amount: (f64, f64),
+    mottle_scale: (f64, f64),
+    mottle_contrast: (f64, f64),
+}
+
+impl Recipe {
+    fn of(style: Style) -> Self {
+        match style {
+            Style::Mottled => Self {
+                base: [0.78, 0.36, 0.30],
+                dark: [0.55, 0.16, 0.15],
+                vessel: [0.35, 0.05, 0.09],
+                fat: [0.86, 0.70, 0.38],
+                vessel_count: (8, 50),
+                vessel_width: (0.25e-3, 1.0e-3),
+                fat_amount: (0.0, 0.25),
+                flat_amount: (0.1, 0.35),
+                mottle_scale: (1.5e-3, 6e-3),
+                mottle_contrast: (0.35, 0.85),
+            },
+            Style::Glossy => Self {
+                base: [0.70, 0.14, 0.14],
+                dark: [0.42, 0.05, 0.07],
+                vessel: [0.28, 0.02, 0.06],
+                fat: [0.80, 0.55, 0.35],
+                vessel_count: (60, 80),
+                vessel_width: (0.1e-3, 0.4e-3),
+                fat_amount: (0.0, 0.08),
+                flat_amount: (0.05, 0.2),
+                mottle_scale: (0.8e-3, 2.5e-3),
+                mottle_contrast: (0.3, 0.7),
+            },
+            Style::Fatty => Self {
+                base: [0.85, 0.55, 0.22],
+                dark: [0.70, 0.26, 0.22],
+                vessel: [0.55, 0.12, 0.12],
+                fat: [0.92, 0.72, 0.30],
+                vessel_count: (2, 10),
+                vessel_width: (0.3e-3, 1.2e-3),
+                fat_amount: (0.3, 0.6),
+                flat_amount: (0.1, 0.3),
+                mottle_scale: (3e-3, 10e-3),
+                mottle_contrast: (0.4, 0.75),
+            },
+        }
+    }
 }
 
 /// A scalar map over the surface domain, sampled bilinearly.
@@ -108,6 +232,7 @@ impl Map {
 /// Per-seed appearance parameters.
 #[derive(Debug, Clone)]
 pub struct Appearance {
+    pub style: Style,
     pub base: [f64; 3],
     pub dark: [f64; 3],
     pub vessel: [f64; 3],
@@ -119,10 +244,28 @@ pub struct Appearance {
     vessels: Map,
     fat_map: Map,
     flat_map: Map,
+    /// Cellular feature size (m; glossy crypts, fatty lobules).
+    cell_scale: f64,
+    /// Low-frequency albedo gain: ×(1 ± `gain_amount`) over features of `gain_scale` (m),
+    /// so that brightness alone does not tell distance (0 for mottled).
+    gain_amount: f64,
+    gain_scale: f64,
 }
 
 impl Appearance {
     pub fn random(rng: &mut SimRng, centre: (f64, f64), half_extent: f64) -> Self {
+        Self::random_style(rng, centre, half_extent, Style::Mottled)
+    }
+
+    /// A seed's appearance in `style`. Mottled draws exactly what it drew before styles
+    /// existed (so its renders are unchanged); the others draw more after it.
+    pub fn random_style(
+        rng: &mut SimRng,
+        centre: (f64, f64),
+        half_extent: f64,
+        style: Style,
+    ) -> Self {
+        let r = Recipe::of(style);
         let jitter = |rng: &mut SimRng, c: [f64; 3], s: f64| {
             [
                 (c[0] * (1.0 + rng.uniform(-s, s))).clamp(0.02, 1.0),
@@ -130,19 +273,19 @@ impl Appearance {
                 (c[2] * (1.0 + rng.uniform(-s, s))).clamp(0.02, 1.0),
             ]
         };
-        let base = jitter(rng, [0.78, 0.36, 0.30], 0.25);
-        let dark = jitter(rng, [0.55, 0.16, 0.15], 0.3);
-        let vessel = jitter(rng, [0.35, 0.05, 0.09], 0.3);
-        let fat = jitter(rng, [0.86, 0.70, 0.38], 0.15);
+        let base = jitter(rng, r.base, 0.25);
+        let dark = jitter(rng, r.dark, 0.3);
+        let vessel = jitter(rng, r.vessel, 0.3);
+        let fat = jitter(rng, r.fat, 0.15);
         let seed = rng.index(1 << 30) as u64;
         let n = 1024;
         let mut vessels = Map::new(n, centre, half_extent);
-        let count = rng.index(50) + 8;
+        let count = rng.index(r.vessel_count.1) + r.vessel_count.0;
         for _ in 0..count {
             let mut x = centre.0 + rng.uniform(-half_extent, half_extent);
             let mut y = centre.1 + rng.uniform(-half_extent, half_extent);
             let mut heading = rng.uniform(0.0, std::f64::consts::TAU);
-            let mut width = rng.uniform(0.25e-3, 1.0e-3);
+            let mut width = rng.uniform(r.vessel_width.0, r.vessel_width.1);
             let length = rng.uniform(0.02, 0.14);
             let strength = rng.uniform(0.45, 1.0) as f32;
             let step = 0.3e-3;
@@ -172,8 +315,8 @@ impl Appearance {
         let m = 256;
         let mut fat_map = Map::new(m, centre, half_extent);
         let mut flat_map = Map::new(m, centre, half_extent);
-        let fat_amount = rng.uniform(0.0, 0.25);
-        let flat_amount = rng.uniform(0.1, 0.35);
+        let fat_amount = rng.uniform(r.fat_amount.0, r.fat_amount.1);
+        let flat_amount = rng.uniform(r.flat_amount.0, r.flat_amount.1);
         let fat_seed = seed ^ 0xFA7;
         let flat_seed = seed ^ 0xF1A7;
         let feature = rng.uniform(0.015, 0.04);
@@ -189,17 +332,36 @@ impl Appearance {
                     (((g - (1.0 - flat_amount)) / 0.1).clamp(0.0, 1.0)) as f32;
             }
         }
+        let mottle_scale = rng.uniform(r.mottle_scale.0, r.mottle_scale.1);
+        let mottle_contrast = rng.uniform(r.mottle_contrast.0, r.mottle_contrast.1);
+        let (cell_scale, gain_amount, gain_scale) = match style {
+            Style::Mottled => (1.0, 0.0, 1.0),
+            Style::Glossy => (
+                rng.uniform(0.6e-3, 1.6e-3),
+                rng.uniform(0.25, 0.5),
+                rng.uniform(0.01, 0.03),
+            ),
+            Style::Fatty => (
+                rng.uniform(3e-3, 8e-3),
+                rng.uniform(0.25, 0.5),
+                rng.uniform(0.01, 0.03),
+            ),
+        };
         Self {
+            style,
             base,
             dark,
             vessel,
             fat,
-            mottle_scale: rng.uniform(1.5e-3, 6e-3),
-            mottle_contrast: rng.uniform(0.35, 0.85),
+            mottle_scale,
+            mottle_contrast,
             seed,
             vessels,
             fat_map,
             flat_map,
+            cell_scale,
+            gain_amount,
+            gain_scale,
         }
     }
 
@@ -207,7 +369,21 @@ impl Appearance {
     pub fn albedo(&self, x: f64, y: f64) -> [f64; 3] {
         let flat = self.flat_map.sample(x, y);
         let contrast = self.mottle_contrast * (1.0 - 0.85 * flat);
-        let m = fbm(x / self.mottle_scale, y / self.mottle_scale, 4, self.seed);
+        let mut m = fbm(x / self.mottle_scale, y / self.mottle_scale, 4, self.seed);
+        let cell = || worley(x / self.cell_scale, y / self.cell_scale, self.seed ^ 0xCE11);
+        match self.style {
+            Style::Mottled => {}
+            // Crypt openings: dark pits at the cell centres.
+            Style::Glossy => {
+                let (f1, _) = cell();
+                m = 0.4 * m + 0.6 * (1.0 - (f1 / 0.6).min(1.0));
+            }
+            // Lobules: bright inside, darker septa where two cells meet.
+            Style::Fatty => {
+                let (f1, f2) = cell();
+                m = 0.5 * m + 0.5 * (1.0 - ((f2 - f1) / 0.15).min(1.0));
+            }
+        }
         let t = (0.5 + (m - 0.5) * 2.0 * contrast).clamp(0.0, 1.0);
         let mut c = [0.0; 3];
         for k in 0..3 {
@@ -218,6 +394,18 @@ impl Appearance {
         for k in 0..3 {
             c[k] += (self.fat[k] - c[k]) * fat;
             c[k] += (self.vessel[k] - c[k]) * v;
+        }
+        if self.gain_amount > 0.0 {
+            let g = fbm(
+                x / self.gain_scale,
+                y / self.gain_scale,
+                2,
+                self.seed ^ 0x6A1,
+            );
+            let gain = 1.0 + self.gain_amount * (2.0 * g - 1.0);
+            for v in &mut c {
+                *v = (*v * gain).min(1.0);
+            }
         }
         c
     }

@@ -1,7 +1,8 @@
 //! Simulator properties: deterministic per seed, varied across seeds, endoscopic depth
-//! range, motion within limits, PLY round trip, clear errors.
+//! range, motion within limits, the kinematic error as configured, PLY round trip, clear
+//! errors.
 
-use metriscope_sim::{Scenario, SimConfig, Simulation, ply};
+use metriscope_sim::{KinematicErrorModel, Range, Scenario, SimConfig, Simulation, Style, ply};
 
 fn sim(scenario: Scenario, seed: u64, frames: usize) -> Simulation {
     Simulation::new(SimConfig {
@@ -57,13 +58,18 @@ fn every_scenario_stays_endoscopic_and_within_limits() {
                     assert!(*q >= limits[k].0 && *q <= limits[k].1, "joint {k} = {q}");
                 }
             }
-            // Joint samples: 100 Hz over the video, inside the limits.
+            // Joint samples: on the 100 Hz grid over the video (a few dropped), increasing.
             let js = s.joint_samples();
-            assert_eq!(js.len(), (74.0f64 / 25.0 * 100.0).floor() as usize + 1);
+            let grid = (74.0f64 / 25.0 * 100.0).floor() as usize + 1;
             assert!(
-                js.windows(2)
-                    .all(|w| w[1].stamp_ns - w[0].stamp_ns == 10_000_000)
+                js.len() <= grid && js.len() * 100 >= grid * 90,
+                "{} samples",
+                js.len()
             );
+            assert!(js.windows(2).all(|w| {
+                let d = w[1].stamp_ns - w[0].stamp_ns;
+                d > 0 && d % 10_000_000 == 0
+            }));
         }
     }
 }
@@ -137,4 +143,279 @@ fn trajectories_cover_every_kind_of_motion() {
             prev = q;
         }
     }
+}
+
+fn sim_with(seed: u64, frames: usize, model: KinematicErrorModel) -> Simulation {
+    Simulation::new(SimConfig {
+        scenario: Scenario::Abdomen,
+        seed,
+        frames,
+        width: 32,
+        height: 32,
+        mesh_resolution: 32,
+        kinematic_error: model,
+        ..SimConfig::default()
+    })
+    .expect("sim")
+}
+
+/// Each error component on its own, measured against the exact joints: none gives the
+/// truth on the 100 Hz grid; jitter has the configured σ; latency shifts; drift ramps;
+/// drops and repeats happen at their rates; the hand-eye error moves the true camera
+/// (and only it) by the configured angle and distance.
+#[test]
+fn kinematic_error_components_are_as_configured() {
+    let none = KinematicErrorModel::NONE;
+    let frames = 751; // 30 s at 25 fps: 3001 samples
+    let mut s = sim_with(3, frames, none);
+    let exact = s.joint_samples();
+    assert_eq!(exact.len(), 3001);
+    for j in &exact {
+        let t = (j.stamp_ns - s.config.start_ns) as f64 * 1e-9;
+        let want = s.trajectory.at(t);
+        for k in 0..4 {
+            assert!((j.positions[k] - want[k]).abs() < 1e-12);
+        }
+    }
+    let f = s.render(5);
+    assert_eq!(f.camera_pose, s.arm.camera_pose(&f.joints));
+
+    // Jitter: σ of the difference to the truth, per joint (3001 samples: σ good to ~3 %).
+    let jitter = KinematicErrorModel {
+        jitter_rad: Range::fixed(2e-3),
+        jitter_m: Range::fixed(2e-4),
+        ..none
+    };
+    let mut s = sim_with(3, frames, jitter);
+    let noisy = s.joint_samples();
+    for k in 0..4 {
+        let want = if k == 2 { 2e-4 } else { 2e-3 };
+        let var = noisy
+            .iter()
+            .zip(&exact)
+            .map(|(n, e)| (n.positions[k] - e.positions[k]).powi(2))
+            .sum::<f64>()
+            / noisy.len() as f64;
+        assert!(
+            (var.sqrt() / want - 1.0).abs() < 0.1,
+            "joint {k}: σ {}",
+            var.sqrt()
+        );
+    }
+
+    // Latency: the values stamped t are the exact ones of t − 30 ms.
+    let mut s = sim_with(
+        3,
+        frames,
+        KinematicErrorModel {
+            latency_s: Range::fixed(0.03),
+            ..none
+        },
+    );
+    for (late, e) in s.joint_samples().iter().skip(3).zip(&exact) {
+        assert_eq!(late.stamp_ns - e.stamp_ns, 30_000_000);
+        for k in 0..4 {
+            assert!((late.positions[k] - e.positions[k]).abs() < 1e-12);
+        }
+    }
+
+    // Drift: a ramp of the configured rate, sign drawn per joint.
+    let drift = KinematicErrorModel {
+        drift_rad_per_s: Range::fixed(1e-3),
+        drift_m_per_s: Range::fixed(1e-4),
+        ..none
+    };
+    let mut s = sim_with(3, frames, drift);
+    let drifted = s.joint_samples();
+    let (last, e) = (
+        drifted.last().expect("samples"),
+        exact.last().expect("samples"),
+    );
+    for k in 0..4 {
+        let want = if k == 2 { 1e-4 } else { 1e-3 } * 30.0;
+        let got = (last.positions[k] - e.positions[k]).abs();
+        assert!(
+            (got - want).abs() < 1e-9,
+            "joint {k}: drift {got} after 30 s"
+        );
+        assert_eq!(s.kinematic_error.drift_per_s[k].abs(), want / 30.0);
+    }
+
+    // Drops and repeats: 10 % each (3001 samples: counts within ±3 σ of 300).
+    let gaps = KinematicErrorModel {
+        drop_rate: Range::fixed(0.1),
+        repeat_rate: Range::fixed(0.1),
+        ..none
+    };
+    let mut s = sim_with(3, frames, gaps);
+    let js = s.joint_samples();
+    let dropped = 3001 - js.len();
+    let repeated = js
+        .windows(2)
+        .filter(|w| w[0].positions == w[1].positions)
+        .count();
+    assert!((250..=350).contains(&dropped), "{dropped} dropped");
+    assert!((200..=330).contains(&repeated), "{repeated} repeated");
+
+    // Hand-eye: the rendered camera is the model's times the error; joints untouched.
+    let he = KinematicErrorModel {
+        hand_eye_rad: Range::fixed(0.01),
+        hand_eye_m: Range::fixed(1e-3),
+        ..none
+    };
+    let mut s = sim_with(3, frames, he);
+    assert_eq!(s.joint_samples(), exact);
+    let f = s.render(5);
+    let err = s.arm.camera_pose(&f.joints).inverse() * f.camera_pose;
+    assert!((err.translation.vector.norm() - 1e-3).abs() < 1e-12);
+    assert!((err.rotation.angle() - 0.01).abs() < 1e-12);
+    let he = s.kinematic_error.hand_eye;
+    assert!((err.translation.vector - he.translation.vector).norm() < 1e-12);
+    assert!(err.rotation.angle_to(&he.rotation) < 1e-9);
+    // The record names every component.
+    let yaml = s.kinematic_error.to_yaml();
+    for key in [
+        "jitter_rad",
+        "drift_per_s",
+        "hand_eye_translation_m",
+        "latency_s",
+        "drop_rate",
+        "repeat_rate",
+    ] {
+        assert!(yaml.contains(key), "{key} missing from {yaml}");
+    }
+}
+
+#[test]
+fn the_realistic_model_is_the_default_and_levels_fix_the_ranges() {
+    let m = KinematicErrorModel::REALISTIC;
+    assert_eq!(SimConfig::default().kinematic_error, m);
+    let lo = m.at_level(0.0);
+    let hi = m.at_level(1.0);
+    assert_eq!((lo.latency_s.lo, lo.latency_s.hi), (0.0, 0.0));
+    assert_eq!((hi.latency_s.lo, hi.latency_s.hi), (0.05, 0.05));
+    let s = sim_with(4, 2, hi);
+    assert_eq!(s.kinematic_error.latency_s, 0.05);
+    assert!((s.kinematic_error.hand_eye.rotation.angle() - 0.6f64.to_radians()).abs() < 1e-12);
+    // Drawn per seed inside the range.
+    let draws: Vec<f64> = (0..20)
+        .map(|seed| sim_with(seed, 2, m).kinematic_error.latency_s)
+        .collect();
+    assert!(draws.iter().all(|l| (0.0..=0.05).contains(l)));
+    assert!(
+        draws.iter().any(|l| *l < 0.02) && draws.iter().any(|l| *l > 0.03),
+        "{draws:?}"
+    );
+    // Bad ranges are named.
+    let e = Simulation::new(SimConfig {
+        kinematic_error: KinematicErrorModel {
+            drop_rate: Range::new(0.2, 0.1),
+            ..m
+        },
+        ..SimConfig::default()
+    })
+    .expect_err("inverted range accepted");
+    assert!(e.to_string().contains("drop_rate"), "{e}");
+    assert!(
+        KinematicErrorModel::named("wobbly")
+            .expect_err("accepted")
+            .contains("realistic")
+    );
+}
+
+fn styled(style: Style, scenario: Scenario, seed: u64) -> Simulation {
+    Simulation::new(SimConfig {
+        scenario,
+        style,
+        seed,
+        frames: 20,
+        width: 96,
+        height: 80,
+        ..SimConfig::default()
+    })
+    .expect("sim")
+}
+
+/// Mean linear chromaticity (r, g) over valid pixels, and the correlation across pixels of
+/// luminance with inverse depth (the "brightness says distance" cue).
+fn colour_and_cue(f: &metriscope_sim::SimFrame) -> ([f64; 2], f64) {
+    let (mut r, mut g, mut n) = (0.0, 0.0, 0.0);
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for (p, d) in f.rgb.chunks(3).zip(&f.depth) {
+        if !d.is_finite() {
+            continue;
+        }
+        let c = p.iter().map(|&v| f64::from(v)).collect::<Vec<_>>();
+        let sum = c[0] + c[1] + c[2] + 1e-9;
+        r += c[0] / sum;
+        g += c[1] / sum;
+        n += 1.0;
+        xs.push(0.3 * c[0] + 0.59 * c[1] + 0.11 * c[2]);
+        ys.push(1.0 / f64::from(*d));
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (mx, my) = (mean(&xs), mean(&ys));
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (x, y) in xs.iter().zip(&ys) {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx).powi(2);
+        syy += (y - my).powi(2);
+    }
+    ([r / n, g / n], sxy / (sxx * syy).sqrt())
+}
+
+/// The styles are selectable, deterministic, and clearly different in colour: glossy is
+/// the reddest, fatty the most yellow (highest green share). The surface and the motion
+/// are the seed's, whatever the style (the lens is drawn after the appearance, so it is
+/// not).
+#[test]
+fn styles_differ_in_appearance_not_in_geometry() {
+    assert_eq!(SimConfig::default().style, Style::Mottled);
+    assert!(
+        "velvet"
+            .parse::<Style>()
+            .expect_err("accepted")
+            .contains("mottled, glossy, fatty")
+    );
+    let mut chroma = Vec::new();
+    for style in Style::ALL {
+        let (mut rs, mut gs, mut cues) = (0.0, 0.0, Vec::new());
+        for (k, scenario) in Scenario::ALL.into_iter().enumerate() {
+            let seed = 40 + k as u64;
+            let (mut a, mut b) = (styled(style, scenario, seed), styled(style, scenario, seed));
+            let mut plain = styled(Style::Mottled, scenario, seed);
+            assert_eq!(
+                a.mesh().vertices,
+                plain.mesh().vertices,
+                "{style:?} changed the surface"
+            );
+            for i in [0, 10] {
+                let (fa, fb, fp) = (a.render(i), b.render(i), plain.render(i));
+                assert_eq!(fa.rgb, fb.rgb, "{style:?} not deterministic");
+                assert_eq!(fa.camera_pose, fp.camera_pose, "{style:?} moved the camera");
+                let valid = fa.depth.iter().filter(|d| d.is_finite()).count();
+                assert!(valid > fa.depth.len() / 2, "{style:?}: little surface seen");
+                let ([r, g], cue) = colour_and_cue(&fa);
+                rs += r;
+                gs += g;
+                cues.push(cue);
+            }
+        }
+        eprintln!(
+            "{style:?}: chromaticity r {:.3} g {:.3}; luminance–inverse-depth correlation {:?}",
+            rs / 6.0,
+            gs / 6.0,
+            cues.iter().map(|c| format!("{c:.2}")).collect::<Vec<_>>()
+        );
+        chroma.push((rs / 6.0, gs / 6.0));
+    }
+    let (mottled, glossy, fatty) = (chroma[0], chroma[1], chroma[2]);
+    assert!(
+        glossy.0 > mottled.0 + 0.03 && glossy.0 > fatty.0 + 0.05,
+        "{chroma:?}"
+    );
+    assert!(
+        fatty.1 > mottled.1 + 0.03 && fatty.1 > glossy.1 + 0.05,
+        "{chroma:?}"
+    );
 }

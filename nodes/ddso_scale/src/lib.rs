@@ -1,15 +1,37 @@
 //! DDSO (paper §II.C): the metric scale of relative depth from robot kinematics. For each
-//! pair of consecutive tracked frames, the kinematic camera motion between the two image
-//! stamps (SE(3)-interpolated from the kinematic pose stream, shifted by the time offset
-//! between kinematics and video) gives `r_i = ‖ᴿt‖ / ‖ᴵt‖`; the ratios are filtered over
-//! a sliding window of N pairs.
+//! tracked frame, the kinematic camera motion between its image stamp and that of an
+//! earlier frame (interpolated in the kinematic pose stream — translation linearly,
+//! rotation by slerp — shifted by the time offset between kinematics and video) is compared with the tracked motion over the same
+//! frames, and the scale is filtered over a sliding window of N such pairs.
 //!
-//! The paper's eq. 10 writes `exp(mean(log10 r))`, which mixes bases: for constant ratios
-//! r it returns r^(1/ln 10) ≈ r^0.434, not r. The intended filter — a moving average under
-//! a multiplicative error model — is the geometric mean `exp(mean(ln r))`, implemented
-//! here. Pairs whose kinematic translation is below a gate
-//! (the ratio of two tiny, noisy norms is meaningless) are skipped, and ratios far from
-//! the window's median in the log domain (MAD) are rejected as outliers.
+//! The paper takes each pair's ratio of norms `r_i = ‖ᴿt‖ / ‖ᴵt‖` and averages them (its
+//! eq. 10 writes `exp(mean(log10 r))`, which mixes bases). Under real kinematic error
+//! that estimate is biased: zero-mean jitter n on ᴿt inflates its norm
+//! (E‖a + n‖² = ‖a‖² + E‖n‖²), and choosing pairs by their noisy kinematic norm (≥ 1 mm)
+//! keeps the pairs whose noise happened to lengthen them. Here instead:
+//!
+//! - **Pairs never chosen by the kinematics.** By default each frame is paired with the
+//!   frame `baseline_frames` (10) earlier. For network depth ([`DdsoConfig::network_depth`])
+//!   with the latest earlier frame whose *tracked* translation, at the current scale
+//!   estimate, is at least `min_translation_m` (3 mm; at most `max_span` frames back):
+//!   short pairs keep a network's drifting depth unit out, at the price of more jitter.
+//!   Either way the kinematic motion never chooses a pair, so its noise does not select
+//!   itself in.
+//! - **Noise-corrected energy ratio**: s² = Σ(‖ᴿt‖² − ν) / Σ‖ᴵt‖² over the window, where ν
+//!   is each pair's expected squared kinematic noise, E‖n‖², measured from the kinematic
+//!   stream itself (the spread of second differences of its 100 Hz positions, which a
+//!   smooth motion leaves at noise level; [`PoseHistory::jitter_variance`]). Subtracting
+//!   it makes the numerator unbiased under zero-mean jitter of any size. Norms, not
+//!   vectors: the tracked translation's *direction* follows the depth's relief errors.
+//!   (`Estimator::Regression`, Σ ᴿt·ᴵt / Σ‖ᴵt‖², which no jitter biases either, did no
+//!   better on our tuning seeds: 2.1 % against 2.0 % at worst with true depth in windows
+//!   of 40, the same with network depth.)
+//! - **Outliers** (tracking failures): pairs whose ‖ᴿt‖ − s‖ᴵt‖ is further than
+//!   `outlier_sigmas` robust σ from 0 are dropped and the ratio recomputed.
+//! - **Validity**: an estimate is valid with at least `min_pairs` pairs in its window and a
+//!   relative standard error of at most `max_rel_se`. A pair *moves* when its tracked
+//!   translation at the window's scale is at least `min_translation_m`; while the scope is
+//!   still, the last valid estimate is held.
 
 use std::collections::VecDeque;
 
@@ -38,6 +60,7 @@ pub enum DdsoError {
 pub struct PoseHistory {
     poses: VecDeque<StampedPose>,
     capacity: usize,
+    jitter: std::cell::Cell<Option<f64>>,
 }
 
 impl PoseHistory {
@@ -45,6 +68,7 @@ impl PoseHistory {
         Self {
             poses: VecDeque::new(),
             capacity: capacity.max(2),
+            jitter: std::cell::Cell::new(None),
         }
     }
 
@@ -63,6 +87,7 @@ impl PoseHistory {
             });
         }
         self.poses.push_back(p);
+        self.jitter.set(None);
         while self.poses.len() > self.capacity {
             self.poses.pop_front();
         }
@@ -109,6 +134,59 @@ impl PoseHistory {
     pub fn iter(&self) -> impl Iterator<Item = &StampedPose> {
         self.poses.iter()
     }
+
+    /// The white jitter of the held positions, E‖n‖² of one sample (m²): from the
+    /// second differences p₊ − 2p + p₋ of evenly spaced consecutive samples, whose
+    /// expectation for white noise is 6·E‖n‖² and which a smooth motion leaves near zero
+    /// (a min-jerk pan of 5 mm in 0.5 s curves by 0.01 mm per 10 ms sample; jitter is
+    /// 0.1–0.3 mm). The median is used (a dropped or repeated sample breaks a triple):
+    /// for 3-D Gaussian noise ‖d‖²'s median is 2.366/3 of its mean. Cached until the
+    /// next push; 0 with fewer than 8 triples.
+    pub fn jitter_variance(&self) -> f64 {
+        if let Some(v) = self.jitter.get() {
+            return v;
+        }
+        let mut d2: Vec<f64> = Vec::with_capacity(self.poses.len());
+        for w in self.poses.iter().collect::<Vec<_>>().windows(3) {
+            let (a, b, c) = (w[0], w[1], w[2]);
+            if b.stamp_ns - a.stamp_ns != c.stamp_ns - b.stamp_ns {
+                continue;
+            }
+            let (pa, pb, pc) = (
+                a.pose.translation.vector,
+                b.pose.translation.vector,
+                c.pose.translation.vector,
+            );
+            d2.push((pc - 2.0 * pb + pa).norm_squared());
+        }
+        let v = if d2.len() < 8 {
+            0.0
+        } else {
+            let mid = d2.len() / 2;
+            d2.select_nth_unstable_by(mid, f64::total_cmp);
+            d2[mid] * (3.0 / 2.366) / 6.0
+        };
+        self.jitter.set(Some(v));
+        v
+    }
+
+    /// E‖n‖² of the position interpolated at `stamp_ns`: the jitter variance weighted by
+    /// the interpolation, (1 − f)² + f² (0 outside the held span).
+    pub fn noise_at(&self, stamp_ns: i64) -> f64 {
+        let i = self.poses.partition_point(|p| p.stamp_ns < stamp_ns);
+        let (Some(b), Some(a)) = (
+            self.poses.get(i),
+            i.checked_sub(1).and_then(|i| self.poses.get(i)),
+        ) else {
+            return if self.poses.get(i).is_some_and(|b| b.stamp_ns == stamp_ns) {
+                self.jitter_variance()
+            } else {
+                0.0
+            };
+        };
+        let f = (stamp_ns - a.stamp_ns) as f64 / (b.stamp_ns - a.stamp_ns) as f64;
+        self.jitter_variance() * ((1.0 - f).powi(2) + f * f)
+    }
 }
 
 /// DDSO settings.
@@ -116,75 +194,171 @@ impl PoseHistory {
 pub struct DdsoConfig {
     /// N: frame pairs in the sliding window.
     pub window: usize,
-    /// Baseline: each frame's ratio is taken over the most recent earlier frame from
-    /// which the kinematic translation is at least this (metres), at most `max_span`
-    /// frames back; when even that is shorter, the frame is skipped (scope still). The
-    /// paper pairs consecutive frames, but their tracked translation (~0.1 mm at 25 fps)
-    /// is so small that tracking noise inflates its norm: their geometric mean came out
-    /// 1.6–2.1× the true scale on simulated footage (`tests/sim_scale.rs` prints it).
-    pub min_translation_m: f64,
+    /// Before a scale is known, each pair spans this many frames (fewer at the start of a
+    /// sequence). Consecutive frames (the paper's) move ~0.1 mm at 25 fps, below a real
+    /// arm's jitter.
+    pub baseline_frames: usize,
+    /// Once it is known, the longest baseline (frames) [`pair_at`] may choose.
     pub max_span: usize,
-    /// Ratios further than this many robust σ (1.4826·MAD of ln r) from the window's
-    /// median are rejected.
+    /// A pair moves when its tracked translation at the fitted scale is at least this (m).
+    pub min_translation_m: f64,
+    /// Pairs whose residual exceeds this many robust σ per axis are rejected.
     pub outlier_sigmas: f64,
-    /// Fewest accepted ratios for a valid estimate.
-    pub min_ratios: usize,
+    /// Fewest pairs in the window for a valid estimate.
+    pub min_pairs: usize,
+    /// Largest relative standard error of a valid estimate.
+    pub max_rel_se: f64,
+    /// How the window's scale is computed.
+    pub estimator: Estimator,
+    /// How each frame's baseline is chosen.
+    pub pairing: Pairing,
     /// Added to image stamps to look up kinematics (positive: kinematics stamped late).
     pub time_offset_ns: i64,
+}
+
+/// The window's scale from its pairs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Estimator {
+    /// √(Σ(‖ᴿt‖² − ν) / Σ‖ᴵt‖²): blind to the tracked translation's direction.
+    EnergyRatio,
+    /// Σ ᴿt·ᴵt / Σ‖ᴵt‖²: least squares of the vectors; hurt when the tracked direction is
+    /// wrong (network depth), not by jitter at all.
+    Regression,
+}
+
+/// How each frame's baseline is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pairing {
+    /// The latest earlier frame whose tracked translation at the current scale reaches
+    /// `min_translation_m` (at most `max_span` back).
+    TrackedMotion,
+    /// Always `baseline_frames` back.
+    Fixed,
+}
+
+impl std::str::FromStr for Estimator {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "energy_ratio" => Ok(Self::EnergyRatio),
+            "regression" => Ok(Self::Regression),
+            other => Err(format!(
+                "estimator must be energy_ratio or regression, not {other:?}"
+            )),
+        }
+    }
+}
+
+impl std::str::FromStr for Pairing {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "tracked_motion" => Ok(Self::TrackedMotion),
+            "fixed" => Ok(Self::Fixed),
+            other => Err(format!(
+                "pairing must be tracked_motion or fixed, not {other:?}"
+            )),
+        }
+    }
 }
 
 impl Default for DdsoConfig {
     fn default() -> Self {
         Self {
-            window: 40,
-            min_translation_m: 1e-3,
+            window: 60,
+            baseline_frames: 10,
             max_span: 25,
+            min_translation_m: 3e-3,
             outlier_sigmas: 3.0,
-            min_ratios: 15,
+            min_pairs: 15,
+            max_rel_se: 0.02,
+            estimator: Estimator::EnergyRatio,
+            pairing: Pairing::Fixed,
             time_offset_ns: 0,
         }
     }
 }
 
 impl DdsoConfig {
-    pub fn validate(&self) -> Result<(), DdsoError> {
-        if self.max_span == 0 {
-            return Err(DdsoError::Config("max_span must be at least 1".into()));
+    /// For depth from a monocular network, whose unit drifts from frame to frame: pairs
+    /// chosen by tracked motion (≥ 3 mm), so that each spans as few frames as the jitter
+    /// allows, over a window of 40. The default (fixed 10-frame pairs, window 60) is for
+    /// depth that keeps its unit (sensor or ground truth). Chosen on tuning seeds under a real arm's kinematic
+    /// error (`tests/sim_scale.rs` and `tests/network_scale.rs`, the tuning printouts):
+    /// with true depth fixed pairs were at worst 1.4 % off (window 60; 2.0 % with 40) and
+    /// pairs by tracked motion 9.0 %; with network depth fixed pairs 14.5 % and pairs by tracked motion 8.4 %
+    /// (1, 2 and 5 mm were worse than 3 mm).
+    pub fn network_depth() -> Self {
+        Self {
+            pairing: Pairing::TrackedMotion,
+            window: 40,
+            ..Self::default()
         }
-        if self.window < 2 || self.min_ratios == 0 || self.min_ratios > self.window {
+    }
+
+    pub fn validate(&self) -> Result<(), DdsoError> {
+        if self.baseline_frames == 0 || self.max_span == 0 {
+            return Err(DdsoError::Config(
+                "baseline_frames and max_span must be at least 1".into(),
+            ));
+        }
+        if self.window < 2 || self.min_pairs == 0 || self.min_pairs > self.window {
             return Err(DdsoError::Config(format!(
-                "window {} and min_ratios {} must satisfy 1 ≤ min_ratios ≤ window, window ≥ 2",
-                self.window, self.min_ratios
+                "window {} and min_pairs {} must satisfy 1 ≤ min_pairs ≤ window, window ≥ 2",
+                self.window, self.min_pairs
             )));
         }
-        if !(self.min_translation_m >= 0.0 && self.outlier_sigmas > 0.0) {
+        let finite_nonneg = |x: f64| x.is_finite() && x >= 0.0;
+        if !(finite_nonneg(self.min_translation_m)
+            && self.outlier_sigmas.is_finite()
+            && self.outlier_sigmas > 0.0
+            && self.max_rel_se > 0.0)
+        {
             return Err(DdsoError::Config(format!(
-                "min_translation_m {} must be ≥ 0 and outlier_sigmas {} > 0",
-                self.min_translation_m, self.outlier_sigmas
+                "min_translation_m {} must be ≥ 0, outlier_sigmas {} and max_rel_se {} > 0",
+                self.min_translation_m, self.outlier_sigmas, self.max_rel_se
             )));
         }
         Ok(())
     }
 }
 
-/// One frame pair's raw measurement.
+/// One frame pair's motions, both in the camera frame of the pair's first image.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PairRatio {
+pub struct PairMotion {
     /// Stamp of the later image of the pair.
     pub stamp_ns: i64,
-    /// Frames between the two images of the pair (1 = consecutive).
+    /// Frames between the two images of the pair.
     pub span: usize,
-    /// ‖ᴿt‖ (m) and ‖ᴵt‖ (depth units).
-    pub kinematic: f64,
-    pub image: f64,
+    /// Kinematic translation ᴿt (m).
+    pub kinematic: Vector3<f64>,
+    /// Expected squared norm of the kinematic translation's noise, E‖n‖² (m²).
+    pub kinematic_noise: f64,
+    /// Tracked translation ᴵt (depth units).
+    pub image: Vector3<f64>,
 }
 
-impl PairRatio {
-    /// The ratio, or None when the pair is gated out (too little kinematic motion, or a
-    /// zero image translation).
-    pub fn ratio(&self, cfg: &DdsoConfig) -> Option<f64> {
-        let r = self.kinematic / self.image;
-        (self.kinematic >= cfg.min_translation_m && r.is_finite() && r > 0.0).then_some(r)
+impl PairMotion {
+    /// This pair's own scale, √((‖ᴿt‖² − ν) / ‖ᴵt‖²) (0 when the noise exceeds the motion);
+    /// NaN when the tracked translation is zero.
+    pub fn ratio(&self) -> f64 {
+        let n = self.image.norm_squared();
+        if n > 0.0 {
+            ((self.kinematic.norm_squared() - self.kinematic_noise).max(0.0) / n).sqrt()
+        } else {
+            f64::NAN
+        }
+    }
+
+    /// Whether the pair moves at least `min_translation_m` at scale `scale`.
+    pub fn moves(&self, scale: f64, cfg: &DdsoConfig) -> bool {
+        self.image.norm() * scale >= cfg.min_translation_m
+    }
+
+    fn usable(&self) -> bool {
+        self.kinematic.iter().all(|v| v.is_finite())
+            && self.image.iter().all(|v| v.is_finite())
+            && self.kinematic_noise.is_finite()
     }
 }
 
@@ -192,57 +366,190 @@ impl PairRatio {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
     pub stamp_ns: i64,
-    /// This pair's ratio; NaN when the pair was skipped (scope still).
+    /// This pair's own scale ([`PairMotion::ratio`]); NaN when the pair does not move.
     pub raw_ratio: f64,
-    /// Geometric mean of the accepted ratios (the last one held while the scope is still).
+    /// The window's fitted scale (the last one held while the scope is still).
     pub scale: f64,
-    /// Ratios the filter used.
+    /// Pairs the fit used.
     pub window: u32,
-    /// 1 − (relative standard error of the scale / 5 %), clamped to [0, 1].
+    /// 1 − (relative standard error of the scale / 5 %), clamped to [0, 1]; 0 when
+    /// invalid.
     pub confidence: f64,
     pub valid: bool,
 }
 
-/// Geometric mean of `ratios` after log-domain outlier rejection: (scale, used, relative
-/// standard error). None when nothing is left.
-pub fn geometric_mean(ratios: &[f64], outlier_sigmas: f64) -> Option<(f64, usize, f64)> {
-    let mut logs: Vec<f64> = ratios.iter().map(|r| r.ln()).collect();
-    if logs.is_empty() {
-        return None;
-    }
-    let mut sorted = logs.clone();
-    sorted.sort_by(f64::total_cmp);
-    let med = sorted[sorted.len() / 2];
-    let mut dev: Vec<f64> = sorted.iter().map(|l| (l - med).abs()).collect();
-    dev.sort_by(f64::total_cmp);
-    // A floor keeps identical ratios (MAD 0) from rejecting everything else.
-    let sigma = (1.4826 * dev[dev.len() / 2]).max(1e-3);
-    logs.retain(|l| (l - med).abs() <= outlier_sigmas * sigma);
-    let n = logs.len();
-    if n == 0 {
-        return None;
-    }
-    let mean = logs.iter().sum::<f64>() / n as f64;
-    let var = if n > 1 {
-        logs.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / (n - 1) as f64
-    } else {
-        0.0
-    };
-    Some((mean.exp(), n, (var / n as f64).sqrt()))
+/// A window's fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fit {
+    pub scale: f64,
+    /// Pairs used (after outlier rejection) and of those, the moving ones.
+    pub used: usize,
+    pub moving: usize,
+    /// Relative standard error of the scale.
+    pub rel_se: f64,
 }
 
-fn confidence(rel_se: f64, used: usize, cfg: &DdsoConfig) -> f64 {
-    if used < cfg.min_ratios {
+/// Median of a non-empty slice (upper median).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// s from the kept pairs.
+fn scale_of(pairs: &[PairMotion], keep: &[bool], estimator: Estimator) -> Option<f64> {
+    let (mut num, mut den) = (0.0, 0.0);
+    for (p, _) in pairs.iter().zip(keep).filter(|(_, k)| **k) {
+        num += match estimator {
+            Estimator::EnergyRatio => p.kinematic.norm_squared() - p.kinematic_noise,
+            Estimator::Regression => p.kinematic.dot(&p.image),
+        };
+        den += p.image.norm_squared();
+    }
+    if !(den > 0.0 && num > 0.0) {
+        return None;
+    }
+    Some(match estimator {
+        Estimator::EnergyRatio => (num / den).sqrt(),
+        Estimator::Regression => num / den,
+    })
+}
+
+/// A pair's residual under scale s (m): of the norms, or of the vectors.
+fn residual(p: &PairMotion, s: f64, estimator: Estimator) -> f64 {
+    match estimator {
+        Estimator::EnergyRatio => p.kinematic.norm() - s * p.image.norm(),
+        Estimator::Regression => (p.kinematic - s * p.image).norm(),
+    }
+}
+
+/// The window's scale (see the crate docs). None when nothing usable is left.
+pub fn fit(pairs: &[PairMotion], cfg: &DdsoConfig) -> Option<Fit> {
+    let usable: Vec<bool> = pairs.iter().map(PairMotion::usable).collect();
+    let mut keep = usable.clone();
+    let est = cfg.estimator;
+    let mut s = scale_of(pairs, &keep, est)?;
+    let residual = |p: &PairMotion, s: f64| residual(p, s, est);
+    // Two rounds of rejection settle: the first ratio is pulled by the outliers, the
+    // second is not.
+    for _ in 0..2 {
+        let mut res: Vec<f64> = pairs
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(p, _)| residual(p, s).abs())
+            .collect();
+        if res.len() < 3 {
+            break;
+        }
+        // The cut: `outlier_sigmas` robust σ of a scalar residual (1.4826·MAD), or per
+        // axis of a 3-D one (whose norm has median 1.538 σ for Gaussian errors; cut at
+        // outlier_sigmas·σ·√3). The floor keeps exact data (zero residuals) from
+        // rejecting everything.
+        let cut = match est {
+            Estimator::EnergyRatio => 1.4826 * median(&mut res),
+            Estimator::Regression => median(&mut res) / 1.538 * 3f64.sqrt(),
+        }
+        .max(1e-7)
+            * cfg.outlier_sigmas;
+        keep = pairs
+            .iter()
+            .zip(&usable)
+            .map(|(p, u)| *u && residual(p, s).abs() <= cut)
+            .collect();
+        s = scale_of(pairs, &keep, est)?;
+    }
+    let kept: Vec<&PairMotion> = pairs
+        .iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(p, _)| p)
+        .collect();
+    let used = kept.len();
+    if used == 0 || !(s > 0.0 && s.is_finite()) {
+        return None;
+    }
+    let moving = kept.iter().filter(|p| p.moves(s, cfg)).count();
+    // Standard error of s from the spread of the residuals: s is (nearly) the least-squares
+    // slope of ‖ᴿt‖ on ‖ᴵt‖ (energy ratio), or exactly that of ᴿt on ᴵt (regression, three
+    // residuals per pair).
+    let ss: f64 = kept.iter().map(|p| residual(p, s).powi(2)).sum();
+    let info: f64 = kept.iter().map(|p| p.image.norm_squared()).sum();
+    let per_pair = match est {
+        Estimator::EnergyRatio => 1,
+        Estimator::Regression => 3,
+    };
+    let dof = (per_pair * used).saturating_sub(1).max(1) as f64;
+    let rel_se = ((ss / dof) / info).sqrt() / s;
+    Some(Fit {
+        scale: s,
+        used,
+        moving,
+        rel_se,
+    })
+}
+
+/// Enough pairs, and a standard error small enough: a window of slow motion (every pair
+/// short against the jitter) is not valid, whatever its pair count.
+fn is_valid(fit: &Fit, cfg: &DdsoConfig) -> bool {
+    fit.used >= cfg.min_pairs && fit.rel_se <= cfg.max_rel_se
+}
+
+fn confidence(fit: &Fit, cfg: &DdsoConfig) -> f64 {
+    if !is_valid(fit, cfg) {
         return 0.0;
     }
-    (1.0 - rel_se / 0.05).clamp(0.0, 1.0)
+    (1.0 - fit.rel_se / 0.05).clamp(0.0, 1.0)
+}
+
+fn estimate(stamp_ns: i64, pair: &PairMotion, window: &[PairMotion], cfg: &DdsoConfig) -> Estimate {
+    match fit(window, cfg) {
+        Some(f) => Estimate {
+            stamp_ns,
+            raw_ratio: if pair.moves(f.scale, cfg) {
+                pair.ratio()
+            } else {
+                f64::NAN
+            },
+            scale: f.scale,
+            window: f.used as u32,
+            confidence: confidence(&f, cfg),
+            valid: is_valid(&f, cfg),
+        },
+        None => Estimate {
+            stamp_ns,
+            raw_ratio: f64::NAN,
+            scale: f64::NAN,
+            window: 0,
+            confidence: 0.0,
+            valid: false,
+        },
+    }
+}
+
+/// Holds `last` for a still pair (marked by a NaN raw ratio).
+fn held(stamp_ns: i64, last: &Estimate) -> Estimate {
+    Estimate {
+        stamp_ns,
+        raw_ratio: f64::NAN,
+        ..*last
+    }
+}
+
+/// Whether the pair is still at the scale of the last valid estimate (with none yet,
+/// nothing is held: every pair goes into the fit).
+fn still(pair: &PairMotion, last: Option<&Estimate>, cfg: &DdsoConfig) -> bool {
+    match last {
+        Some(l) if l.valid => !pair.moves(l.scale, cfg),
+        _ => false,
+    }
 }
 
 /// Causal filter: each estimate uses the last N pairs (up to and including its own).
+/// While the scope is still, the last estimate is held.
 #[derive(Debug, Clone)]
 pub struct OnlineFilter {
     cfg: DdsoConfig,
-    pairs: VecDeque<Option<f64>>,
+    pairs: VecDeque<PairMotion>,
     last: Option<Estimate>,
 }
 
@@ -256,140 +563,152 @@ impl OnlineFilter {
         })
     }
 
-    pub fn push(&mut self, pair: &PairRatio) -> Estimate {
-        let r = pair.ratio(&self.cfg);
-        self.pairs.push_back(r);
+    pub fn config(&self) -> &DdsoConfig {
+        &self.cfg
+    }
+
+    /// The scale of the last valid estimate (the baseline hint for [`pair_at`]).
+    pub fn scale_hint(&self) -> Option<f64> {
+        self.last.filter(|e| e.valid).map(|e| e.scale)
+    }
+
+    pub fn push(&mut self, pair: &PairMotion) -> Estimate {
+        self.pairs.push_back(*pair);
         while self.pairs.len() > self.cfg.window {
             self.pairs.pop_front();
         }
-        let est = match r {
-            // Scope still: hold the last estimate, marked by a NaN raw ratio.
-            None => match self.last {
-                Some(l) => Estimate {
-                    stamp_ns: pair.stamp_ns,
-                    raw_ratio: f64::NAN,
-                    ..l
-                },
-                None => Estimate {
-                    stamp_ns: pair.stamp_ns,
-                    raw_ratio: f64::NAN,
-                    scale: f64::NAN,
-                    window: 0,
-                    confidence: 0.0,
-                    valid: false,
-                },
-            },
-            Some(r) => {
-                let rs: Vec<f64> = self.pairs.iter().flatten().copied().collect();
-                estimate(pair.stamp_ns, r, &rs, &self.cfg)
-            }
-        };
-        if r.is_some() {
-            self.last = Some(est);
+        if still(pair, self.last.as_ref(), &self.cfg)
+            && let Some(l) = &self.last
+        {
+            return held(pair.stamp_ns, l);
         }
-        est
+        let window: Vec<PairMotion> = self.pairs.iter().copied().collect();
+        let e = estimate(pair.stamp_ns, pair, &window, &self.cfg);
+        self.last = Some(e);
+        e
     }
 }
 
-fn estimate(stamp_ns: i64, raw: f64, ratios: &[f64], cfg: &DdsoConfig) -> Estimate {
-    match geometric_mean(ratios, cfg.outlier_sigmas) {
-        Some((scale, used, se)) => Estimate {
-            stamp_ns,
-            raw_ratio: raw,
-            scale,
-            window: used as u32,
-            confidence: confidence(se, used, cfg),
-            valid: used >= cfg.min_ratios,
-        },
-        None => Estimate {
-            stamp_ns,
-            raw_ratio: raw,
-            scale: f64::NAN,
-            window: 0,
-            confidence: 0.0,
-            valid: false,
-        },
-    }
+/// The causal filter over a whole sequence, paired as the node pairs online: each frame's
+/// baseline from the filter's scale so far ([`OnlineFilter::scale_hint`]).
+pub fn online(
+    tracked: &[StampedPose],
+    kinematics: &PoseHistory,
+    time_offset_ns: i64,
+    cfg: &DdsoConfig,
+) -> Result<Vec<Estimate>, DdsoError> {
+    let mut filter = OnlineFilter::new(cfg.clone())?;
+    Ok((1..tracked.len())
+        .filter_map(|i| {
+            let hint = filter.scale_hint();
+            pair_at(tracked, i, kinematics, time_offset_ns, cfg, hint).map(|p| filter.push(&p))
+        })
+        .collect())
 }
 
 /// Offline (non-causal) filter: each pair's estimate uses the N pairs centred on it
 /// (clipped at the ends of the sequence). Still pairs hold the nearest earlier estimate.
-pub fn offline(pairs: &[PairRatio], cfg: &DdsoConfig) -> Result<Vec<Estimate>, DdsoError> {
+pub fn offline(pairs: &[PairMotion], cfg: &DdsoConfig) -> Result<Vec<Estimate>, DdsoError> {
     cfg.validate()?;
-    let ratios: Vec<Option<f64>> = pairs.iter().map(|p| p.ratio(cfg)).collect();
     let half = cfg.window / 2;
     let mut out: Vec<Estimate> = Vec::with_capacity(pairs.len());
+    let mut last: Option<Estimate> = None;
     for (i, p) in pairs.iter().enumerate() {
         let lo = i.saturating_sub(half);
         let hi = (lo + cfg.window).min(pairs.len());
         let lo = hi.saturating_sub(cfg.window);
-        let window: Vec<f64> = ratios[lo..hi].iter().flatten().copied().collect();
-        let e = match ratios[i] {
-            Some(r) => estimate(p.stamp_ns, r, &window, cfg),
-            None => {
-                let mut e = out
-                    .iter()
-                    .rev()
-                    .find(|e| !e.raw_ratio.is_nan())
-                    .copied()
-                    .unwrap_or_else(|| estimate(p.stamp_ns, f64::NAN, &window, cfg));
-                e.stamp_ns = p.stamp_ns;
-                e.raw_ratio = f64::NAN;
-                e
-            }
-        };
+        if still(p, last.as_ref(), cfg)
+            && let Some(l) = &last
+        {
+            out.push(held(p.stamp_ns, l));
+            continue;
+        }
+        let e = estimate(p.stamp_ns, p, &pairs[lo..hi], cfg);
+        last = Some(e);
         out.push(e);
     }
     Ok(out)
 }
 
-/// One ratio per tracked frame (from the second on): the pair ends at that frame and
-/// starts at the most recent earlier frame that gives a kinematic baseline of at least
-/// `cfg.min_translation_m`, at most `cfg.max_span` frames back (else the frame's own
-/// predecessor, which the ratio gate then skips). Kinematics are looked up at the image
-/// stamps shifted by `time_offset_ns`; frames they do not cover are left out.
-pub fn pair_ratios(
+/// One pair per tracked frame (from the second on). With `Pairing::TrackedMotion`, in two
+/// passes: pairs over the fixed `baseline_frames` give a first scale of the whole
+/// sequence, which then sets each frame's baseline by its tracked motion ([`pair_at`]). Kinematics are looked up at the
+/// image stamps shifted by `time_offset_ns`; frames they do not cover are left out.
+pub fn pair_motions(
     tracked: &[StampedPose],
     kinematics: &PoseHistory,
     time_offset_ns: i64,
     cfg: &DdsoConfig,
-) -> Vec<PairRatio> {
-    (1..tracked.len())
-        .filter_map(|i| ratio_at(tracked, i, kinematics, time_offset_ns, cfg))
-        .collect()
+) -> Vec<PairMotion> {
+    let pass = |hint: Option<f64>| -> Vec<PairMotion> {
+        (1..tracked.len())
+            .filter_map(|i| pair_at(tracked, i, kinematics, time_offset_ns, cfg, hint))
+            .collect()
+    };
+    let first = pass(None);
+    if cfg.pairing == Pairing::Fixed {
+        return first;
+    }
+    match fit(&first, cfg) {
+        Some(f) => pass(Some(f.scale)),
+        None => first,
+    }
 }
 
-/// The pair of [`pair_ratios`] that ends at frame `i`.
-pub fn ratio_at(
+/// The pair of [`pair_motions`] that ends at frame `i`. With `Pairing::TrackedMotion` and a
+/// scale estimate (`scale_hint`, metres per depth unit), it starts at the most recent earlier frame whose *tracked*
+/// translation to frame `i` is at least `min_translation_m` at that scale, at most
+/// `max_span` frames back (the longest when none is: the pair is then still). Without one,
+/// (and with `Pairing::Fixed`) `baseline_frames` back. Short baselines matter for network
+/// depth, whose unit drifts from frame to frame (tracked translations over 10 fixed frames
+/// put six simulated tuning scenes 10–15 % off); selecting by the tracked motion, never by the kinematic one, keeps the
+/// kinematic noise out of the selection. The start is at least the first frame the
+/// kinematics cover.
+pub fn pair_at(
     tracked: &[StampedPose],
     i: usize,
     kinematics: &PoseHistory,
     time_offset_ns: i64,
     cfg: &DdsoConfig,
-) -> Option<PairRatio> {
-    let end = tracked.get(i)?;
-    let k_end = kinematics.at(end.stamp_ns + time_offset_ns)?;
-    let mut chosen = None;
-    for j in (i.saturating_sub(cfg.max_span)..i).rev() {
-        let Some(k_start) = kinematics.at(tracked[j].stamp_ns + time_offset_ns) else {
-            break;
-        };
-        let kin = (k_start.inverse() * k_end).translation.vector.norm();
-        chosen = Some((j, kin));
-        if kin >= cfg.min_translation_m {
-            break;
-        }
+    scale_hint: Option<f64>,
+) -> Option<PairMotion> {
+    if i == 0 {
+        return None;
     }
-    let (j, kin) = chosen?;
-    let img = (tracked[j].pose.inverse() * end.pose)
-        .translation
-        .vector
-        .norm();
-    Some(PairRatio {
+    let end = tracked.get(i)?;
+    let k1 = kinematics.at(end.stamp_ns + time_offset_ns)?;
+    let reach = match scale_hint {
+        Some(s) if s.is_finite() && s > 0.0 && cfg.pairing == Pairing::TrackedMotion => {
+            let first = i.saturating_sub(cfg.max_span);
+            (first..i)
+                .rev()
+                .find(|&j| {
+                    (tracked[j].pose.inverse() * end.pose)
+                        .translation
+                        .vector
+                        .norm()
+                        * s
+                        >= cfg.min_translation_m
+                })
+                .unwrap_or(first)
+        }
+        _ => i.saturating_sub(cfg.baseline_frames),
+    };
+    // The first frame of the baseline the kinematics cover (at the start of a sequence
+    // they may begin after the first images).
+    let (j, k0) =
+        (reach..i).find_map(|j| Some((j, kinematics.at(tracked[j].stamp_ns + time_offset_ns)?)))?;
+    let start = &tracked[j];
+    let k = k0.inverse() * k1;
+    let img = start.pose.inverse() * end.pose;
+    let noise = kinematics.noise_at(start.stamp_ns + time_offset_ns)
+        + kinematics.noise_at(end.stamp_ns + time_offset_ns);
+    Some(PairMotion {
         stamp_ns: end.stamp_ns,
         span: i - j,
-        kinematic: kin,
-        image: img,
+        kinematic: k.translation.vector,
+        kinematic_noise: noise,
+        image: img.translation.vector,
     })
 }
 

@@ -17,7 +17,7 @@ use std::rc::Rc;
 use anyhow::{Context as _, bail};
 use ddso_scale::{
     DdsoConfig, Estimate, OnlineFilter, PoseHistory, StampedPose, estimate_time_offset, offline,
-    pair_ratios, ratio_at,
+    pair_at, pair_motions,
 };
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
@@ -119,13 +119,22 @@ impl State {
         }
         while !on.pending.is_empty() && on.pending[0].stamp_ns + on.offset_ns <= latest {
             on.history.push(on.pending.remove(0));
-            let excess = on.history.len().saturating_sub(on.cfg.max_span + 1);
+            let longest = on.cfg.baseline_frames.max(on.cfg.max_span);
+            let excess = on.history.len().saturating_sub(longest + 1);
             on.history.drain(..excess);
             let i = on.history.len() - 1;
             if i == 0 {
                 continue;
             }
-            match ratio_at(&on.history, i, &self.kinematics, on.offset_ns, &on.cfg) {
+            let hint = on.filter.scale_hint();
+            match pair_at(
+                &on.history,
+                i,
+                &self.kinematics,
+                on.offset_ns,
+                &on.cfg,
+                hint,
+            ) {
                 Some(p) => {
                     let e = on.filter.push(&p);
                     self.out.publish(message(&e, &self.frame_id))?;
@@ -148,10 +157,20 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     }
     let cfg = DdsoConfig {
         window: node.param("window", d.window)?,
-        min_translation_m: node.param("min_translation", d.min_translation_m)?,
+        baseline_frames: node.param("baseline_frames", d.baseline_frames)?,
         max_span: node.param("max_span", d.max_span)?,
+        min_translation_m: node.param("min_translation", d.min_translation_m)?,
         outlier_sigmas: node.param("outlier_sigmas", d.outlier_sigmas)?,
-        min_ratios: node.param("min_ratios", d.min_ratios)?,
+        min_pairs: node.param("min_pairs", d.min_pairs)?,
+        max_rel_se: node.param("max_relative_error", d.max_rel_se)?,
+        estimator: node
+            .param("estimator", "energy_ratio".to_owned())?
+            .parse()
+            .map_err(anyhow::Error::msg)?,
+        pairing: node
+            .param("pairing", "fixed".to_owned())?
+            .parse()
+            .map_err(anyhow::Error::msg)?,
         time_offset_ns: (offset_s * 1e9).round() as i64,
     };
     cfg.validate()?;
@@ -260,7 +279,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
                 None => log::warn!("not enough motion to estimate the time offset"),
             }
         }
-        let pairs = pair_ratios(&st.tracked, &st.kinematics, offset, &cfg);
+        let pairs = pair_motions(&st.tracked, &st.kinematics, offset, &cfg);
         if pairs.len() + 1 < st.tracked.len() {
             log::warn!(
                 "kinematics cover {} of {} frame pairs",

@@ -110,7 +110,7 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
                 params.to_str().expect("utf8"),
             ])
             .args(["-p", &format!("mode:={mode}")])
-            .args(["-p", "min_ratios:=8"])
+            .args(["-p", "min_pairs:=8"])
             .output()
             .expect("run");
         let stderr = String::from_utf8_lossy(&out.stderr);
@@ -210,7 +210,7 @@ fn time_offset_comes_from_the_poses_with_highlights() {
             .args(["--input", input.to_str().expect("utf8")])
             .args(["--output", output.to_str().expect("utf8")])
             .args(["--ros-args", "-p", "mode:=offline"])
-            .args(["-p", "estimate_time_offset:=true", "-p", "min_ratios:=8"])
+            .args(["-p", "estimate_time_offset:=true", "-p", "min_pairs:=8"])
             .output()
             .expect("run");
         let stderr = String::from_utf8_lossy(&out.stderr);
