@@ -31,7 +31,7 @@ echo "== mono_depth node, offline: /camera/image_raw -> /depth/relative (weights
 for b in bags/sim_abdomen_s11.mcap bags/sim_folds_s22.mcap; do
   name=$(basename "$b" .mcap)
   time $bin/mono_depth --input "$b" --output "out/main/mono_depth_$name.mcap"
-  echo "-- $name: relative depth vs ground truth, median-scaled (held-out seed)"
+  echo "-- $name: relative depth vs ground truth, median-scaled (a seed the weights were not trained on)"
   $bin/metriscope eval depth "out/main/mono_depth_$name.mcap" "$b" --pred-topic /depth/relative \
     --median-scaling --json "out/main/mono_depth_$name.json"
 done

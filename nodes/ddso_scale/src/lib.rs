@@ -202,7 +202,8 @@ pub struct DdsoConfig {
     pub max_span: usize,
     /// A pair moves when its tracked translation at the fitted scale is at least this (m).
     pub min_translation_m: f64,
-    /// Pairs whose residual exceeds this many robust σ per axis are rejected.
+    /// Pairs whose residual exceeds this many robust σ are rejected (σ of the norm
+    /// residual; per axis of the vector residual for `Estimator::Regression`).
     pub outlier_sigmas: f64,
     /// Fewest pairs in the window for a valid estimate.
     pub min_pairs: usize,

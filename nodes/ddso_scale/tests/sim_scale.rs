@@ -524,3 +524,46 @@ fn interpolation_is_se3_and_refuses_bad_input() {
         .is_err()
     );
 }
+
+/// The jitter the filter subtracts is measured from the kinematic stream itself: white
+/// noise of σ = 0.2 mm per axis on a smooth 100 Hz trajectory (a 5 mm, 0.5 s pan) gives
+/// E‖n‖² = 3σ² = 1.2e-7 m² per sample; the median of 2 000 second differences is good to a
+/// few per cent (bound 10 %). A sample between two is weighted by the interpolation.
+#[test]
+fn the_kinematic_jitter_is_measured_from_the_stream() {
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+    let sigma = 2e-4;
+    let mut state = 99u64;
+    let mut normal = move || {
+        let mut u = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let (a, b) = (u(), u());
+        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+    };
+    let mut h = PoseHistory::new(4000);
+    for k in 0..2000i64 {
+        let t = k as f64 * 0.01;
+        let smooth = 5e-3 * (std::f64::consts::TAU * t / 1.0).sin();
+        h.push(StampedPose {
+            stamp_ns: k * 10_000_000,
+            pose: Isometry3::from_parts(
+                Translation3::new(
+                    smooth + sigma * normal(),
+                    0.5 * smooth + sigma * normal(),
+                    sigma * normal(),
+                ),
+                UnitQuaternion::identity(),
+            ),
+        })
+        .expect("push");
+    }
+    let v = h.jitter_variance();
+    assert!((v / (3.0 * sigma * sigma) - 1.0).abs() < 0.1, "E|n|² {v}");
+    assert_eq!(h.noise_at(500_000_000), v);
+    assert!((h.noise_at(505_000_000) - 0.5 * v).abs() < 1e-18);
+    assert_eq!(h.noise_at(-1), 0.0);
+}
