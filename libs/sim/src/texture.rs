@@ -253,10 +253,6 @@ pub struct Appearance {
 }
 
 impl Appearance {
-    pub fn random(rng: &mut SimRng, centre: (f64, f64), half_extent: f64) -> Self {
-        Self::random_style(rng, centre, half_extent, Style::Mottled)
-    }
-
     /// A seed's appearance in `style`. Mottled draws exactly what it drew before styles
     /// existed (so its renders are unchanged); the others draw more after it.
     pub fn random_style(
