@@ -135,6 +135,54 @@ impl PoseHistory {
         self.poses.iter()
     }
 
+    /// How many samples span `duration_ns` at the held stream's median spacing (0 with
+    /// fewer than two samples).
+    pub fn samples_within(&self, duration_ns: i64) -> usize {
+        let mut gaps: Vec<i64> = self
+            .poses
+            .iter()
+            .zip(self.poses.iter().skip(1))
+            .map(|(a, b)| b.stamp_ns - a.stamp_ns)
+            .collect();
+        if gaps.is_empty() {
+            return 0;
+        }
+        let mid = gaps.len() / 2;
+        let (_, spacing, _) = gaps.select_nth_unstable(mid);
+        (duration_ns as f64 / (*spacing).max(1) as f64).round() as usize
+    }
+
+    /// The same stamps with each pose the mean of its `half_width` neighbours on either
+    /// side (translation averaged, rotation by the normalised mean of sign-aligned
+    /// quaternions, exact to second order for the small spread of neighbouring samples).
+    /// A symmetric window does not shift a motion in time; it divides white jitter's σ by
+    /// about √(2·half_width + 1).
+    pub fn smoothed(&self, half_width: usize) -> PoseHistory {
+        let n = self.poses.len();
+        let mut out = PoseHistory::new(self.capacity);
+        for i in 0..n {
+            let (lo, hi) = (i.saturating_sub(half_width), (i + half_width).min(n - 1));
+            // Symmetric at the ends too: as many samples on each side.
+            let h = (i - lo).min(hi - i);
+            let (lo, hi) = (i - h, i + h);
+            let q0 = self.poses[i].pose.rotation.coords;
+            let (mut t, mut q) = (Vector3::zeros(), nalgebra::Vector4::zeros());
+            for p in self.poses.range(lo..=hi) {
+                t += p.pose.translation.vector;
+                let c = p.pose.rotation.coords;
+                q += if c.dot(&q0) < 0.0 { -c } else { c };
+            }
+            let k = (hi - lo + 1) as f64;
+            let rotation =
+                nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(q / k));
+            out.poses.push_back(StampedPose {
+                stamp_ns: self.poses[i].stamp_ns,
+                pose: Isometry3::from_parts(Translation3::from(t / k), rotation),
+            });
+        }
+        out
+    }
+
     /// The white jitter of the held positions, E‖n‖² of one sample (m²): from the
     /// second differences p₊ − 2p + p₋ of evenly spaced consecutive samples, whose
     /// expectation for white noise is 6·E‖n‖² and which a smooth motion leaves near zero
@@ -284,11 +332,11 @@ impl DdsoConfig {
     /// For depth from a monocular network, whose unit drifts from frame to frame: pairs
     /// chosen by tracked motion (≥ 3 mm), so that each spans as few frames as the jitter
     /// allows, over a window of 40. The default (fixed 10-frame pairs, window 60) is for
-    /// depth that keeps its unit (sensor or ground truth). Chosen on tuning seeds under a real arm's kinematic
-    /// error (`tests/sim_scale.rs` and `tests/network_scale.rs`, the tuning printouts):
-    /// with true depth fixed pairs were at worst 1.4 % off (window 60; 2.0 % with 40) and
-    /// pairs by tracked motion 9.0 %; with network depth fixed pairs 14.5 % and pairs by tracked motion 8.4 %
-    /// (1, 2 and 5 mm were worse than 3 mm).
+    /// depth that keeps its unit (sensor or ground truth). Chosen on tuning seeds under a
+    /// real arm's kinematic error (the tuning printouts of `tests/sim_scale.rs` and
+    /// `tests/network_scale.rs`): with true depth, fixed pairs were at worst 1.2 % off and
+    /// pairs by tracked motion 9 %; with network depth, fixed pairs 15.2 % and pairs by
+    /// tracked motion 12.7 % (1, 2 and 5 mm were worse than 3 mm on most scenes).
     pub fn network_depth() -> Self {
         Self {
             pairing: Pairing::TrackedMotion,
@@ -720,6 +768,10 @@ pub fn pair_at(
 /// 5 frames at 51.7 ms (`tests/network_scale.rs`).
 pub const OFFSET_MOTION_GAP: usize = 5;
 
+/// Half-width of the moving average of the kinematic poses before their motions are
+/// correlated with the tracked ones (`estimate_time_offset`): ±50 ms, 11 samples at 100 Hz.
+pub const OFFSET_SMOOTHING_NS: i64 = 50_000_000;
+
 /// The time offset (ns, to add to image stamps) that best aligns the tracked motion with
 /// the kinematic one, searched over ±`max_offset_ns` in `step_ns` steps and refined by a
 /// parabola through the best three.
@@ -740,6 +792,11 @@ pub fn estimate_time_offset(
     max_offset_ns: i64,
     step_ns: i64,
 ) -> Option<(i64, f64)> {
+    // A real arm's rotation jitter (1–3 mrad per sample) moved the offset found by up to
+    // 15 ms on tuning seeds with true depth; averaging the kinematics over ±50 ms first,
+    // by up to 7 ms (with network depth, on six tuning scenes: 13 → 9.5 ms at worst).
+    let smoothed = kinematics.smoothed(kinematics.samples_within(OFFSET_SMOOTHING_NS));
+    let kinematics = &smoothed;
     let gap = OFFSET_MOTION_GAP;
     if step_ns <= 0 || max_offset_ns < 0 || tracked.len() < 8 + gap {
         return None;

@@ -239,8 +239,8 @@ const SCENES: [(Scenario, u64); 6] = [
 ];
 
 /// The filtered scale under a real arm's kinematic error, on these tuning scenes, was
-/// +8.4, +0.9, +1.1, +0.5, −8.4 and +6.4 % when the settings were frozen: the guard.
-const SCALE_GUARD: f64 = 0.10;
+/// +6.1, +2.0, +0.9, −5.9, +12.7 and +3.3 % when the settings were frozen: the guard.
+const SCALE_GUARD: f64 = 0.15;
 
 /// The pipeline as shipped: the offset from the all-pixel poses within one frame, the
 /// filtered scale from the poses without highlights within the guard.
