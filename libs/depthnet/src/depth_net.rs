@@ -75,7 +75,7 @@ pub(crate) fn conv(vb: VarBuilder, cin: usize, cout: usize, stride: usize) -> Re
 }
 
 /// Nearest ×2 upsampling as reshape + broadcast (candle's `upsample_nearest2d` backward
-/// loses gradient when its input has another consumer, CANDLE_NOTES).
+/// loses gradient when its input has another consumer, in candle 0.11).
 pub fn upsample2(x: &Tensor) -> Result<Tensor> {
     let (b, c, h, w) = x.dims4()?;
     x.reshape((b, c, h, 1, w, 1))?

@@ -68,7 +68,7 @@ impl PoseNet {
     /// `target` camera into the `source` camera.
     pub fn forward(&self, target: &Tensor, source: &Tensor) -> Result<(Tensor, Tensor)> {
         // Every stride-2 stage must see an even size: candle's strided conv2d backward
-        // fails when H and W need different output padding (CANDLE_NOTES).
+        // fails when H and W need different output padding (candle 0.11).
         let (_, _, h, w) = target.dims4()?;
         let m = self.cfg.fold << (self.cfg.channels.len() - 1);
         if !h.is_multiple_of(m) || !w.is_multiple_of(m) {

@@ -1,4 +1,4 @@
-//! Evaluation as the paper and its peers report it (DESIGN.md, evaluation protocol):
+//! Evaluation as the paper and its peers report it (the protocol of the SCARED peers):
 //! depth errors in mm with the GT capped to (1e-3, 150] mm, metric or per-frame
 //! median-scaled; poses after SE(3) or Sim(3) alignment (ATE RMSE, RTE, RRE of consecutive
 //! motions); clouds by their distance to the true surface, with and without rigid ICP.

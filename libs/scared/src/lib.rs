@@ -1,4 +1,4 @@
-//! Reading the real SCARED layout (`../shared/SCARED.md`) one frame at a time:
+//! Reading the real SCARED layout (`docs/scared.md`) one frame at a time:
 //! `endoscope_calibration.yaml` (OpenCV FileStorage), `data/frame_data.tar.gz` (or an
 //! extracted `frame_data/` folder) of `frame_dataNNNNNN.json`, `data/rgb.mp4` (left eye on
 //! top of right, decoded by ffmpeg) or a folder of left PNG frames, and
