@@ -75,18 +75,24 @@ impl Scenario {
     }
 }
 
+/// The one of `all` named `s`, or an error naming `what` and the known names (the
+/// parser of every named choice of the simulator).
+pub(crate) fn parse_named<T: Copy>(
+    s: &str,
+    what: &str,
+    all: &[T],
+    name: fn(T) -> &'static str,
+) -> Result<T, String> {
+    all.iter().copied().find(|x| name(*x) == s).ok_or_else(|| {
+        let known: Vec<&str> = all.iter().map(|x| name(*x)).collect();
+        format!("unknown {what} `{s}` (known: {})", known.join(", "))
+    })
+}
+
 impl std::str::FromStr for Scenario {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL
-            .into_iter()
-            .find(|x| x.name() == s)
-            .ok_or_else(|| {
-                format!(
-                    "unknown scenario `{s}` (known: {})",
-                    Self::ALL.map(Scenario::name).join(", ")
-                )
-            })
+        parse_named(s, "scenario", &Self::ALL, Scenario::name)
     }
 }
 

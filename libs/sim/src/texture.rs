@@ -100,15 +100,7 @@ impl Style {
 impl std::str::FromStr for Style {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL
-            .into_iter()
-            .find(|x| x.name() == s)
-            .ok_or_else(|| {
-                format!(
-                    "unknown style `{s}` (known: {})",
-                    Self::ALL.map(Style::name).join(", ")
-                )
-            })
+        crate::parse_named(s, "style", &Self::ALL, Style::name)
     }
 }
 

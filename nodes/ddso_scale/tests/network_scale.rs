@@ -211,10 +211,22 @@ fn ate_percent(r: &Run, poses: &[StampedPose]) -> f64 {
 /// DDSO's filtered scale on a run's `tracked` trajectory: the sequence's median, and the
 /// median over valid estimates of |estimate / its own frame's true scale − 1|.
 fn filtered_scale(r: &Run, tracked: &[StampedPose], offset: i64) -> (f64, f64) {
-    let dcfg = DdsoConfig::network_depth();
-    let est = offline(&pair_motions(tracked, &r.kinematics, offset, &dcfg), &dcfg).expect("ddso");
+    filtered_scale_with(r, tracked, offset, &DdsoConfig::network_depth())
+        .expect("no valid estimate")
+}
+
+/// [`filtered_scale`] with other DDSO settings; None without a valid estimate.
+fn filtered_scale_with(
+    r: &Run,
+    tracked: &[StampedPose],
+    offset: i64,
+    dcfg: &DdsoConfig,
+) -> Option<(f64, f64)> {
+    let est = offline(&pair_motions(tracked, &r.kinematics, offset, dcfg), dcfg).expect("ddso");
     let mut valid: Vec<f64> = est.iter().filter(|e| e.valid).map(|e| e.scale).collect();
-    assert!(!valid.is_empty(), "no valid estimate");
+    if valid.is_empty() {
+        return None;
+    }
     let mut per_frame: Vec<f64> = est
         .iter()
         .filter(|e| e.valid)
@@ -226,7 +238,7 @@ fn filtered_scale(r: &Run, tracked: &[StampedPose], offset: i64) -> (f64, f64) {
             (e.scale / r.true_scales[i] - 1.0).abs()
         })
         .collect();
-    (median(&mut valid), median(&mut per_frame))
+    Some((median(&mut valid), median(&mut per_frame)))
 }
 
 const SCENES: [(Scenario, u64); 6] = [
@@ -440,14 +452,8 @@ fn tuning_of_the_pairing_on_network_depth() {
                 .expect("offset");
         let truth = median(&mut r.true_scales.clone());
         for (k, (_, cfg)) in variants.iter().enumerate() {
-            let est =
-                offline(&pair_motions(&r.tracked, &r.kinematics, offset, cfg), cfg).expect("ddso");
-            let mut v: Vec<f64> = est.iter().filter(|e| e.valid).map(|e| e.scale).collect();
-            let e = if v.is_empty() {
-                f64::NAN
-            } else {
-                median(&mut v) / truth - 1.0
-            };
+            let e = filtered_scale_with(&r, &r.tracked, offset, cfg)
+                .map_or(f64::NAN, |(scale, _)| scale / truth - 1.0);
             lines[k] += &format!(" {:+.1}", e * 100.0);
         }
     }

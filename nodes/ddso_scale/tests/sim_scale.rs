@@ -101,6 +101,15 @@ fn ratio_of_norms(pairs: &[PairMotion]) -> f64 {
     (logs.iter().sum::<f64>() / logs.len() as f64).exp()
 }
 
+/// Every valid estimate's scale over the true one.
+fn valid_ratios(estimates: &[Estimate], want: f64) -> Vec<f64> {
+    estimates
+        .iter()
+        .filter(|e| e.valid)
+        .map(|e| e.scale / want)
+        .collect()
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -181,13 +190,7 @@ fn scale_and_offset_across_the_kinematic_error_range() {
             let off = offline(&pairs, &cfg).expect("offline");
             let online: Vec<Estimate> =
                 ddso_scale::online(&seq.tracked, &seq.kinematics, offset, &cfg).expect("online");
-            let valid = |v: &[Estimate]| -> Vec<f64> {
-                v.iter()
-                    .filter(|e| e.valid)
-                    .map(|e| e.scale / want)
-                    .collect()
-            };
-            let (off_valid, on_valid) = (valid(&off), valid(&online));
+            let (off_valid, on_valid) = (valid_ratios(&off, want), valid_ratios(&online, want));
             let offline_err = median(off_valid.clone()) - 1.0;
             let final_err = on_valid.last().copied().unwrap_or(f64::NAN) - 1.0;
             let worst = off_valid
@@ -344,30 +347,18 @@ fn tuning_of_the_filter_on_tuning_seeds() {
         let mut at_true = String::from(" | at true offset:");
         for (seq, _) in &seqs {
             let pairs = pair_motions(&seq.tracked, &seq.kinematics, seq.true_offset_ns, &cfg);
-            let v: Vec<f64> = offline(&pairs, &cfg)
-                .expect("offline")
-                .iter()
-                .filter(|e| e.valid)
-                .map(|e| e.scale / want - 1.0)
-                .collect();
-            at_true += &format!(" {:+.1}", median(v) * 100.0);
+            let off = offline(&pairs, &cfg).expect("offline");
+            at_true += &format!(" {:+.1}", (median(valid_ratios(&off, want)) - 1.0) * 100.0);
         }
         for (seq, offset) in &seqs {
             let pairs = pair_motions(&seq.tracked, &seq.kinematics, *offset, &cfg);
             let off = offline(&pairs, &cfg).expect("offline");
             let online: Vec<Estimate> =
                 ddso_scale::online(&seq.tracked, &seq.kinematics, *offset, &cfg).expect("online");
-            let v: Vec<f64> = off
-                .iter()
-                .filter(|e| e.valid)
-                .map(|e| e.scale / want - 1.0)
-                .collect();
-            let med = median(v);
-            let fin = online
-                .iter()
-                .rev()
-                .find(|e| e.valid)
-                .map_or(f64::NAN, |e| e.scale / want - 1.0);
+            let med = median(valid_ratios(&off, want)) - 1.0;
+            let fin = valid_ratios(&online, want)
+                .last()
+                .map_or(f64::NAN, |r| r - 1.0);
             worst = worst.max(med.abs()).max(fin.abs());
             line += &format!(" {:+.1}/{:+.1}", med * 100.0, fin * 100.0);
         }
