@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Scores mono_depth per appearance style on test seeds (README, "Depth network"): for each
-# style and scenario, renders a 40-frame test-seed sequence, runs mono_depth offline with
-# the given weights (default: the shipped ones) and prints the relief slope and the
-# median-scaled Abs Rel of the prediction and of a flat depth on the same frames.
+# Scores mono_depth per appearance style on test seeds (README, "Depth network"): for
+# each style and scene (the face-on `wall` included), renders a 40-frame test-seed
+# sequence, runs mono_depth offline with the given weights (default: the shipped ones)
+# and prints the relief slope and the median-scaled Abs Rel of the prediction and of a
+# flat depth on the same frames.
 #   scripts/style_depth_eval.sh [WEIGHTS]
 # Needs .venv (scripts/test.sh creates it). Bags go to ${DATA:-/tmp/metriscope_styles}.
 set -euo pipefail
@@ -13,8 +14,8 @@ bin=target/debug
 data=${DATA:-/tmp/metriscope_styles}
 mkdir -p "$data"
 for style in mottled glossy fatty; do
-  seed=5601  # the same surfaces and motions for every style
-  for sc in abdomen folds cavity; do
+  seed=5601  # the same surfaces and motions for every style (5601–5604)
+  for sc in abdomen folds cavity wall; do
     bag="$data/${style}_${sc}_$seed.mcap"
     [ -f "$bag" ] || $bin/metriscope sim --scenario $sc --style $style --seed $seed --frames 40 \
       --out "$bag" > /dev/null

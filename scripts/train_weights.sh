@@ -7,6 +7,8 @@
 # smoothness (the first loss we used), then 2 epochs fine-tuned with gradient
 # matching, which restores relief the first stage flattened. About 45 + 10·2 min on
 # 2 cores, plus ~1 min of rendering; the bags (~550 MB) go to ${DATA:-/tmp/metriscope_train}.
+# (scripts/train_styles_stage3.sh is a third stage on more styles and scenes that was
+# tried and not shipped.)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --locked -p metriscope

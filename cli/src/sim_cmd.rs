@@ -19,12 +19,13 @@ use crate::frame_names::{BASE_FRAME, CAMERA_FRAME};
 /// Options of `metriscope sim`.
 #[derive(Debug, clap::Args)]
 pub struct SimArgs {
-    /// Scene: abdomen, folds or cavity.
+    /// Scene: abdomen, folds, cavity or wall.
     #[arg(long, default_value = "abdomen")]
     pub scenario: Scenario,
     /// Appearance family: mottled (the shipped bags'), glossy (wet red mucosa, cellular
     /// texture, strong highlights) or fatty (pale lobules, rough diffuse, sub-surface
-    /// light).
+    /// light). Glossy and fatty add their sensor noise at the native 1280×1024 and
+    /// average it down; mottled adds it at the output size.
     #[arg(long, default_value = "mottled")]
     pub style: Style,
     #[arg(long, default_value_t = 0)]

@@ -74,6 +74,10 @@ pub struct DepthArgs {
     pub gradient_matching: f64,
     #[arg(long, default_value_t = 0.0)]
     pub depth_smoothness: f64,
+    /// Probability per snippet of a random smooth illumination gain field and gamma
+    /// (augmentation against depth read from brightness; 0 = off).
+    #[arg(long, default_value_t = 0.0)]
+    pub illumination_jitter: f64,
     /// Reference depth for --supervision depth and --val-bag (16UC1 mm or 32FC1 m).
     #[arg(long, default_value = "/ground_truth/depth")]
     pub depth_topic: String,
@@ -327,6 +331,12 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         Some(v) => Some(load_with_depth(v, a)?),
         None => None,
     };
+    if !(0.0..=1.0).contains(&a.illumination_jitter) {
+        bail!(
+            "--illumination-jitter {} is not a probability (0..=1)",
+            a.illumination_jitter
+        );
+    }
     let cfg = TrainConfig {
         width: a.width,
         height: a.height,
@@ -335,6 +345,7 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         appearance_flow: a.appearance_flow,
         gradient_matching: a.gradient_matching,
         depth_smoothness: a.depth_smoothness,
+        illumination: a.illumination_jitter,
         ..TrainConfig::default()
     };
     let arch = match a.arch {

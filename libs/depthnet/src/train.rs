@@ -31,6 +31,12 @@ pub struct TrainConfig {
     /// Probabilities of a horizontal flip and of colour jitter per snippet.
     pub flip: f64,
     pub jitter: f64,
+    /// Probability per snippet of a random smooth illumination change: a gain field
+    /// exp(a·u + b·v + c·(u² + v²)) over the image (u, v ∈ [−1, 1]) and a gamma. With the
+    /// light at the lens, brightness falls with distance, so a network can read depth
+    /// from brightness gradients on renders; real light, albedo and exposure break that
+    /// cue, and this makes it unreliable in training too.
+    pub illumination: f64,
     pub seed: u64,
     /// Weights of the gradient-matching and the edge-aware smoothness terms of the
     /// depth-supervised loss.
@@ -55,6 +61,7 @@ impl Default for TrainConfig {
             max_depth: 150.0,
             flip: 0.5,
             jitter: 0.5,
+            illumination: 0.0,
             seed: 0,
             gradient_matching: 0.5,
             depth_smoothness: 0.0,
@@ -299,6 +306,12 @@ impl Trainer {
         } else {
             (1.0, 1.0, 1.0)
         };
+        // No draw when off, so that runs without it keep their random stream.
+        let illumination = (self.cfg.illumination > 0.0 && self.rng.next() < self.cfg.illumination)
+            .then(|| {
+                let mut r = |lo, hi| self.rng.range(lo, hi);
+                (r(-0.4, 0.4), r(-0.4, 0.4), r(-0.5, 0.3), r(0.7, 1.4))
+            });
         let mut out = Vec::with_capacity(frames.len());
         for f in frames {
             if f.len() != 3 * w * h {
@@ -326,6 +339,19 @@ impl Trainer {
             let mean = (mean / (3 * w * h) as f64) as f32;
             for v in &mut planes {
                 *v = ((*v - mean) * contrast as f32 + mean).clamp(0.0, 1.0);
+            }
+            if let Some((a, b, c, gamma)) = illumination {
+                for y in 0..h {
+                    let v = 2.0 * y as f64 / (h - 1).max(1) as f64 - 1.0;
+                    for x in 0..w {
+                        let u = 2.0 * x as f64 / (w - 1).max(1) as f64 - 1.0;
+                        let gain = (a * u + b * v + c * (u * u + v * v)).exp() as f32;
+                        for ch in 0..3 {
+                            let p = &mut planes[ch * w * h + y * w + x];
+                            *p = (p.powf(gamma as f32) * gain).clamp(0.0, 1.0);
+                        }
+                    }
+                }
             }
             out.push(Tensor::from_vec(planes, (1, 3, h, w), &self.device)?);
         }
@@ -574,5 +600,61 @@ impl Trainer {
     /// All trainable variables (for tests and weight export).
     pub fn vars(&self) -> Vec<Var> {
         self.varmap.all_vars()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trainer(illumination: f64) -> Trainer {
+        let cfg = TrainConfig {
+            width: 64,
+            height: 64,
+            flip: 0.0,
+            jitter: 0.0,
+            illumination,
+            ..TrainConfig::default()
+        };
+        Trainer::new(cfg, &DepthNetConfig::fast(), &PoseNetConfig::small()).expect("trainer")
+    }
+
+    fn values(t: &Tensor) -> Vec<f32> {
+        t.flatten_all().expect("flat").to_vec1().expect("vec")
+    }
+
+    /// The illumination change is one smooth field for all frames of a snippet, changes
+    /// brightness across the image, and is off at 0 (the input exactly).
+    #[test]
+    fn illumination_jitter_is_one_smooth_field_per_snippet() {
+        // A horizontal ramp, so that the gamma shows too.
+        let frame: Vec<u8> = (0..64 * 64)
+            .flat_map(|i| [(60 + (i % 64) * 2) as u8; 3])
+            .collect();
+        let plain: Vec<f32> = frame.iter().map(|&v| f32::from(v) / 255.0).collect();
+        let (out, _) = trainer(0.0).augment(&[&frame]).expect("augment");
+        let planar: Vec<f32> = (0..3)
+            .flat_map(|c| (0..64 * 64).map(move |i| (c, i)))
+            .map(|(c, i)| plain[3 * i + c])
+            .collect();
+        assert_eq!(values(&out[0]), planar);
+        let mut t = trainer(1.0);
+        let mut changed = 0;
+        for _ in 0..5 {
+            let (out, _) = t.augment(&[&frame, &frame]).expect("augment");
+            let (a, b) = (values(&out[0]), values(&out[1]));
+            assert_eq!(a, b, "frames of one snippet changed differently");
+            // Smooth: neighbouring pixels differ by little more than the ramp's step.
+            for y in 0..64 {
+                for x in 1..64 {
+                    let d = (a[y * 64 + x] - a[y * 64 + x - 1]).abs();
+                    assert!(d < 0.05, "step {d} at ({x}, {y})");
+                }
+            }
+            if a.iter().zip(&planar).any(|(p, q)| (p - q).abs() > 0.02) {
+                changed += 1;
+            }
+        }
+        assert!(changed >= 4, "only {changed} of 5 snippets changed");
     }
 }

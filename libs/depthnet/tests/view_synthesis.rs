@@ -9,11 +9,11 @@ use candle_core::{DType, Device, Tensor};
 use metriscope_depthnet::geometry::{Intrinsics, pixel_rays, project_to_source};
 use metriscope_depthnet::losses::photometric;
 use metriscope_depthnet::sampler::bilinear_sample;
-use metriscope_sim::{Camera, Scenario, SimConfig, SimFrame, Simulation};
+use metriscope_sim::{Camera, Scenario, SimConfig, SimFrame, Simulation, Style};
 use nalgebra::Isometry3;
 
-const W: usize = 160;
-const H: usize = 128;
+const W: usize = 320;
+const H: usize = 256;
 
 /// The simulator's camera as the depth code's intrinsics.
 fn intrinsics(c: &Camera) -> Intrinsics {
@@ -148,16 +148,15 @@ fn true_depth_and_motion_reproduce_the_target() {
     assert!(true_warp < pinhole, "{true_warp} vs pinhole {pinhole}");
 }
 
-/// What view synthesis can learn from on our footage (ADR 0005, README): with the true
-/// motion, a constant depth at the true median explains the source almost as well as the
-/// true depth — the depth-structure signal is a few percent of the error at most.
-/// `cargo test -p metriscope_depthnet --test view_synthesis -- --nocapture` prints it.
-#[test]
-fn depth_structure_signal_is_present_but_small() {
+/// The photometric error of warping with the true depth and with a constant one at the
+/// true median, both with the true motion, at strides 1, 4 and 16 frames (mean over
+/// snippets); returns the constant depth's excess at each stride.
+fn depth_structure_gaps(scenario: Scenario, style: Style, seed: u64) -> Vec<f64> {
     let n = 120;
     let mut sim = Simulation::new(SimConfig {
-        scenario: Scenario::Abdomen,
-        seed: 31,
+        scenario,
+        style,
+        seed,
         frames: n,
         width: W as u32,
         height: H as u32,
@@ -191,15 +190,41 @@ fn depth_structure_signal_is_present_but_small() {
         }
         let (tw, fw) = (true_sum / count, flat_sum / count);
         eprintln!(
-            "stride {stride:2}: photometric error with true depth {tw:.4}, constant depth {fw:.4} (+{:.2} %)",
+            "{scenario:?} {style:?} {seed}, stride {stride:2}: photometric error with true depth \
+             {tw:.4}, constant depth {fw:.4} (+{:.2} %)",
             (fw / tw - 1.0) * 100.0
         );
         gaps.push(fw / tw - 1.0);
     }
-    assert!(gaps[0].abs() < 0.01, "stride 1 gap {}", gaps[0]);
+    gaps
+}
+
+/// What view synthesis can learn from at the training size, 320×256 (ADR 0005, README):
+/// with the true motion, how much worse a constant depth at the true median explains the
+/// source than the true depth. With noise added at the output size (`mottled`) the
+/// structure signal is about one per cent of the error; noise added at the native
+/// 1280×1024 and averaged down, as on real footage (`glossy`, `fatty`), leaves more of
+/// it. `cargo test -p metriscope_depthnet --test view_synthesis -- --nocapture` prints it.
+#[test]
+fn depth_structure_signal_grows_with_parallax_and_without_output_size_noise() {
+    let mottled = depth_structure_gaps(Scenario::Abdomen, Style::Mottled, 31);
+    let fatty = depth_structure_gaps(Scenario::Abdomen, Style::Fatty, 31);
+    let wall = depth_structure_gaps(Scenario::Wall, Style::Fatty, 31);
+    for g in [&mottled, &fatty, &wall] {
+        assert!(g[0] < g[2], "no more signal with more parallax: {g:?}");
+    }
     assert!(
-        gaps[2] > 0.005 && gaps[2] < 0.05,
-        "stride 16 gap {}",
-        gaps[2]
+        mottled[0].abs() < 0.01,
+        "mottled stride 1 gap {}",
+        mottled[0]
+    );
+    assert!(
+        mottled[2] > 0.005 && mottled[2] < 0.05,
+        "mottled stride 16 gap {}",
+        mottled[2]
+    );
+    assert!(
+        fatty[2] > mottled[2],
+        "fatty {fatty:?}, mottled {mottled:?}"
     );
 }

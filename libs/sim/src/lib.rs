@@ -40,7 +40,11 @@ pub mod seeds {
     pub const VALIDATION: Range<u64> = 900..1000;
     /// Anything may be chosen on these.
     pub const TUNING: Range<u64> = 1000..2000;
-    /// Reported numbers; nothing is chosen on these.
+    /// Reported numbers; nothing is chosen on these. Blocks in use: 5601–5604 the depth
+    /// table per style, 5701–5723 the DDSO sweep on true depth, 5811–5818 self-supervised
+    /// adaptation, 5821–5828 the held-out chain check. Used up (run while a setting was
+    /// being chosen, no longer held out): 5001–5523 (the DDSO filter), 5801–5808 (a
+    /// choice between two weight sets).
     pub const TEST: Range<u64> = 5000..6000;
 }
 
@@ -53,16 +57,25 @@ pub enum Scenario {
     Folds,
     /// A bowl with walls rising around the view.
     Cavity,
+    /// Nearly flat tissue seen face-on: low swellings and narrow creases, a depth range of
+    /// a few per cent (a flat depth scores about what it does on laparoscopic keyframes).
+    Wall,
 }
 
 impl Scenario {
-    pub const ALL: [Scenario; 3] = [Scenario::Abdomen, Scenario::Folds, Scenario::Cavity];
+    pub const ALL: [Scenario; 4] = [
+        Scenario::Abdomen,
+        Scenario::Folds,
+        Scenario::Cavity,
+        Scenario::Wall,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
             Scenario::Abdomen => "abdomen",
             Scenario::Folds => "folds",
             Scenario::Cavity => "cavity",
+            Scenario::Wall => "wall",
         }
     }
 
@@ -71,6 +84,7 @@ impl Scenario {
             Scenario::Abdomen => Shape::Bumps,
             Scenario::Folds => Shape::Folds,
             Scenario::Cavity => Shape::Bowl,
+            Scenario::Wall => Shape::Wall,
         }
     }
 }
@@ -204,6 +218,9 @@ pub struct Simulation {
     noise_rng: SimRng,
 }
 
+/// Width of the sensor the newer styles' noise is added at (SCARED's 1280×1024).
+pub const NATIVE_WIDTH: u32 = 1280;
+
 /// Base intrinsics at 320×256 (about 64° horizontal field of view, like a 0° scope's).
 fn base_camera(rng: &mut SimRng) -> Camera {
     let f = rng.uniform(245.0, 275.0);
@@ -239,7 +256,13 @@ impl Simulation {
         let z0 = 0.1016 - scene_rng.uniform(0.2, 0.23);
         let t = (z0 - o.z) / dir.z;
         let centre = (o.x + dir.x * t, o.y + dir.y * t);
-        let field = HeightField::random(config.scenario.shape(), z0, centre, &mut scene_rng);
+        let mut field = HeightField::random(config.scenario.shape(), z0, centre, &mut scene_rng);
+        if config.scenario == Scenario::Wall {
+            // Face the scope at rest (the plane's normal along −dir), give or take a few
+            // degrees, so the view is frontal rather than the oblique one of the floor.
+            let mut face = |d: f64| -d / dir.z + scene_rng.uniform(-0.1, 0.1);
+            field = field.tilted(face(dir.x), face(dir.y));
+        }
         let half_extent = 0.12;
         let mesh = Mesh::from_field(&field, half_extent, config.mesh_resolution);
         let mut look_rng = SimRng::derive(seed, "appearance");
@@ -272,10 +295,13 @@ impl Simulation {
                     read_noise: look_rng.uniform(0.002, 0.01),
                     shot_noise: look_rng.uniform(0.0002, 0.002),
                     exposure_flicker: 0.0,
+                    // At the output size: the shipped bags stay byte for byte as rendered.
+                    native_width: 0,
                 },
             ),
             // Newer families: a wider light power and fall-off, a light further off the
-            // lens, exposure flicker — brightness alone must not tell distance.
+            // lens, exposure flicker — brightness alone must not tell distance — and
+            // noise at the native resolution, averaged down as real footage is.
             Style::Glossy | Style::Fatty => {
                 let glossy = style == Style::Glossy;
                 (
@@ -320,6 +346,7 @@ impl Simulation {
                         read_noise: look_rng.uniform(0.003, 0.012),
                         shot_noise: look_rng.uniform(0.0005, 0.003),
                         exposure_flicker: look_rng.uniform(0.03, 0.1),
+                        native_width: NATIVE_WIDTH,
                     },
                 )
             }

@@ -45,6 +45,11 @@ pub struct Sensor {
     pub shot_noise: f64,
     /// Frame-to-frame exposure flicker: the gain × exp(σ·N(0, 1)) per frame (0 = none).
     pub exposure_flicker: f64,
+    /// The sensor's native width (pixels): noise, gamma and 8-bit rounding happen there,
+    /// on `n × n` native pixels per output pixel (n = native / output width, rounded),
+    /// which are then averaged, as footage downsampled from 1280×1024 is — its noise is
+    /// n times smaller than the native pixels', and not banded. 0 = at the output size.
+    pub native_width: u32,
 }
 
 /// One rendered frame.
@@ -74,6 +79,10 @@ pub struct Renderer {
     gain: Option<f64>,
     frame_index: u64,
     seed: u64,
+    /// The 8-bit level (after gamma 2.2) of linear values in [0, 1] on a 2¹⁶ grid: the
+    /// native readings look theirs up here rather than calling `powf` 16 times per value
+    /// (the grid is finer than the levels' spacing except in the darkest two or three).
+    levels: Vec<u8>,
 }
 
 /// Per-pixel hash noise in [-1, 1]-ish standard normal approximation (sum of uniforms),
@@ -93,6 +102,24 @@ fn pixel_normal(seed: u64, frame: u64, i: usize) -> f64 {
     }
     // Sum of 4 uniforms: mean 2, variance 1/3.
     (s - 2.0) * 3f64.sqrt()
+}
+
+/// Size of [`Renderer`]'s table of 8-bit levels.
+const LEVEL_GRID: usize = 1 << 16;
+
+/// Four independent zero-mean, unit-variance uniform draws from one hash round (its
+/// four 16-bit quarters): the native-resolution noise needs 16 draws per output value,
+/// and their average is Gaussian for any per-draw distribution of that variance.
+fn pixel_uniforms(seed: u64, frame: u64, i: usize) -> [f64; 4] {
+    let mut h = seed
+        ^ frame.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (i as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    h ^= h >> 30;
+    h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    h ^= h >> 27;
+    h = h.wrapping_mul(0x94D0_49BB_1331_11EB);
+    h ^= h >> 31;
+    [0, 1, 2, 3].map(|q| (((h >> (16 * q)) & 0xFFFF) as f64 / 65536.0 - 0.5) * 12f64.sqrt())
 }
 
 impl Renderer {
@@ -137,6 +164,11 @@ impl Renderer {
             lens_map,
             gain: None,
             frame_index: 0,
+            levels: (0..LEVEL_GRID)
+                .map(|j| {
+                    (((j as f64 + 0.5) / LEVEL_GRID as f64).powf(1.0 / 2.2) * 255.0).round() as u8
+                })
+                .collect(),
             seed,
         }
     }
@@ -289,15 +321,42 @@ impl Renderer {
             gain
         };
         let mut rgb = vec![0u8; w * h * 3];
+        let n = if self.sensor.native_width == 0 {
+            1
+        } else {
+            (f64::from(self.sensor.native_width) / w as f64)
+                .round()
+                .max(1.0) as usize
+        };
         for (i, p) in linear.iter().enumerate() {
             for c in 0..3 {
                 let value = (p[c] * gain).min(1.5);
                 let sigma = (self.sensor.read_noise.powi(2)
                     + self.sensor.shot_noise * value.max(0.0))
                 .sqrt();
-                let noisy = (value + sigma * pixel_normal(self.seed, self.frame_index, i * 3 + c))
-                    .clamp(0.0, 1.0);
-                rgb[i * 3 + c] = (noisy.powf(1.0 / 2.2) * 255.0).round() as u8;
+                // One 8-bit reading of the value with noise `z`.
+                let reading = |z: f64| {
+                    let noisy = (value + sigma * z).clamp(0.0, 1.0);
+                    (noisy.powf(1.0 / 2.2) * 255.0).round()
+                };
+                rgb[i * 3 + c] = if n == 1 {
+                    reading(pixel_normal(self.seed, self.frame_index, i * 3 + c)) as u8
+                } else {
+                    let level = |noisy: f64| {
+                        let j = (noisy.clamp(0.0, 1.0) * LEVEL_GRID as f64) as usize;
+                        usize::from(self.levels[j.min(LEVEL_GRID - 1)])
+                    };
+                    let hashes = (n * n).div_ceil(4);
+                    let first = (i * 3 + c) * hashes;
+                    let mut sum = 0usize;
+                    for k in 0..hashes {
+                        let z = pixel_uniforms(self.seed, self.frame_index, first + k);
+                        for z in z.iter().take(n * n - 4 * k) {
+                            sum += level(value + sigma * z);
+                        }
+                    }
+                    (sum as f64 / (n * n) as f64).round() as u8
+                };
             }
         }
         self.frame_index += 1;

@@ -34,6 +34,22 @@ pub struct HeightField {
     folds: Option<Folds>,
     /// Curvature of a bowl (m⁻¹), 0 for none.
     bowl: f64,
+    creases: Vec<Crease>,
+    /// Slope of a plane through the centre (dz/dx, dz/dy): turns a wall towards the camera.
+    tilt: (f64, f64),
+}
+
+/// A narrow straight groove (depth `depth` m, half-width `width` m, a smooth profile: a
+/// V would alias into a saw-tooth on the mesh grid) through (x, y) along direction
+/// `angle`, fading out beyond `length`.
+#[derive(Debug, Clone, Copy)]
+struct Crease {
+    depth: f64,
+    width: f64,
+    x: f64,
+    y: f64,
+    angle: f64,
+    length: f64,
 }
 
 /// Surface shapes of the scenarios.
@@ -45,6 +61,9 @@ pub enum Shape {
     Folds,
     /// A bowl with bumps: walls rise around the view (cavity).
     Bowl,
+    /// Nearly flat tissue with low, wide swellings and a few narrow creases (little
+    /// depth range): what most laparoscopic keyframes see face-on.
+    Wall,
 }
 
 impl HeightField {
@@ -53,13 +72,23 @@ impl HeightField {
             Shape::Bumps => 10,
             Shape::Folds => 4,
             Shape::Bowl => 6,
+            Shape::Wall => 8,
         };
         let bumps = (0..n_bumps)
-            .map(|_| Bump {
-                a: rng.uniform(-0.012, 0.022) * if shape == Shape::Bumps { 1.0 } else { 0.5 },
-                x: centre.0 + rng.uniform(-0.09, 0.09),
-                y: centre.1 + rng.uniform(-0.09, 0.09),
-                s: rng.uniform(0.012, 0.04),
+            .map(|_| match shape {
+                // Low and wide: the depth range of a face-on view stays a few per cent.
+                Shape::Wall => Bump {
+                    a: rng.uniform(-0.006, 0.01),
+                    x: centre.0 + rng.uniform(-0.09, 0.09),
+                    y: centre.1 + rng.uniform(-0.09, 0.09),
+                    s: rng.uniform(0.02, 0.06),
+                },
+                _ => Bump {
+                    a: rng.uniform(-0.012, 0.022) * if shape == Shape::Bumps { 1.0 } else { 0.5 },
+                    x: centre.0 + rng.uniform(-0.09, 0.09),
+                    y: centre.1 + rng.uniform(-0.09, 0.09),
+                    s: rng.uniform(0.012, 0.04),
+                },
             })
             .collect();
         let folds = (shape == Shape::Folds).then(|| Folds {
@@ -74,18 +103,40 @@ impl HeightField {
         } else {
             0.0
         };
+        let creases = if shape == Shape::Wall {
+            (0..3)
+                .map(|_| Crease {
+                    depth: rng.uniform(0.001, 0.003),
+                    width: rng.uniform(0.003, 0.006),
+                    x: centre.0 + rng.uniform(-0.04, 0.04),
+                    y: centre.1 + rng.uniform(-0.04, 0.04),
+                    angle: rng.uniform(0.0, std::f64::consts::PI),
+                    length: rng.uniform(0.02, 0.06),
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         Self {
             z0,
             centre,
             bumps,
             folds,
             bowl,
+            creases,
+            tilt: (0.0, 0.0),
         }
+    }
+
+    /// The same field on a plane through the centre with slopes (dz/dx, dz/dy).
+    pub fn tilted(mut self, slope_x: f64, slope_y: f64) -> Self {
+        self.tilt = (slope_x, slope_y);
+        self
     }
 
     /// Height above `z0` at (x, y).
     pub fn h(&self, x: f64, y: f64) -> f64 {
-        let mut h = 0.0;
+        let mut h = self.tilt.0 * (x - self.centre.0) + self.tilt.1 * (y - self.centre.1);
         for b in &self.bumps {
             let d2 = (x - b.x).powi(2) + (y - b.y).powi(2);
             h += b.a * (-d2 / (2.0 * b.s * b.s)).exp();
@@ -102,6 +153,17 @@ impl HeightField {
         if self.bowl > 0.0 {
             let r2 = (x - self.centre.0).powi(2) + (y - self.centre.1).powi(2);
             h += self.bowl * r2 * 0.5;
+        }
+        for c in &self.creases {
+            let (s, co) = c.angle.sin_cos();
+            let along = co * (x - c.x) + s * (y - c.y);
+            let across = (-s * (x - c.x) + co * (y - c.y)).abs();
+            if across < c.width {
+                // Full depth within `length` of the centre, a smooth fade beyond it.
+                let fade =
+                    (-(along.abs() - c.length).max(0.0).powi(2) / (2.0 * 0.01f64.powi(2))).exp();
+                h -= c.depth * (1.0 - (across / c.width).powi(2)).powi(2) * fade;
+            }
         }
         h
     }

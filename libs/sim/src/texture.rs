@@ -78,7 +78,8 @@ pub enum Style {
     #[default]
     Mottled,
     /// Wet, glossy red mucosa: a cellular (crypt-like) pattern, dense fine vessels, strong
-    /// highlights with a Fresnel rise at grazing angles.
+    /// highlights with a Fresnel rise at grazing angles. Like `Fatty`, sensor noise at the
+    /// native resolution ([`crate::NATIVE_WIDTH`]), averaged down.
     Glossy,
     /// Pale, fatty tissue: yellow lobules separated by pink septa, few vessels, rough
     /// diffuse reflectance (wrapped lighting) with strong sub-surface light, weak highlights.

@@ -74,6 +74,114 @@ fn every_scenario_stays_endoscopic_and_within_limits() {
     }
 }
 
+/// Mean |d − median| / d over a frame's surface: a flat depth's median-scaled Abs Rel.
+fn flat_abs_rel(depth: &[f32]) -> f64 {
+    let mut d: Vec<f64> = depth
+        .iter()
+        .filter(|d| d.is_finite())
+        .map(|&d| f64::from(d))
+        .collect();
+    d.sort_by(f64::total_cmp);
+    let m = d[d.len() / 2];
+    d.iter().map(|x| (x - m).abs() / x).sum::<f64>() / d.len() as f64
+}
+
+/// `wall` is the face-on, low-relief view of laparoscopic keyframes (a flat depth
+/// scores a few per cent there); the other scenes are oblique and deep.
+#[test]
+fn the_wall_is_seen_face_on_with_little_depth_range() {
+    let mean_flat = |scenario| {
+        let mut sum = 0.0;
+        for seed in 0..4 {
+            let mut s = sim(scenario, seed, 50);
+            for i in (0..50).step_by(10) {
+                sum += flat_abs_rel(&s.render(i).depth);
+            }
+        }
+        sum / 20.0
+    };
+    let wall = mean_flat(Scenario::Wall);
+    assert!(wall < 0.1, "wall: a flat depth scores {wall:.3}");
+    for other in [Scenario::Abdomen, Scenario::Folds, Scenario::Cavity] {
+        let o = mean_flat(other);
+        eprintln!("a flat depth's Abs Rel: wall {wall:.3}, {other:?} {o:.3}");
+        assert!(o > 1.5 * wall, "{other:?}: {o:.3}, wall {wall:.3}");
+    }
+}
+
+/// Sensor noise added at the native 1280×1024 and averaged down to 320×256 is a quarter
+/// of a native pixel's (4 × 4 native pixels per output pixel): the same frame rendered
+/// with two noise seeds differs by √2 × the output noise.
+#[test]
+fn native_resolution_noise_averages_down() {
+    use metriscope_sim::render::Lighting;
+    use metriscope_sim::rng::SimRng;
+    use metriscope_sim::texture::Appearance;
+    use metriscope_sim::{Camera, HeightField, Mesh, Renderer, Sensor, Shape};
+    let field = HeightField::random(Shape::Wall, -0.08, (0.0, 0.0), &mut SimRng::new(3));
+    let mesh = Mesh::from_field(&field, 0.12, 161);
+    let appearance = Appearance::random_style(&mut SimRng::new(4), (0.0, 0.0), 0.12, Style::Fatty);
+    let camera = Camera {
+        width: 320,
+        height: 256,
+        fx: 260.0,
+        fy: 260.0,
+        cx: 160.0,
+        cy: 128.0,
+        dist: [0.0; 5],
+    };
+    let lighting = Lighting {
+        power: 1.0,
+        falloff: 2.0,
+        offset: [0.0; 3],
+        specular: 0.0,
+        shininess: 20.0,
+        ambient: 0.02,
+        wrap: 0.0,
+        fresnel: 0.0,
+    };
+    // Looking down at the tissue 80 mm below.
+    let pose = nalgebra::Isometry3::rotation(nalgebra::Vector3::x() * std::f64::consts::PI);
+    // Output noise σ (8-bit levels) of a sensor with native width `native`.
+    let noise = |native: u32| {
+        let sensor = Sensor {
+            target: 0.25,
+            speed: 0.1,
+            vignetting: 0.0,
+            read_noise: 0.02,
+            shot_noise: 0.0,
+            exposure_flicker: 0.0,
+            native_width: native,
+        };
+        let render = |seed| {
+            Renderer::new(
+                camera,
+                lighting,
+                sensor,
+                mesh.clone(),
+                appearance.clone(),
+                seed,
+            )
+            .render(&pose)
+            .rgb
+        };
+        let (a, b) = (render(1), render(2));
+        let d2: f64 = a
+            .iter()
+            .zip(&b)
+            .map(|(&x, &y)| (f64::from(x) - f64::from(y)).powi(2))
+            .sum();
+        (d2 / a.len() as f64 / 2.0).sqrt()
+    };
+    let (output_size, native) = (noise(0), noise(1280));
+    eprintln!("noise σ: {output_size:.2} levels at the output size, {native:.2} from 1280 wide");
+    // σ = 0.02 linear is ~5 levels at this brightness; a quarter of it, plus the output's
+    // own rounding (0.29 levels rms, in quadrature), is 0.25–0.3 of it.
+    assert!(output_size > 3.0, "{output_size}");
+    let ratio = native / output_size;
+    assert!((0.2..0.33).contains(&ratio), "ratio {ratio}");
+}
+
 #[test]
 fn ply_round_trip() {
     let s = sim(Scenario::Abdomen, 1, 1);
@@ -94,7 +202,7 @@ fn ply_round_trip() {
 #[test]
 fn bad_settings_are_named() {
     let e = "tunnel".parse::<Scenario>().expect_err("accepted");
-    assert!(e.contains("abdomen, folds, cavity"), "{e}");
+    assert!(e.contains("abdomen, folds, cavity, wall"), "{e}");
     let e = Simulation::new(SimConfig {
         frames: 0,
         ..SimConfig::default()

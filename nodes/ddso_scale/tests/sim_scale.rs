@@ -120,7 +120,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// Test seeds per level of the kinematic error range (a fraction into each range). The
 /// block starts 700 into the test range: blocks 5001–5523 were run while the filter was
-/// being developed, so they no longer count as held out (5601–5603 score depth styles).
+/// being developed, so they no longer count as held out (`metriscope_sim::seeds` lists
+/// the blocks).
 const SWEEP: [(f64, [(Scenario, u64); 3]); 3] = [
     (
         0.0,
