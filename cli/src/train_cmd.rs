@@ -268,6 +268,12 @@ pub fn run(cmd: &TrainCommand) -> anyhow::Result<()> {
 }
 
 fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
+    if !(0.0..=1.0).contains(&a.illumination_jitter) {
+        bail!(
+            "--illumination-jitter {} is not a probability (0..=1)",
+            a.illumination_jitter
+        );
+    }
     for (name, v) in [
         ("--lr", a.lr),
         ("--gradient-matching", a.gradient_matching),
@@ -331,12 +337,6 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         Some(v) => Some(load_with_depth(v, a)?),
         None => None,
     };
-    if !(0.0..=1.0).contains(&a.illumination_jitter) {
-        bail!(
-            "--illumination-jitter {} is not a probability (0..=1)",
-            a.illumination_jitter
-        );
-    }
     let cfg = TrainConfig {
         width: a.width,
         height: a.height,

@@ -140,6 +140,7 @@ fn supervised_from_reference_depth_and_its_errors() {
         .arg("--out")
         .arg(&out)
         .args(["--width", "128", "--height", "64", "--epochs", "1"])
+        .args(["--illumination-jitter", "0.5"])
         .output()
         .expect("train");
     let stdout = text(&o.stdout);
@@ -171,6 +172,21 @@ fn supervised_from_reference_depth_and_its_errors() {
         text(&o.stdout).contains("initialised"),
         "{}",
         text(&o.stdout)
+    );
+    // An augmentation probability outside 0..=1 is refused by name, before any loading.
+    let o = metriscope()
+        .args(["train", "depth", "--bags"])
+        .arg(&bag)
+        .arg("--out")
+        .arg(dir.path().join("bad_jitter"))
+        .args(["--illumination-jitter", "1.5"])
+        .output()
+        .expect("bad jitter");
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("--illumination-jitter 1.5 is not a probability"),
+        "{}",
+        text(&o.stderr)
     );
     // The shipped samples bag has no depth on the reference topic.
     let o = metriscope()
