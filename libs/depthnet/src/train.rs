@@ -306,11 +306,20 @@ impl Trainer {
         } else {
             (1.0, 1.0, 1.0)
         };
-        // No draw when off, so that runs without it keep their random stream.
+        // No draw when off, so that runs without it keep their random stream. One gain
+        // field for all frames of the snippet, computed once.
         let illumination = (self.cfg.illumination > 0.0 && self.rng.next() < self.cfg.illumination)
             .then(|| {
                 let mut r = |lo, hi| self.rng.range(lo, hi);
-                (r(-0.4, 0.4), r(-0.4, 0.4), r(-0.5, 0.3), r(0.7, 1.4))
+                let (a, b, c, gamma) = (r(-0.4, 0.4), r(-0.4, 0.4), r(-0.5, 0.3), r(0.7, 1.4));
+                let gain: Vec<f32> = (0..w * h)
+                    .map(|i| {
+                        let u = 2.0 * (i % w) as f64 / (w - 1).max(1) as f64 - 1.0;
+                        let v = 2.0 * (i / w) as f64 / (h - 1).max(1) as f64 - 1.0;
+                        (a * u + b * v + c * (u * u + v * v)).exp() as f32
+                    })
+                    .collect();
+                (gain, gamma as f32)
             });
         let mut out = Vec::with_capacity(frames.len());
         for f in frames {
@@ -340,16 +349,10 @@ impl Trainer {
             for v in &mut planes {
                 *v = ((*v - mean) * contrast as f32 + mean).clamp(0.0, 1.0);
             }
-            if let Some((a, b, c, gamma)) = illumination {
-                for y in 0..h {
-                    let v = 2.0 * y as f64 / (h - 1).max(1) as f64 - 1.0;
-                    for x in 0..w {
-                        let u = 2.0 * x as f64 / (w - 1).max(1) as f64 - 1.0;
-                        let gain = (a * u + b * v + c * (u * u + v * v)).exp() as f32;
-                        for ch in 0..3 {
-                            let p = &mut planes[ch * w * h + y * w + x];
-                            *p = (p.powf(gamma as f32) * gain).clamp(0.0, 1.0);
-                        }
+            if let Some((gain, gamma)) = &illumination {
+                for plane in planes.chunks_mut(w * h) {
+                    for (p, g) in plane.iter_mut().zip(gain) {
+                        *p = (p.powf(*gamma) * g).clamp(0.0, 1.0);
                     }
                 }
             }

@@ -90,17 +90,23 @@ fn flat_abs_rel(depth: &[f32]) -> f64 {
 /// scores a few per cent there); the other scenes are oblique and deep.
 #[test]
 fn the_wall_is_seen_face_on_with_little_depth_range() {
-    let mean_flat = |scenario| {
-        let mut sum = 0.0;
-        for seed in 0..4 {
-            let mut s = sim(scenario, seed, 50);
-            for i in (0..50).step_by(10) {
-                sum += flat_abs_rel(&s.render(i).depth);
-            }
-        }
-        sum / 20.0
+    // Per seed (0–3), the mean over five frames; and the mean over the seeds.
+    let flat_per_seed = |scenario| -> Vec<f64> {
+        (0..4)
+            .map(|seed| {
+                let mut s = sim(scenario, seed, 50);
+                (0..50)
+                    .step_by(10)
+                    .map(|i| flat_abs_rel(&s.render(i).depth))
+                    .sum::<f64>()
+                    / 5.0
+            })
+            .collect()
     };
-    let wall = mean_flat(Scenario::Wall);
+    let mean_flat = |scenario| flat_per_seed(scenario).iter().sum::<f64>() / 4.0;
+    let per_seed = flat_per_seed(Scenario::Wall);
+    let wall = per_seed.iter().sum::<f64>() / 4.0;
+    eprintln!("a flat depth's Abs Rel on wall, seeds 0–3: {per_seed:.3?}");
     assert!(wall < 0.1, "wall: a flat depth scores {wall:.3}");
     for other in [Scenario::Abdomen, Scenario::Folds, Scenario::Cavity] {
         let o = mean_flat(other);

@@ -252,6 +252,12 @@ fn run_styled(
     }
 }
 
+/// The time offset `poses` give against the run's kinematics, and its correlation
+/// (searched over ±200 ms in 1 ms steps).
+fn offset_of(r: &Run, poses: &[StampedPose]) -> Option<(i64, f64)> {
+    estimate_time_offset(poses, &r.kinematics, 200_000_000, 1_000_000)
+}
+
 /// ATE of `poses` (one run's tracking) after Sim(3) alignment, % of the path.
 fn ate_percent(r: &Run, poses: &[StampedPose]) -> f64 {
     let truth: Vec<_> = poses
@@ -334,9 +340,7 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_guarded_scale() {
             "{} failures",
             r.failures
         );
-        let (offset, corr) =
-            estimate_time_offset(&r.offset_poses, &r.kinematics, 200_000_000, 1_000_000)
-                .expect("offset");
+        let (offset, corr) = offset_of(&r, &r.offset_poses).expect("offset");
         let truth = median(&mut r.true_scales.clone());
         let (filtered, per_frame) = filtered_scale(&r, &r.tracked, offset);
         let err = filtered / truth - 1.0;
@@ -404,8 +408,7 @@ fn held_out_style_depth_relief_offset_and_scale() {
         let abs_rel = r.depth.iter().map(|d| d.abs_rel).sum::<f64>() / n;
         let flat = r.depth.iter().map(|d| d.flat_abs_rel).sum::<f64>() / n;
         let slope = median(&mut r.depth.iter().map(|d| d.slope).collect::<Vec<_>>());
-        let offset = estimate_time_offset(&r.offset_poses, &r.kinematics, 200_000_000, 1_000_000)
-            .map(|(o, _)| o);
+        let offset = offset_of(&r, &r.offset_poses).map(|(o, _)| o);
         let truth = median(&mut r.true_scales.clone());
         let scale = offset
             .as_ref()
@@ -501,9 +504,7 @@ fn scale_error_by_cause() {
             .map(|w| (w[1] / w[0]).ln().abs())
             .collect();
         let step = median(&mut steps);
-        let offset_of = |poses: &[StampedPose]| {
-            estimate_time_offset(poses, &r.kinematics, 200_000_000, 1_000_000).expect("offset")
-        };
+        let offset_of = |poses: &[StampedPose]| offset_of(&r, poses).expect("offset");
         let pct = |(f, pf): (f64, f64)| {
             format!("{:+.2} % ({:.1})", (f / truth - 1.0) * 100.0, pf * 100.0)
         };
@@ -620,9 +621,7 @@ fn tuning_of_the_pairing_on_network_depth() {
             TrackerConfig::network_depth(),
             DepthSource::Network,
         );
-        let (offset, _) =
-            estimate_time_offset(&r.offset_poses, &r.kinematics, 200_000_000, 1_000_000)
-                .expect("offset");
+        let (offset, _) = offset_of(&r, &r.offset_poses).expect("offset");
         let truth = median(&mut r.true_scales.clone());
         for (k, (_, cfg)) in variants.iter().enumerate() {
             let e = filtered_scale_with(&r, &r.tracked, offset, cfg)

@@ -271,7 +271,11 @@ fn tuning_of_the_filter_on_tuning_seeds() {
     let mut seqs = Vec::new();
     for (n, level) in [0.0, 0.5, 1.0].into_iter().enumerate() {
         let model = KinematicErrorModel::REALISTIC.at_level(level);
-        for (m, sc) in Scenario::ALL.into_iter().enumerate() {
+        // The three scenes the filter was chosen on (before `wall` existed).
+        for (m, sc) in [Scenario::Abdomen, Scenario::Folds, Scenario::Cavity]
+            .into_iter()
+            .enumerate()
+        {
             let seed = seeds::TUNING.start + 10 * n as u64 + m as u64 + 1;
             let seq = sequence(sc, seed, k, model);
             let (offset, _) = estimate_time_offset(
