@@ -122,6 +122,23 @@ fn pixel_uniforms(seed: u64, frame: u64, i: usize) -> [f64; 4] {
     [0, 1, 2, 3].map(|q| (((h >> (16 * q)) & 0xFFFF) as f64 / 65536.0 - 0.5) * 12f64.sqrt())
 }
 
+/// The depth at canvas position (u, v) on the plane of a triangle whose vertices are on
+/// the canvas as (u, v, z): 1/z is affine in screen coordinates over a planar triangle,
+/// so evaluating its barycentric form at (u, v), inside or just outside the triangle, is
+/// exact for that plane. None for a degenerate triangle or a plane seen edge-on.
+fn ray_depth(tri: [(f64, f64, f64); 3], u: f64, v: f64) -> Option<f32> {
+    let [a, b, c] = tri;
+    let area = (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0);
+    if !(area.abs() >= 1e-12) {
+        return None;
+    }
+    let w0 = ((b.0 - u) * (c.1 - v) - (b.1 - v) * (c.0 - u)) / area;
+    let w1 = ((c.0 - u) * (a.1 - v) - (c.1 - v) * (a.0 - u)) / area;
+    let w2 = 1.0 - w0 - w1;
+    let iz = w0 / a.2 + w1 / b.2 + w2 / c.2;
+    (iz > 0.0 && iz.is_finite()).then(|| (1.0 / iz) as f32)
+}
+
 impl Renderer {
     pub fn new(
         camera: Camera,
@@ -269,15 +286,23 @@ impl Renderer {
                 }
             });
         }
-        // Lens: remap to the distorted output; depth by nearest sample (no mixing across
-        // occlusion edges), colour bilinear.
+        // Lens: remap to the distorted output, colour bilinear. Depth is that of the
+        // output pixel's own ray on the triangle the nearest canvas sample sees (no mixing
+        // across occlusion edges): the nearest sample's own depth would be up to half a
+        // canvas pixel off the ray, an error fixed in image coordinates that a tracker
+        // fitting geometry reads as less motion (a 2–3 % short translation in pans).
         let (w, h) = (cam.width as usize, cam.height as usize);
         let mut linear = vec![[0f64; 3]; w * h];
         let mut depth = vec![f32::NAN; w * h];
         for (o, &(u, v)) in self.lens_map.iter().enumerate() {
             let (iu, iv) = (u.round() as usize, v.round() as usize);
             if iu < cw && iv < ch && inv_z[iv * cw + iu] > 0.0 {
-                depth[o] = 1.0 / inv_z[iv * cw + iu];
+                let k = iv * cw + iu;
+                depth[o] = match self.mesh.triangles.get(tri_of[k] as usize) {
+                    Some(tri) => ray_depth(tri.map(|i| verts[i as usize]), u.into(), v.into())
+                        .unwrap_or(1.0 / inv_z[k]),
+                    None => 1.0 / inv_z[k],
+                };
             }
             let (u0, v0) = (u.floor() as usize, v.floor() as usize);
             if u0 + 1 < cw && v0 + 1 < ch {

@@ -188,6 +188,112 @@ fn native_resolution_noise_averages_down() {
     assert!((0.2..0.33).contains(&ratio), "ratio {ratio}");
 }
 
+/// The ground-truth depth of every pixel is the depth along that pixel's own ray. On a
+/// tilted plane seen through a distorted lens, the depth of the nearest canvas sample
+/// (what the renderer once wrote) is off by up to half a pixel of the depth gradient,
+/// here ~2·10⁻³ of the depth; fixed in image coordinates, that error made the tracker
+/// read pans 2–3 % short on true depth. The exact value: the plane's intersection with
+/// the ray through the pixel, whose projection is checked to land back on the pixel.
+#[test]
+fn depth_is_the_depth_along_each_pixels_ray() {
+    use metriscope_sim::render::Lighting;
+    use metriscope_sim::rng::SimRng;
+    use metriscope_sim::texture::Appearance;
+    use metriscope_sim::{Camera, Mesh, Renderer, Sensor};
+    use nalgebra::{Isometry3, Point3, Vector3};
+    // The plane z = 0.3·x − 0.2·y in the world, meshed on a 41×41 grid over ±0.1 m (every
+    // triangle lies on it, so a planar interpolation inside one is exact).
+    let (a, b) = (0.3, -0.2);
+    let n = 41;
+    let mut vertices = Vec::new();
+    for j in 0..n {
+        for i in 0..n {
+            let (x, y) = (-0.1 + 0.2 * i as f64 / 40.0, -0.1 + 0.2 * j as f64 / 40.0);
+            vertices.push(Point3::new(x, y, a * x + b * y));
+        }
+    }
+    let normal = Vector3::new(-a, -b, 1.0).normalize();
+    let mut triangles = Vec::new();
+    for j in 0..n - 1 {
+        for i in 0..n - 1 {
+            let k = (j * n + i) as u32;
+            let n32 = n as u32;
+            triangles.push([k, k + 1, k + n32 + 1]);
+            triangles.push([k, k + n32 + 1, k + n32]);
+        }
+    }
+    let mesh = Mesh {
+        normals: vec![normal; vertices.len()],
+        vertices,
+        triangles,
+        n,
+    };
+    let camera = Camera {
+        width: 160,
+        height: 128,
+        fx: 130.0,
+        fy: 131.0,
+        cx: 81.3,
+        cy: 62.6,
+        dist: [-0.12, 0.05, 0.001, -0.002, 0.0],
+    };
+    let lighting = Lighting {
+        power: 1.0,
+        falloff: 2.0,
+        offset: [0.0; 3],
+        specular: 0.0,
+        shininess: 20.0,
+        ambient: 0.02,
+        wrap: 0.0,
+        fresnel: 0.0,
+    };
+    let sensor = Sensor {
+        target: 0.25,
+        speed: 0.1,
+        vignetting: 0.0,
+        read_noise: 0.0,
+        shot_noise: 0.0,
+        exposure_flicker: 0.0,
+        native_width: 0,
+    };
+    let appearance = Appearance::random_style(
+        &mut SimRng::new(4),
+        (0.0, 0.0),
+        0.1,
+        metriscope_sim::Style::Mottled,
+    );
+    // 70 mm above the plane, looking down and slightly sideways.
+    let pose = Isometry3::new(Vector3::new(0.004, -0.003, 0.07), Vector3::zeros())
+        * Isometry3::rotation(Vector3::new(std::f64::consts::PI, 0.0, 0.0))
+        * Isometry3::rotation(Vector3::new(0.1, -0.15, 0.0));
+    let frame = Renderer::new(camera, lighting, sensor, mesh, appearance, 1).render(&pose);
+    let (plane_n, plane_c) = (Vector3::new(-a, -b, 1.0), 0.0);
+    let mut worst = 0.0f64;
+    let mut seen = 0;
+    for v in 1..camera.height - 1 {
+        for u in 1..camera.width - 1 {
+            let d = f64::from(frame.depth[(v * camera.width + u) as usize]);
+            if !d.is_finite() {
+                continue;
+            }
+            seen += 1;
+            let (x, y) = camera.ray(f64::from(u), f64::from(v));
+            let (pu, pv) = camera.project(&Point3::new(x, y, 1.0)).expect("in front");
+            assert!((pu - f64::from(u)).abs() < 1e-6 && (pv - f64::from(v)).abs() < 1e-6);
+            // The ray o + z·R·(x, y, 1) meets n·p = c at z = (c − n·o) / n·(R·(x, y, 1)).
+            let dir = pose.rotation * Vector3::new(x, y, 1.0);
+            let z = (plane_c - plane_n.dot(&pose.translation.vector)) / plane_n.dot(&dir);
+            worst = worst.max((d - z).abs() / z);
+        }
+    }
+    assert!(
+        seen > 160 * 128 * 9 / 10,
+        "the plane fills the view: {seen}"
+    );
+    // f32 storage: 6·10⁻⁸ relative; the triangle interpolation in f64.
+    assert!(worst < 1e-6, "depth off its ray by {worst:e} of the depth");
+}
+
 #[test]
 fn ply_round_trip() {
     let s = sim(Scenario::Abdomen, 1, 1);

@@ -4,8 +4,9 @@
 //! samples) through the robot model's forward kinematics, as the kinematics node computes
 //! them. At three points of the error range (its low end, middle and high end), on test
 //! seeds, the time offset must be found within one frame and the filtered scale must come
-//! out within the bound below, and clearly closer than the uncorrected ratio of norms on
-//! the same pairs.
+//! out within the bounds below — close to what a perfect tracker would give with the same
+//! kinematics, and close to the truth — and clearly closer than the uncorrected ratio of
+//! norms on the same pairs.
 
 mod common;
 
@@ -21,6 +22,8 @@ struct Sequence {
     /// pixels (`/tracker/pose_with_highlights`, what the offset is estimated from).
     tracked: Vec<StampedPose>,
     with_highlights: Vec<StampedPose>,
+    /// The true optical frame at each image stamp (metres): a perfect tracker's poses.
+    truth: Vec<StampedPose>,
     kinematics: PoseHistory,
     /// The simulator's latency: kinematics stamped this late (ns).
     true_offset_ns: i64,
@@ -50,9 +53,13 @@ fn sequence(scenario: Scenario, seed: u64, k: f32, model: KinematicErrorModel) -
     let cam = common::tracker_camera(sim.camera());
     let mut odo = Odometry::new(Tracker::default(), KeyframePolicy::default());
     let mut all_pixels = Odometry::new(Tracker::default(), KeyframePolicy::default());
-    let (mut tracked, mut with_highlights) = (Vec::new(), Vec::new());
+    let (mut tracked, mut with_highlights, mut truth) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..FRAMES {
         let f = sim.render(i);
+        truth.push(StampedPose {
+            stamp_ns: f.stamp_ns,
+            pose: f.camera_pose,
+        });
         let d: Vec<f32> = f.depth.iter().map(|v| v * k).collect();
         let frame = Frame::new(&cam, &f.rgb, &d, 3).expect("frame");
         let (pose, _) = all_pixels.push(frame).expect("track");
@@ -84,10 +91,21 @@ fn sequence(scenario: Scenario, seed: u64, k: f32, model: KinematicErrorModel) -
     Sequence {
         tracked,
         with_highlights,
+        truth,
         kinematics,
         true_offset_ns: (sim.kinematic_error.latency_s * 1e9).round() as i64,
         frame_ns,
     }
+}
+
+/// The error of the offline median scale that a perfect tracker (the true poses, in
+/// metres) would give with these kinematics at `offset`: what the kinematics' own
+/// systematic error — joint drift, hand-eye — leaves, which no filter of the motion norms
+/// can remove. NaN without valid estimates.
+fn perfect_tracker_error(seq: &Sequence, offset: i64, cfg: &DdsoConfig) -> f64 {
+    let pairs = pair_motions(&seq.truth, &seq.kinematics, offset, cfg);
+    let est = offline(&pairs, cfg).expect("offline");
+    median(valid_ratios(&est, 1.0)) - 1.0
 }
 
 /// The paper's filter on the same baselines: geometric mean of ‖ᴿt‖ / ‖ᴵt‖ over pairs
@@ -119,47 +137,49 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Test seeds per level of the kinematic error range (a fraction into each range). The
-/// block starts 700 into the test range: blocks 5001–5523 were run while the filter was
-/// being developed, so they no longer count as held out (`metriscope_sim::seeds` lists
-/// the blocks).
+/// block starts 730 into the test range: 5001–5523 were run while the filter was being
+/// developed, 5701–5723 before the simulator's ground-truth depth was made exact, so
+/// neither counts as held out any more (`metriscope_sim::seeds` lists the blocks).
 const SWEEP: [(f64, [(Scenario, u64); 3]); 3] = [
     (
         0.0,
         [
-            (Scenario::Abdomen, seeds::TEST.start + 701),
-            (Scenario::Folds, seeds::TEST.start + 702),
-            (Scenario::Cavity, seeds::TEST.start + 703),
+            (Scenario::Abdomen, seeds::TEST.start + 731),
+            (Scenario::Folds, seeds::TEST.start + 732),
+            (Scenario::Cavity, seeds::TEST.start + 733),
         ],
     ),
     (
         0.5,
         [
-            (Scenario::Abdomen, seeds::TEST.start + 711),
-            (Scenario::Folds, seeds::TEST.start + 712),
-            (Scenario::Cavity, seeds::TEST.start + 713),
+            (Scenario::Abdomen, seeds::TEST.start + 741),
+            (Scenario::Folds, seeds::TEST.start + 742),
+            (Scenario::Cavity, seeds::TEST.start + 743),
         ],
     ),
     (
         1.0,
         [
-            (Scenario::Abdomen, seeds::TEST.start + 721),
-            (Scenario::Folds, seeds::TEST.start + 722),
-            (Scenario::Cavity, seeds::TEST.start + 723),
+            (Scenario::Abdomen, seeds::TEST.start + 751),
+            (Scenario::Folds, seeds::TEST.start + 752),
+            (Scenario::Cavity, seeds::TEST.start + 753),
         ],
     ),
 ];
 
-/// What the test guards, and what it does not claim. The issue's target is 2 % on every
-/// scene. Registered from the tuning printout before these seeds were run: 3 % (the worst
-/// tuning scene with valid estimates was 1.20 % off, the worst offset 7.1 ms). The run
-/// gave offline +3.06, −1.48, +1.56, −0.10, −0.93, −2.12, −0.44, +3.60 % (cavity 5713: no
-/// valid estimate), online final up to +3.99 %, offsets within 4.6 ms: the target is not
-/// met (README, "DDSO scale"). The scale bound below is a regression guard set after that
-/// run, not a result; the claims checked are the offset within a frame and that the noise
-/// correction removes most of the uncorrected ratio's bias.
-const SCALE_BOUND: f64 = 0.05;
-/// Scenes that must have valid estimates for at least a third of their frames (registered
-/// as 6, from the previous block's 6 of 9; this run had 8).
+/// The bounds, registered from the tuning printout before this block was run. The issue's
+/// target is 2 % from the truth on every scene. On the tuning seeds the kinematics
+/// themselves are up to 1.7 % off (joint drift and hand-eye error: a perfect tracker,
+/// the true poses, gives −1.7 … +0.4 %), and the tracked filter lands within 0.7 % of
+/// that perfect-tracker value (worst 2.24 % from the truth). So: what the tracker and
+/// the filter add must stay within `ADDED_BOUND` of the perfect-tracker value, and the
+/// error from the truth within `SCALE_BOUND`, a guard above the tuning worst; the 2 %
+/// target is reported per scene, not asserted.
+const ADDED_BOUND: f64 = 0.015;
+const SCALE_BOUND: f64 = 0.03;
+const TARGET: f64 = 0.02;
+/// Scenes that must have valid estimates for at least a third of their frames (the
+/// earlier blocks had 6 and 8 of 9).
 const MIN_SCENES_WITH_ESTIMATES: usize = 6;
 
 #[test]
@@ -199,17 +219,28 @@ fn scale_and_offset_across_the_kinematic_error_range() {
                 .map(|r| (r - 1.0).abs())
                 .fold(0.0f64, f64::max);
             let paper = ratio_of_norms(&pairs) / want - 1.0;
+            let perfect = perfect_tracker_error(&seq, offset, &cfg);
             let offset_err_ms = (offset - seq.true_offset_ns) as f64 / 1e6;
+            let beyond = |e: f64| {
+                if e.abs() > TARGET {
+                    " (beyond 2 %)"
+                } else {
+                    ""
+                }
+            };
             eprintln!(
-                "level {level:.1} {scenario:?} {seed}: offset {:.1} ms for {:.1} (correlation {corr:.3}); scale offline {:+.2} % (worst frame {:.2} %, {} valid), \
-                 online final {:+.2} % ({} valid); ratio of norms {:+.2} %",
+                "level {level:.1} {scenario:?} {seed}: offset {:.1} ms for {:.1} (correlation {corr:.3}); scale offline {:+.2} %{} (worst frame {:.2} %, {} valid), \
+                 online final {:+.2} %{} ({} valid); perfect tracker {:+.2} %; ratio of norms {:+.2} %",
                 offset as f64 / 1e6,
                 seq.true_offset_ns as f64 / 1e6,
                 offline_err * 100.0,
+                beyond(offline_err),
                 worst * 100.0,
                 off_valid.len(),
                 final_err * 100.0,
+                beyond(final_err),
                 on_valid.len(),
+                perfect * 100.0,
                 paper * 100.0
             );
             if offset_err_ms.abs() * 1e6 > seq.frame_ns {
@@ -228,10 +259,13 @@ fn scale_and_offset_across_the_kinematic_error_range() {
             paper_errors.push(paper.abs());
             errors.push(offline_err.abs());
             for (what, e) in [("offline", offline_err), ("online final", final_err)] {
-                if e.is_nan() || e.abs() > SCALE_BOUND {
+                // (1 + e) / (1 + perfect) − 1: the error the tracker and filter add.
+                let added = (1.0 + e) / (1.0 + perfect) - 1.0;
+                if e.is_nan() || e.abs() > SCALE_BOUND || !(added.abs() <= ADDED_BOUND) {
                     failures.push(format!(
-                        "{scenario:?} {seed}: {what} scale {:+.2} %",
-                        e * 100.0
+                        "{scenario:?} {seed}: {what} scale {:+.2} % ({:+.2} % beyond a perfect tracker's)",
+                        e * 100.0,
+                        added * 100.0
                     ));
                 }
             }
@@ -346,6 +380,13 @@ fn tuning_of_the_filter_on_tuning_seeds() {
             },
         ),
     ];
+    // What the kinematics themselves allow: the default filter on the true poses (a
+    // perfect tracker), at the offset found.
+    let mut line = format!("{:26}:", "default, perfect tracker");
+    for (seq, offset) in &seqs {
+        line += &format!(" {:+.1}", perfect_tracker_error(seq, *offset, &d) * 100.0);
+    }
+    eprintln!("{line}");
     for (name, cfg) in variants {
         let mut line = format!("{name:26}:");
         let mut worst = 0.0f64;
