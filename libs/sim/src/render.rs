@@ -129,7 +129,7 @@ fn pixel_uniforms(seed: u64, frame: u64, i: usize) -> [f64; 4] {
 fn ray_depth(tri: [(f64, f64, f64); 3], u: f64, v: f64) -> Option<f32> {
     let [a, b, c] = tri;
     let area = (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0);
-    if !(area.abs() >= 1e-12) {
+    if area.abs() < 1e-12 || area.is_nan() {
         return None;
     }
     let w0 = ((b.0 - u) * (c.1 - v) - (b.1 - v) * (c.0 - u)) / area;
