@@ -261,7 +261,11 @@ fn scale_and_offset_across_the_kinematic_error_range() {
             for (what, e) in [("offline", offline_err), ("online final", final_err)] {
                 // (1 + e) / (1 + perfect) − 1: the error the tracker and filter add.
                 let added = (1.0 + e) / (1.0 + perfect) - 1.0;
-                if e.is_nan() || e.abs() > SCALE_BOUND || !(added.abs() <= ADDED_BOUND) {
+                if e.is_nan()
+                    || added.is_nan()
+                    || e.abs() > SCALE_BOUND
+                    || added.abs() > ADDED_BOUND
+                {
                     failures.push(format!(
                         "{scenario:?} {seed}: {what} scale {:+.2} % ({:+.2} % beyond a perfect tracker's)",
                         e * 100.0,
