@@ -35,6 +35,9 @@
 
 use std::collections::VecDeque;
 
+pub mod stream;
+pub use stream::{OfflineStream, OffsetOutcome, OffsetSearch, OffsetSource, OnlineStream};
+
 use nalgebra::{Isometry3, Translation3, Vector3};
 
 /// A stamped pose (camera in some fixed frame).

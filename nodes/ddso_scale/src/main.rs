@@ -15,9 +15,9 @@ use std::cell::RefCell;
 use std::rc::Rc;
 
 use anyhow::{Context as _, bail};
+use ddso_scale::stream::Output;
 use ddso_scale::{
-    DdsoConfig, Estimate, OnlineFilter, PoseHistory, StampedPose, estimate_time_offset, offline,
-    pair_at, pair_motions,
+    DdsoConfig, Estimate, OfflineStream, OffsetOutcome, OffsetSearch, OnlineStream, StampedPose,
 };
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
@@ -33,17 +33,6 @@ fn stamped(msg: &PoseStamped) -> anyhow::Result<StampedPose> {
     })
 }
 
-/// Refuses a pose that is not newer than the last one received on its topic.
-fn ensure_after(last: Option<&StampedPose>, p: &StampedPose, what: &str) -> anyhow::Result<()> {
-    match last {
-        Some(last) if p.stamp_ns <= last.stamp_ns => bail!(
-            "{what} stamped {} ns is not after the previous one",
-            p.stamp_ns
-        ),
-        _ => Ok(()),
-    }
-}
-
 fn message(e: &Estimate, frame_id: &str) -> ScaleEstimate {
     ScaleEstimate {
         header: Header::new(e.stamp_ns, frame_id),
@@ -55,95 +44,45 @@ fn message(e: &Estimate, frame_id: &str) -> ScaleEstimate {
     }
 }
 
-struct Online {
-    filter: OnlineFilter,
-    offset_ns: i64,
-    /// Estimate the offset before the first output.
-    find_offset: bool,
-    warmup: usize,
-    max_offset_ns: i64,
-    /// Tracked poses not yet turned into estimates.
-    pending: Vec<StampedPose>,
-    /// `/tracker/pose_with_highlights` poses received before the offset was estimated.
-    with_highlights: Vec<StampedPose>,
-    /// The latest processed tracked poses (enough for the longest baseline).
-    history: Vec<StampedPose>,
-    cfg: DdsoConfig,
+fn log_offset(outcome: &OffsetOutcome) {
+    match *outcome {
+        OffsetOutcome::Found {
+            offset_ns,
+            correlation,
+            source,
+        } => log::info!(
+            "time offset kinematics − video: {:.1} ms (motion correlation {correlation:.2}, {})",
+            offset_ns as f64 / 1e6,
+            source.topic()
+        ),
+        OffsetOutcome::NotEnoughMotion { frames, used_ns } => log::warn!(
+            "{frames} frames do not show enough motion to estimate the time offset; using {:.1} ms",
+            used_ns as f64 / 1e6
+        ),
+    }
+}
+
+enum Mode {
+    Online(OnlineStream),
+    Offline(OfflineStream),
 }
 
 struct State {
-    kinematics: PoseHistory,
-    tracked: Vec<StampedPose>,
-    /// Offline: the `/tracker/pose_with_highlights` poses, if any.
-    with_highlights: Vec<StampedPose>,
-    online: Option<Online>,
+    mode: Mode,
     out: Publisher<ScaleEstimate>,
     frame_id: String,
 }
 
 impl State {
-    /// Online: emit every pending pair the kinematics now cover.
-    fn drain(&mut self) -> anyhow::Result<()> {
-        let Some(on) = &mut self.online else {
-            return Ok(());
-        };
-        let Some(latest) = self.kinematics.latest() else {
-            return Ok(());
-        };
-        if on.find_offset {
-            if on.pending.len() < on.warmup {
-                return Ok(());
-            }
-            // The all-pixel poses when (nearly) all of the warm-up's frames have one.
-            let (poses, source) = if on.with_highlights.len() * 10 >= on.warmup * 9 {
-                (&on.with_highlights, "/tracker/pose_with_highlights")
-            } else {
-                (&on.pending, "/tracker/pose")
-            };
-            match estimate_time_offset(poses, &self.kinematics, on.max_offset_ns, 2_000_000) {
-                Some((off, c)) => {
-                    log::info!(
-                        "time offset kinematics − video: {:.1} ms (motion correlation {c:.2}, {source})",
-                        off as f64 / 1e6
-                    );
-                    on.offset_ns = off;
-                }
-                None => log::warn!(
-                    "the first {} frames do not show enough motion to estimate the time offset; using {:.1} ms",
-                    on.warmup,
-                    on.offset_ns as f64 / 1e6
-                ),
-            }
-            on.find_offset = false;
-            on.with_highlights = Vec::new();
+    fn publish(&self, o: Output) -> anyhow::Result<()> {
+        if let Some(outcome) = &o.offset {
+            log_offset(outcome);
         }
-        while !on.pending.is_empty() && on.pending[0].stamp_ns + on.offset_ns <= latest {
-            on.history.push(on.pending.remove(0));
-            let longest = on.cfg.baseline_frames.max(on.cfg.max_span);
-            let excess = on.history.len().saturating_sub(longest + 1);
-            on.history.drain(..excess);
-            let i = on.history.len() - 1;
-            if i == 0 {
-                continue;
-            }
-            let hint = on.filter.scale_hint();
-            match pair_at(
-                &on.history,
-                i,
-                &self.kinematics,
-                on.offset_ns,
-                &on.cfg,
-                hint,
-            ) {
-                Some(p) => {
-                    let e = on.filter.push(&p);
-                    self.out.publish(message(&e, &self.frame_id))?;
-                }
-                None => bail!(
-                    "kinematics do not cover the frame stamped {} ns (their history starts later)",
-                    on.history[i].stamp_ns
-                ),
-            }
+        for stamp in &o.uncovered {
+            log::warn!("kinematics do not cover the frame stamped {stamp} ns; no estimate");
+        }
+        for e in &o.estimates {
+            self.out.publish(message(e, &self.frame_id))?;
         }
         Ok(())
     }
@@ -183,29 +122,18 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     let max_offset_ns = (max_offset_s * 1e9) as i64;
     let warmup: usize = node.param("offset_warmup", 60usize)?;
     let out = node.publisher::<ScaleEstimate>("/scale", Qos::RELIABLE)?;
-    let online = match mode.as_str() {
-        "online" => Some(Online {
-            filter: OnlineFilter::new(cfg.clone())?,
-            offset_ns: cfg.time_offset_ns,
-            find_offset,
-            warmup: warmup.max(8),
-            max_offset_ns,
-            pending: Vec::new(),
-            with_highlights: Vec::new(),
-            history: Vec::new(),
-            cfg: cfg.clone(),
-        }),
-        "offline" => None,
+    let search = OffsetSearch {
+        enabled: find_offset,
+        warmup,
+        max_offset_ns,
+    };
+    let mode = match mode.as_str() {
+        "online" => Mode::Online(OnlineStream::new(cfg, search)?),
+        "offline" => Mode::Offline(OfflineStream::new(cfg, search)?),
         other => bail!("mode must be online or offline, not {other:?}"),
     };
-    // Online, kinematics must cover the offset search plus the nodes' latency; offline,
-    // the whole sequence is kept.
-    let capacity = if online.is_some() { 20_000 } else { usize::MAX };
     let state = Rc::new(RefCell::new(State {
-        kinematics: PoseHistory::new(capacity),
-        tracked: Vec::new(),
-        with_highlights: Vec::new(),
-        online,
+        mode,
         out,
         frame_id: node.param("frame_id", "camera_optical_frame".to_owned())?,
     }));
@@ -217,25 +145,26 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         move |msg| {
             let p = stamped(&msg).context("/kinematics/camera_pose")?;
             let mut st = s.borrow_mut();
-            st.kinematics.push(p)?;
-            st.drain()
+            match &mut st.mode {
+                Mode::Online(on) => {
+                    let o = on.push_kinematics(p)?;
+                    st.publish(o)
+                }
+                Mode::Offline(off) => Ok(off.push_kinematics(p)?),
+            }
         },
     )?;
     let s = state.clone();
     node.subscribe::<PoseStamped, _>("/tracker/pose", Qos::RELIABLE.with_depth(50), move |msg| {
         let p = stamped(&msg).context("/tracker/pose")?;
         let mut st = s.borrow_mut();
-        let last = match &st.online {
-            Some(on) => on.pending.last().or(on.history.last()),
-            None => st.tracked.last(),
-        };
-        ensure_after(last, &p, "tracker pose")?;
-        if let Some(on) = &mut st.online {
-            on.pending.push(p);
-        } else {
-            st.tracked.push(p);
+        match &mut st.mode {
+            Mode::Online(on) => {
+                let o = on.push_tracked(p).context("/tracker/pose")?;
+                st.publish(o)
+            }
+            Mode::Offline(off) => Ok(off.push_tracked(p).context("/tracker/pose")?),
         }
-        st.drain()
     })?;
     let s = state.clone();
     node.subscribe::<PoseStamped, _>(
@@ -244,51 +173,32 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         move |msg| {
             let p = stamped(&msg).context("/tracker/pose_with_highlights")?;
             let mut st = s.borrow_mut();
-            let list = match &mut st.online {
-                // Only needed until the offset is known.
-                Some(on) if !on.find_offset => return Ok(()),
-                Some(on) => &mut on.with_highlights,
-                None => &mut st.with_highlights,
-            };
-            ensure_after(list.last(), &p, "pose with highlights")?;
-            list.push(p);
-            Ok(())
+            match &mut st.mode {
+                Mode::Online(on) => on.push_with_highlights(p),
+                Mode::Offline(off) => off.push_with_highlights(p),
+            }
+            .context("/tracker/pose_with_highlights")
         },
     )?;
     let s = state;
     node.on_finish(move || {
         let st = s.borrow();
-        if st.online.is_some() {
+        let Mode::Offline(off) = &st.mode else {
             return Ok(());
+        };
+        let r = off.finish()?;
+        if let Some(outcome) = &r.offset {
+            log_offset(outcome);
         }
-        let mut offset = cfg.time_offset_ns;
-        if find_offset {
-            let (poses, source) = if st.with_highlights.is_empty() {
-                (&st.tracked, "/tracker/pose")
-            } else {
-                (&st.with_highlights, "/tracker/pose_with_highlights")
-            };
-            match estimate_time_offset(poses, &st.kinematics, max_offset_ns, 1_000_000) {
-                Some((off, c)) => {
-                    log::info!(
-                        "time offset kinematics − video: {:.1} ms (motion correlation {c:.2}, {source})",
-                        off as f64 / 1e6
-                    );
-                    offset = off;
-                }
-                None => log::warn!("not enough motion to estimate the time offset"),
-            }
-        }
-        let pairs = pair_motions(&st.tracked, &st.kinematics, offset, &cfg);
-        if pairs.len() + 1 < st.tracked.len() {
+        if r.covered_pairs < r.tracked_pairs {
             log::warn!(
                 "kinematics cover {} of {} frame pairs",
-                pairs.len(),
-                st.tracked.len().saturating_sub(1)
+                r.covered_pairs,
+                r.tracked_pairs
             );
         }
-        for e in offline(&pairs, &cfg)? {
-            st.out.publish(message(&e, &st.frame_id))?;
+        for e in &r.estimates {
+            st.out.publish(message(e, &st.frame_id))?;
         }
         Ok(())
     });
