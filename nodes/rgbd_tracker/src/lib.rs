@@ -12,6 +12,9 @@
 
 use std::sync::{Arc, Mutex};
 
+pub mod stream;
+pub use stream::{DualTracker, Failure, FramePoses, RestartingOdometry, StaleFrame, StampMatcher};
+
 use nalgebra::{Isometry3, Matrix6, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
 
 /// Pinhole camera with plumb_bob distortion (CameraInfo's k1, k2, p1, p2, k3), pixel

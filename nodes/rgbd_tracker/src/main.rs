@@ -12,8 +12,6 @@
 //! rotation `ddso_scale` uses to find the time offset (without the highlights a
 //! low-texture view's rotation is too weak for that). This doubles the tracking cost.
 
-use std::collections::BTreeMap;
-
 use anyhow::{Context as _, bail};
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::image_convert::{depth_mm, rgb8};
@@ -23,7 +21,8 @@ use metriscope_msgs::std_msgs::Header;
 use metriscope_node_kit::{Node, Publisher, Qos};
 use nalgebra::Isometry3;
 use rgbd_tracker::{
-    Camera, Frame, HighlightMask, KeyframePolicy, Odometry, Tracker, TrackerConfig,
+    Camera, DualTracker, Failure, HighlightMask, KeyframePolicy, StampMatcher, Tracker,
+    TrackerConfig,
 };
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -31,58 +30,21 @@ use std::rc::Rc;
 /// Images or depths waiting for their partner (by stamp); older ones are dropped.
 const PENDING: usize = 8;
 
-/// One odometry and where its poses go.
-struct Track {
-    odometry: Odometry,
-    out: Publisher<PoseStamped>,
-    /// The last published camera pose in the odometry frame.
-    pose: Isometry3<f64>,
-    failures: usize,
-}
-
-impl Track {
-    fn new(odometry: Odometry, out: Publisher<PoseStamped>) -> Self {
-        Self {
-            odometry,
-            out,
-            pose: Isometry3::identity(),
-            failures: 0,
-        }
-    }
-
-    /// Tracks `frame` and publishes its pose, or restarts after `max_failures` failures.
-    fn push(&mut self, frame: Frame, header: Header, max_failures: usize) -> anyhow::Result<()> {
-        match self.odometry.push(frame) {
-            Ok((pose, _)) => {
-                self.pose = pose;
-                self.failures = 0;
-                self.out.publish(pose_stamped(header, &pose))
-            }
-            Err(e) => {
-                self.failures += 1;
-                if self.failures >= max_failures {
-                    self.odometry.reset(self.pose);
-                    self.failures = 0;
-                    bail!("{e}; {max_failures} failures in a row: odometry restarted");
-                }
-                Err(e.into())
-            }
-        }
-    }
-}
-
 struct State {
-    /// Behind `/tracker/pose` (without the highlights when they are masked).
-    main: Track,
-    /// With all pixels, behind `/tracker/pose_with_highlights` (only when masking).
-    with_highlights: Option<Track>,
-    highlights: HighlightMask,
+    tracker: DualTracker,
+    matcher: StampMatcher<Image, Image>,
     camera: Option<Camera>,
-    images: BTreeMap<i64, Image>,
-    depths: BTreeMap<i64, Image>,
-    max_failures: usize,
+    pose_out: Publisher<PoseStamped>,
+    with_highlights_out: Option<Publisher<PoseStamped>>,
     frame_id: String,
-    last_stamp: i64,
+}
+
+fn publish(
+    out: &Publisher<PoseStamped>,
+    header: &Header,
+    r: Result<Isometry3<f64>, Failure>,
+) -> anyhow::Result<()> {
+    out.publish(pose_stamped(header.clone(), &r?))
 }
 
 impl State {
@@ -92,23 +54,10 @@ impl State {
         let Some(cam) = self.camera else {
             return Ok(());
         };
-        // The newest stamp present in both queues.
-        let Some(&stamp) = self
-            .images
-            .keys()
-            .rev()
-            .find(|s| self.depths.contains_key(s))
-        else {
+        let Some(matched) = self.matcher.take() else {
             return Ok(());
         };
-        let img = self.images.remove(&stamp).context("image")?;
-        let depth = self.depths.remove(&stamp).context("depth")?;
-        // Everything older than a matched pair can no longer be used.
-        self.images.retain(|&s, _| s > stamp);
-        self.depths.retain(|&s, _| s > stamp);
-        if stamp <= self.last_stamp {
-            bail!("frame stamped {stamp} ns is not after the last tracked one");
-        }
+        let (stamp, img, depth) = matched?;
         if (img.width as usize, img.height as usize) != (cam.width, cam.height)
             || (depth.width, depth.height) != (img.width, img.height)
         {
@@ -129,25 +78,16 @@ impl State {
             .iter()
             .map(|&v| (v / 1000.0) as f32)
             .collect();
-        let levels = self.main.odometry.tracker.cfg.levels;
+        let poses = self.tracker.track(&cam, &rgb, &d);
         let header = Header::new(stamp, self.frame_id.as_str());
-        self.last_stamp = stamp;
-        // The all-pixel track first, so that its pose is out even when the main one fails.
-        let with_highlights = match &mut self.with_highlights {
-            Some(t) => Frame::new(&cam, &rgb, &d, levels)
-                .map_err(anyhow::Error::from)
-                .and_then(|f| t.push(f, header.clone(), self.max_failures))
-                .context("tracking with the highlights"),
-            None => Ok(()),
+        // The all-pixel pose first, so that it is out even when the main track fails.
+        let with_highlights = match (&self.with_highlights_out, poses.with_highlights) {
+            (Some(out), Some(r)) => {
+                publish(out, &header, r).context("tracking with the highlights")
+            }
+            _ => Ok(()),
         };
-        let mut masked = d;
-        if self.highlights.is_on() {
-            self.highlights
-                .mask_depth(cam.width, cam.height, &rgb, &mut masked)
-                .context("specular highlights")?;
-        }
-        let frame = Frame::new(&cam, &rgb, &masked, levels)?;
-        self.main.push(frame, header, self.max_failures)?;
+        publish(&self.pose_out, &header, poses.main)?;
         with_highlights
     }
 }
@@ -177,28 +117,23 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         threshold: threshold.min(256) as u16,
         dilation: node.param("highlight_dilation", 2usize)?,
     };
-    let main = Track::new(
-        Odometry::new(Tracker::new(cfg.clone()), policy.clone()),
-        node.publisher::<PoseStamped>("/tracker/pose", Qos::RELIABLE)?,
-    );
-    let with_highlights = if highlights.is_on() {
-        Some(Track::new(
-            Odometry::new(Tracker::new(cfg), policy),
-            node.publisher::<PoseStamped>("/tracker/pose_with_highlights", Qos::RELIABLE)?,
-        ))
-    } else {
-        None
-    };
-    let state = Rc::new(RefCell::new(State {
-        main,
-        with_highlights,
+    let tracker = DualTracker::new(
+        Tracker::new(cfg),
+        policy,
         highlights,
+        node.param("max_failures", 5usize)?.max(1),
+    );
+    let state = Rc::new(RefCell::new(State {
+        tracker,
+        matcher: StampMatcher::new(PENDING),
         camera: None,
-        images: BTreeMap::new(),
-        depths: BTreeMap::new(),
-        max_failures: node.param("max_failures", 5usize)?.max(1),
+        pose_out: node.publisher::<PoseStamped>("/tracker/pose", Qos::RELIABLE)?,
+        with_highlights_out: if highlights.is_on() {
+            Some(node.publisher::<PoseStamped>("/tracker/pose_with_highlights", Qos::RELIABLE)?)
+        } else {
+            None
+        },
         frame_id: node.param("odom_frame", "tracker_odom".to_owned())?,
-        last_stamp: i64::MIN,
     }));
 
     let s = state.clone();
@@ -219,14 +154,11 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         let is_image = topic == "/camera/image_raw";
         node.subscribe::<Image, _>(topic, Qos::SENSOR_DATA.with_depth(5), move |img| {
             let mut st = s.borrow_mut();
-            let q = if is_image {
-                &mut st.images
+            let stamp = img.header.stamp.to_nanos();
+            if is_image {
+                st.matcher.push_image(stamp, img);
             } else {
-                &mut st.depths
-            };
-            q.insert(img.header.stamp.to_nanos(), img);
-            while q.len() > PENDING {
-                q.pop_first();
+                st.matcher.push_depth(stamp, img);
             }
             st.pair()
         })?;
