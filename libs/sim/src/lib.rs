@@ -157,7 +157,7 @@ pub enum SimError {
     #[error("invalid simulation setting: {0}")]
     Config(String),
     #[error("robot model: {0}")]
-    Model(#[from] kinematics::ModelError),
+    Model(#[from] metriscope_robot::ModelError),
 }
 
 impl SimConfig {
@@ -246,7 +246,8 @@ impl Simulation {
     /// Sets up the scene, the camera and the motion (uses `urdf/endoscope_arm.urdf`).
     pub fn new(config: SimConfig) -> Result<Self, SimError> {
         config.validate()?;
-        let model = kinematics::RobotModel::from_urdf_file(kinematics::default_urdf_path())?;
+        let model =
+            metriscope_robot::RobotModel::from_urdf_file(metriscope_robot::default_urdf_path())?;
         let arm = ArmView::new(model, "base_link", "camera_optical_frame")?;
         let seed = config.seed;
         let mut scene_rng = SimRng::derive(seed, config.scenario.name());

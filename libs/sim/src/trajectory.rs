@@ -3,7 +3,7 @@
 //! earlier view), always within the URDF limits and keeping the tissue 35–130 mm in front
 //! of the camera.
 
-use kinematics::{Chain, RobotModel};
+use metriscope_robot::{Chain, RobotModel};
 use nalgebra::{Point3, Vector3};
 
 use crate::rng::SimRng;
@@ -50,14 +50,14 @@ impl ArmView {
         model: RobotModel,
         base: &str,
         camera: &str,
-    ) -> Result<Self, kinematics::ModelError> {
+    ) -> Result<Self, metriscope_robot::ModelError> {
         let chain = model.chain(base, camera)?;
         let mut index = [0; 4];
         let mut limits = [(0.0, 0.0); 4];
         for (k, name) in JOINTS.iter().enumerate() {
             let j = model
                 .joint(name)
-                .ok_or_else(|| kinematics::ModelError::UnknownFrame((*name).to_owned()))?;
+                .ok_or_else(|| metriscope_robot::ModelError::UnknownFrame((*name).to_owned()))?;
             index[k] = j;
             limits[k] = model.joints()[j].limits.unwrap_or((-3.0, 3.0));
         }

@@ -2,14 +2,12 @@
 //! [`Kinematics`] core that turns joint states into joint transforms (robot_state_publisher
 //! semantics) and the camera pose. No middleware in here; `src/main.rs` is the ROS node.
 
-pub mod model;
-
-use std::path::{Path, PathBuf};
-
 use nalgebra::Isometry3;
 use serde::Deserialize;
 
-pub use model::{Chain, Joint, JointKind, Mimic, ModelError, RobotModel};
+pub use metriscope_robot::{
+    Chain, Joint, JointKind, Mimic, ModelError, RobotModel, default_urdf_path, workspace_root,
+};
 
 /// What to do with a joint position outside its URDF limits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -69,19 +67,6 @@ impl Config {
         }
         Ok(())
     }
-}
-
-/// The default URDF, `urdf/endoscope_arm.urdf` of the workspace (not of the working
-/// directory); `METRISCOPE_ROOT` points elsewhere for an installed copy.
-pub fn default_urdf_path() -> PathBuf {
-    workspace_root().join("urdf/endoscope_arm.urdf")
-}
-
-/// The workspace root: `METRISCOPE_ROOT`, else the source tree this was built from.
-pub fn workspace_root() -> PathBuf {
-    std::env::var_os("METRISCOPE_ROOT")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.."))
 }
 
 /// A joint state that was rejected, naming what was wrong.
