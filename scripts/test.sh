@@ -5,8 +5,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # 1. Python venv with the reference implementations the interop tests compare against
-#    (rosbags, mcap + mcap-ros2-support, Cyclone DDS), pinned.
-if ! .venv/bin/python -c 'import rosbags, mcap_ros2, cyclonedds, numpy, pinocchio' 2>/dev/null; then
+#    (rosbags, mcap + mcap-ros2-support, Cyclone DDS, pinocchio, OpenCV), pinned.
+if ! .venv/bin/python -c 'import rosbags, mcap_ros2, cyclonedds, numpy, pinocchio, cv2' 2>/dev/null; then
   echo "== creating .venv (tests/interop/requirements.txt)"
   python3 -m venv .venv
   .venv/bin/pip install --quiet --disable-pip-version-check -r tests/interop/requirements.txt
