@@ -150,9 +150,8 @@ impl Camera {
                 height: self.height,
             });
         }
-        if !(self.fx > 0.0 && self.fy > 0.0 && self.cx.is_finite() && self.cy.is_finite())
-            || !(self.fx.is_finite() && self.fy.is_finite())
-        {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !(positive(self.fx) && positive(self.fy) && self.cx.is_finite() && self.cy.is_finite()) {
             return Err(CameraError::Matrix(self.k().to_vec()));
         }
         if self.dist.iter().any(|v| !v.is_finite()) {
@@ -231,7 +230,7 @@ impl Camera {
                 }
                 break;
             }
-            if !(det.abs() > 1e-12) {
+            if det.is_nan() || det.abs() <= 1e-12 {
                 break;
             }
             x -= (j[3] * ex - j[1] * ey) / det;
@@ -245,7 +244,7 @@ impl Camera {
 
     /// Pixel of a point in the optical frame, if in front of the camera.
     pub fn project(&self, p: &Point3<f64>) -> Option<(f64, f64)> {
-        if !(p.z > 0.0) {
+        if p.z.is_nan() || p.z <= 0.0 {
             return None;
         }
         let (xd, yd) = self.distort(p.x / p.z, p.y / p.z);
@@ -254,7 +253,7 @@ impl Camera {
 
     /// [`Camera::project`] and the 2×3 Jacobian ∂(u, v)/∂p, rows u and v.
     pub fn project_with_jacobian(&self, p: &Point3<f64>) -> Option<((f64, f64), [[f64; 3]; 2])> {
-        if !(p.z > 0.0) {
+        if p.z.is_nan() || p.z <= 0.0 {
             return None;
         }
         let iz = 1.0 / p.z;
