@@ -19,6 +19,9 @@ use nalgebra::Point3;
 /// Distortion coefficients in OpenCV's order: k1, k2, p1, p2, k3, k4, k5, k6.
 pub type Coefficients = [f64; 8];
 
+/// ∂(u, v)/∂p of a projection: rows u and v, columns x, y, z.
+pub type PixelJacobian = [[f64; 3]; 2];
+
 /// The 8-coefficient form of plumb_bob's five.
 pub const fn plumb_bob(d: [f64; 5]) -> Coefficients {
     [d[0], d[1], d[2], d[3], d[4], 0.0, 0.0, 0.0]
@@ -136,6 +139,7 @@ impl Camera {
         [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0]
     }
 
+    #[inline]
     pub fn is_distorted(&self) -> bool {
         self.dist.iter().any(|&d| d != 0.0)
     }
@@ -175,6 +179,7 @@ impl Camera {
         Ok(())
     }
 
+    #[inline]
     fn radial(&self, r2: f64) -> (f64, f64) {
         let [k1, k2, _, _, k3, k4, k5, k6] = self.dist;
         let num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
@@ -186,12 +191,14 @@ impl Camera {
     }
 
     /// Normalised undistorted (x, y) → normalised distorted.
+    #[inline]
     pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
         self.distort_with_jacobian(x, y).0
     }
 
     /// [`Camera::distort`] and its 2×2 Jacobian, row major: [∂xd/∂x, ∂xd/∂y, ∂yd/∂x,
     /// ∂yd/∂y].
+    #[inline]
     pub fn distort_with_jacobian(&self, x: f64, y: f64) -> ((f64, f64), [f64; 4]) {
         let [_, _, p1, p2, ..] = self.dist;
         let r2 = x * x + y * y;
@@ -243,6 +250,7 @@ impl Camera {
     }
 
     /// Pixel of a point in the optical frame, if in front of the camera.
+    #[inline]
     pub fn project(&self, p: &Point3<f64>) -> Option<(f64, f64)> {
         if p.z.is_nan() || p.z <= 0.0 {
             return None;
@@ -252,7 +260,8 @@ impl Camera {
     }
 
     /// [`Camera::project`] and the 2×3 Jacobian ∂(u, v)/∂p, rows u and v.
-    pub fn project_with_jacobian(&self, p: &Point3<f64>) -> Option<((f64, f64), [[f64; 3]; 2])> {
+    #[inline]
+    pub fn project_with_jacobian(&self, p: &Point3<f64>) -> Option<((f64, f64), PixelJacobian)> {
         if p.z.is_nan() || p.z <= 0.0 {
             return None;
         }
