@@ -146,8 +146,8 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
         },
         height: cam.height,
         width: cam.width,
-        distortion_model: "plumb_bob".into(),
-        d: cam.dist.to_vec(),
+        distortion_model: cam.camera_info_distortion().0.into(),
+        d: cam.camera_info_distortion().1,
         k: cam.k(),
         r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         p: [

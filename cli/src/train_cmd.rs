@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::{Context as _, bail};
 use metriscope_bag::BagReader;
 use metriscope_depthnet::depth_net::DepthNetConfig;
-use metriscope_depthnet::geometry::Intrinsics;
+use metriscope_depthnet::geometry::Camera;
 use metriscope_depthnet::inference::export_depth_weights;
 use metriscope_depthnet::pose_net::PoseNetConfig;
 use metriscope_depthnet::train::{DepthSample, Snippet, TrainConfig, Trainer};
@@ -191,7 +191,7 @@ fn rgb_of(img: &Image) -> anyhow::Result<Vec<u8>> {
 
 /// Frames of one bag at the training size, in stamp order, with the camera (from the
 /// camera_info nearest in stamp; its size must be the image's).
-fn load_bag(path: &Path, args: &DepthArgs) -> anyhow::Result<(Vec<Vec<u8>>, Intrinsics)> {
+fn load_bag(path: &Path, args: &DepthArgs) -> anyhow::Result<(Vec<Vec<u8>>, Camera)> {
     let mut infos: Vec<(i64, CameraInfo)> = Vec::new();
     // (stamp, original size, rgb at the training size)
     let mut frames: Vec<(i64, (u32, u32), Vec<u8>)> = Vec::new();
@@ -247,16 +247,9 @@ fn load_bag(path: &Path, args: &DepthArgs) -> anyhow::Result<(Vec<Vec<u8>>, Intr
     if frames.iter().any(|f| f.1 != *size) {
         bail!("{}: the image size changes within the bag", path.display());
     }
-    let sx = args.width as f64 / f64::from(size.0);
-    let sy = args.height as f64 / f64::from(size.1);
-    let k = Intrinsics {
-        fx: ci.k[0] * sx,
-        fy: ci.k[4] * sy,
-        cx: (ci.k[2] + 0.5) * sx - 0.5,
-        cy: (ci.k[5] + 0.5) * sy - 0.5,
-        dist: metriscope_msgs::image_convert::plumb_bob(ci)
-            .with_context(|| format!("{}", path.display()))?,
-    };
+    let k = Camera::from_camera_info(size.0, size.1, &ci.k, &ci.d, &ci.distortion_model)
+        .with_context(|| format!("{}: camera_info", path.display()))?
+        .scaled(args.width as u32, args.height as u32);
     frames.sort_by_key(|f| f.0);
     Ok((frames.into_iter().map(|f| f.2).collect(), k))
 }

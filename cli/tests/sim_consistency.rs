@@ -1,6 +1,7 @@
 //! The simulator's ground truth is self-consistent: back-projecting frame i's GT depth
-//! through CameraInfo (with its distortion), moving it with the GT poses and projecting
-//! into frame i+1 lands on frame i+1's GT depth and on the same tissue colour.
+//! through CameraInfo (with its distortion, by the camera model that is checked against
+//! OpenCV), moving it with the GT poses and projecting into frame i+1 lands on frame
+//! i+1's GT depth and on the same tissue colour.
 
 mod common;
 
@@ -10,31 +11,12 @@ use common::*;
 use metriscope_bag::BagReader;
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 struct Frame {
     gray: Vec<f64>,
     depth: Vec<f32>,
     pose: Isometry3<f64>,
-}
-
-fn distort(d: &[f64], x: f64, y: f64) -> (f64, f64) {
-    let r2 = x * x + y * y;
-    let radial = 1.0 + d[0] * r2 + d[1] * r2 * r2 + d[4] * r2 * r2 * r2;
-    (
-        x * radial + 2.0 * d[2] * x * y + d[3] * (r2 + 2.0 * x * x),
-        y * radial + d[2] * (r2 + 2.0 * y * y) + 2.0 * d[3] * x * y,
-    )
-}
-
-fn undistort(d: &[f64], xd: f64, yd: f64) -> (f64, f64) {
-    let (mut x, mut y) = (xd, yd);
-    for _ in 0..30 {
-        let (u, v) = distort(d, x, y);
-        x += xd - u;
-        y += yd - v;
-    }
-    (x, y)
 }
 
 #[test]
@@ -136,7 +118,15 @@ fn gt_depth_and_poses_reproject_consistently() {
     );
     let info = info.expect("camera_info");
     let (w, h) = (info.width as usize, info.height as usize);
-    let (fx, fy, cx, cy) = (info.k[0], info.k[4], info.k[2], info.k[5]);
+    // The camera model checked against OpenCV (libs/camera/tests/opencv.rs).
+    let cam = metriscope_sim::Camera::from_camera_info(
+        info.width,
+        info.height,
+        &info.k,
+        &info.d,
+        &info.distortion_model,
+    )
+    .expect("calibration");
     let frames: Vec<Frame> = images
         .iter()
         .map(|(t, g)| Frame {
@@ -181,10 +171,10 @@ fn gt_depth_and_poses_reproject_consistently() {
                 if !d.is_finite() {
                     continue;
                 }
-                let (x, y) = undistort(&info.d, (u as f64 - cx) / fx, (v as f64 - cy) / fy);
-                let p = a_to_b * Point3::new(x * d, y * d, d);
-                let (xd, yd) = distort(&info.d, p.x / p.z, p.y / p.z);
-                let (ub, vb) = (fx * xd + cx, fy * yd + cy);
+                let p = a_to_b * cam.unproject(u as f64, v as f64, d);
+                let Some((ub, vb)) = cam.project(&p) else {
+                    continue;
+                };
                 let (ui, vi) = (ub.round(), vb.round());
                 if !(ui >= 0.0 && vi >= 0.0 && ui < w as f64 && vi < h as f64) {
                     continue;

@@ -29,8 +29,6 @@ pub enum PayloadError {
     MissingField(&'static str),
     #[error("point cloud: {0}")]
     Cloud(String),
-    #[error("camera_info: {0}")]
-    Calibration(String),
     #[error("pose: {0}")]
     Pose(String),
 }
@@ -140,32 +138,6 @@ pub fn rgb8(img: &Image) -> Result<Vec<u8>, PayloadError> {
         }
     }
     Ok(out)
-}
-
-/// The plumb_bob coefficients (k1, k2, p1, p2, k3) of a camera_info: `plumb_bob` (or
-/// `rational_polynomial` using only its first five) or no distortion at all.
-pub fn plumb_bob(ci: &crate::sensor_msgs::CameraInfo) -> Result<[f64; 5], PayloadError> {
-    let mut d = [0.0; 5];
-    match ci.distortion_model.as_str() {
-        "" | "none" if ci.d.iter().all(|&v| v == 0.0) => {}
-        "plumb_bob" | "rational_polynomial" if ci.d.len() <= 5 => {
-            d[..ci.d.len()].copy_from_slice(&ci.d);
-        }
-        other => {
-            return Err(PayloadError::Calibration(format!(
-                "distortion model {other:?} with {} coefficients is not supported \
-                 (plumb_bob with ≤ 5 coefficients)",
-                ci.d.len()
-            )));
-        }
-    }
-    if d.iter().any(|v| !v.is_finite()) {
-        return Err(PayloadError::Calibration(format!(
-            "distortion coefficients are not finite: {:?}",
-            ci.d
-        )));
-    }
-    Ok(d)
 }
 
 /// A `32FC1` image (little endian, tightly packed) of `width × height` values.

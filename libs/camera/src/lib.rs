@@ -296,6 +296,22 @@ impl Camera {
         Point3::new(x * depth, y * depth, depth)
     }
 
+    /// The camera of the image binned by `factor` (factor × factor block means; a partial
+    /// block at the right or bottom edge dropped): binned pixel u covers pixels
+    /// factor·u … factor·u + factor − 1, so centres map as (u + ½)/factor − ½.
+    pub fn binned(&self, factor: u32) -> Self {
+        let f = f64::from(factor.max(1));
+        Self {
+            width: self.width / factor.max(1),
+            height: self.height / factor.max(1),
+            fx: self.fx / f,
+            fy: self.fy / f,
+            cx: (self.cx + 0.5) / f - 0.5,
+            cy: (self.cy + 0.5) / f - 0.5,
+            dist: self.dist,
+        }
+    }
+
     /// The same camera for the image resampled to `width × height` (area or bilinear
     /// resampling of the whole image): with pixel centres at integers, pixel u of the
     /// original lies at (u + ½)·s − ½ in the new one; focal lengths scale by s.
@@ -448,5 +464,12 @@ mod tests {
         let (u, v) = (1.5 + 4.0 * 37.0, 1.5 + 4.0 * 201.0);
         let (a, b) = (cam.ray(u, v), small.ray(37.0, 201.0));
         assert!((a.0 - b.0).abs() < 1e-12 && (a.1 - b.1).abs() < 1e-12);
+        // Binning by 4 is the same camera here; on an odd width it keeps the factor exact.
+        assert_eq!(cam.binned(4), small);
+        let odd = Camera::pinhole(321, 257, 260.0, 260.0, 160.0, 128.0).binned(2);
+        assert_eq!(
+            (odd.width, odd.height, odd.fx, odd.cx),
+            (160, 128, 130.0, 79.75)
+        );
     }
 }

@@ -7,7 +7,7 @@ use std::time::Instant;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use metriscope_depthnet::depth_net::{DepthNet, DepthNetConfig};
-use metriscope_depthnet::geometry::{Intrinsics, pixel_rays, project_to_source, rodrigues};
+use metriscope_depthnet::geometry::{Camera, pixel_rays, project_to_source, rodrigues};
 use metriscope_depthnet::inference::{DepthEstimator, export_depth_weights};
 use metriscope_depthnet::layers::disp_to_depth;
 use metriscope_depthnet::losses::{edge_aware_smoothness, min_reprojection_automask};
@@ -79,13 +79,7 @@ fn main() -> candle_core::Result<()> {
     }
     let _ = std::fs::remove_dir_all(&dir);
 
-    let k = Intrinsics {
-        fx: 262.4,
-        fy: 261.1,
-        cx: 159.5,
-        cy: 127.5,
-        dist: [0.0; 5],
-    };
+    let k = Camera::pinhole(w as u32, h as u32, 262.4, 261.1, 159.5, 127.5);
     let rays = pixel_rays(&k, h, w, DType::F32, &dev)?;
     let frames: Vec<Tensor> = (0..3)
         .map(|_| Tensor::rand(0f32, 1.0, (1, 3, h, w), &dev))

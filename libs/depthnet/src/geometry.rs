@@ -4,68 +4,11 @@
 
 use candle_core::{D, Device, Result, Tensor};
 
-/// Pinhole intrinsics in pixels (pixel centres at integers) with plumb_bob distortion
-/// (k1, k2, p1, p2, k3 as `sensor_msgs/CameraInfo` and OpenCV): endoscope lenses distort
-/// by several pixels at the image border, enough to break view synthesis there.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    pub dist: [f64; 5],
-}
-
-impl Intrinsics {
-    /// A camera without distortion.
-    pub fn pinhole(fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
-        Self {
-            fx,
-            fy,
-            cx,
-            cy,
-            dist: [0.0; 5],
-        }
-    }
-
-    /// Normalised undistorted (x, y) → normalised distorted.
-    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
-        let [k1, k2, p1, p2, k3] = self.dist;
-        let r2 = x * x + y * y;
-        let radial = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2;
-        (
-            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-        )
-    }
-
-    /// Normalised distorted → undistorted (fixed-point iteration, as OpenCV's
-    /// `undistortPoints`; converges for the mild distortion of endoscopes).
-    pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..20 {
-            let (dx, dy) = self.distort(x, y);
-            x -= dx - xd;
-            y -= dy - yd;
-        }
-        (x, y)
-    }
-
-    fn distorted(&self) -> bool {
-        self.dist.iter().any(|&d| d != 0.0)
-    }
-
-    /// The same camera for an image scaled by `s` (pixel centres at integers).
-    pub fn scaled(&self, s: f64) -> Self {
-        Self {
-            fx: self.fx * s,
-            fy: self.fy * s,
-            cx: (self.cx + 0.5) * s - 0.5,
-            cy: (self.cy + 0.5) * s - 0.5,
-            dist: self.dist,
-        }
-    }
-}
+/// The camera: pinhole intrinsics in pixels (pixel centres at integers) with the
+/// distortion of `sensor_msgs/CameraInfo` and OpenCV (endoscope lenses distort by several
+/// pixels at the image border, enough to break view synthesis there). The scalar model
+/// is `metriscope_camera`'s; [`project_to_source`] is its tensor form, tested equal to it.
+pub use metriscope_camera::Camera;
 
 /// Rotation matrices `[B, 3, 3]` from axis-angle vectors `[B, 3]` (Rodrigues:
 /// R = I + sin θ K + (1 − cos θ) K², with θ kept away from 0 for a finite gradient).
@@ -91,9 +34,10 @@ pub fn rodrigues(axis_angle: &Tensor) -> Result<Tensor> {
     (eye + kmat.broadcast_mul(&s)?)? + k2.broadcast_mul(&c)?
 }
 
-/// Unit-depth rays `[3, H·W]` of every pixel (x, y, 1), undistorted.
+/// Unit-depth rays `[3, H·W]` of every pixel (x, y, 1), undistorted (`k` at the size
+/// `w × h`; NaN where undistortion does not converge, never inside a validated camera).
 pub fn pixel_rays(
-    k: &Intrinsics,
+    k: &Camera,
     h: usize,
     w: usize,
     dtype: candle_core::DType,
@@ -103,7 +47,7 @@ pub fn pixel_rays(
     let mut ys = Vec::with_capacity(h * w);
     for v in 0..h {
         for u in 0..w {
-            let (x, y) = k.undistort((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy);
+            let (x, y) = k.ray(u as f64, v as f64);
             xs.push(x);
             ys.push(y);
         }
@@ -117,7 +61,7 @@ pub fn pixel_rays(
 /// the source camera. Returns pixel coordinates `[B, H, W, 2]`.
 pub fn project_to_source(
     depth: &Tensor,
-    k: &Intrinsics,
+    k: &Camera,
     rays: &Tensor,
     rotation: &Tensor,
     translation: &Tensor,
@@ -134,17 +78,22 @@ pub fn project_to_source(
     // eps), which sends them far outside the image where sampling clamps.
     let z = moved.narrow(1, 2, 1)?.clamp(1e-6, f64::INFINITY)?;
     let (mut xn, mut yn) = ((x / &z)?, (y / &z)?);
-    if k.distorted() {
-        let [k1, k2, p1, p2, k3] = k.dist;
+    if k.is_distorted() {
+        let [k1, k2, p1, p2, k3, k4, k5, k6] = k.dist;
         let (xx, yy, xy) = (xn.sqr()?, yn.sqr()?, (&xn * &yn)?);
         let r2 = (&xx + &yy)?;
-        // 1 + k1 r² + k2 r⁴ + k3 r⁶ by Horner.
-        let radial = r2
-            .affine(k3, k2)?
-            .mul(&r2)?
-            .affine(1.0, k1)?
-            .mul(&r2)?
-            .affine(1.0, 1.0)?;
+        // 1 + a r² + b r⁴ + c r⁶ by Horner.
+        let poly = |a: f64, b: f64, c: f64| -> Result<Tensor> {
+            r2.affine(c, b)?
+                .mul(&r2)?
+                .affine(1.0, a)?
+                .mul(&r2)?
+                .affine(1.0, 1.0)
+        };
+        let mut radial = poly(k1, k2, k3)?;
+        if [k4, k5, k6].iter().any(|&c| c != 0.0) {
+            radial = (radial / poly(k4, k5, k6)?)?;
+        }
         let xd = ((&xn * &radial)? + xy.affine(2.0 * p1, 0.0)?)?
             .add(&(&r2 + xx.affine(2.0, 0.0)?)?.affine(p2, 0.0)?)?;
         let yd = ((&yn * &radial)? + xy.affine(2.0 * p2, 0.0)?)?

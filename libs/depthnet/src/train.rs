@@ -8,7 +8,7 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 
 use crate::appearance_flow::{AppearanceFlowConfig, AppearanceFlowNet};
 use crate::depth_net::{DepthNet, DepthNetConfig};
-use crate::geometry::{Intrinsics, pixel_rays, project_to_source, rodrigues};
+use crate::geometry::{Camera, pixel_rays, project_to_source, rodrigues};
 use crate::layers::disp_to_depth;
 use crate::losses::{
     appearance_flow_smoothness, edge_aware_smoothness, min_reprojection_automask,
@@ -77,7 +77,7 @@ impl Default for TrainConfig {
 pub struct Snippet {
     /// t−1, t, t+1; each `3 · width · height` bytes, row major.
     pub frames: [Vec<u8>; 3],
-    pub k: Intrinsics,
+    pub k: Camera,
 }
 
 /// One rgb8 frame at the training size and its reference depth (`width · height`
@@ -117,7 +117,7 @@ pub struct Trainer {
     device: Device,
     /// Undistorted pixel rays per (camera, size): computing them undistorts every pixel,
     /// so it is done once, not per step and scale.
-    rays: Vec<(Intrinsics, usize, usize, Tensor)>,
+    rays: Vec<(Camera, usize, usize, Tensor)>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -217,7 +217,7 @@ impl Trainer {
         self.varmap.load(path)
     }
 
-    fn rays(&mut self, k: &Intrinsics, h: usize, w: usize) -> Result<Tensor> {
+    fn rays(&mut self, k: &Camera, h: usize, w: usize) -> Result<Tensor> {
         if let Some((.., t)) = self
             .rays
             .iter()
@@ -276,7 +276,7 @@ impl Trainer {
 
     /// The snippet as `[1, 3, H, W]` tensors in [0, 1], augmented (same flip and colour
     /// change for all three frames) and its camera (cx and p2 mirrored on a flip).
-    fn tensors(&mut self, s: &Snippet) -> Result<([Tensor; 3], Intrinsics)> {
+    fn tensors(&mut self, s: &Snippet) -> Result<([Tensor; 3], Camera)> {
         let (out, flip) = self.augment(&[&s.frames[0], &s.frames[1], &s.frames[2]])?;
         let mut k = s.k;
         if flip {
@@ -522,7 +522,7 @@ impl Trainer {
         for (scale, disp) in disps.iter().enumerate() {
             let f = 1usize << scale;
             let (h, w) = (self.cfg.height / f, self.cfg.width / f);
-            let ks = k.scaled(1.0 / f as f64);
+            let ks = k.binned(f as u32);
             let rays = self.rays(&ks, h, w)?;
             let down = |x: &Tensor| -> Result<Tensor> {
                 if f == 1 {

@@ -2,16 +2,18 @@
 //! differences.
 
 use candle_core::{DType, Device, Tensor, Var};
-use metriscope_depthnet::geometry::{Intrinsics, pixel_rays, project_to_source, rodrigues};
+use metriscope_depthnet::geometry::{Camera, pixel_rays, project_to_source, rodrigues};
 use metriscope_depthnet::sampler::bilinear_sample;
 use nalgebra::{Rotation3, Vector3};
 
-const K: Intrinsics = Intrinsics {
+const K: Camera = Camera {
+    width: 12,
+    height: 8,
     fx: 20.0,
     fy: 21.0,
     cx: 5.5,
     cy: 3.75,
-    dist: [0.0; 5],
+    dist: [0.0; 8],
 };
 
 fn v(x: &Tensor) -> Vec<f64> {
@@ -123,6 +125,69 @@ fn warp_gradient_reaches_depth_and_pose() {
                 "input {which} element {i}: {num} vs {}",
                 grad[i]
             );
+        }
+    }
+}
+
+/// The tensor projection is the camera model's: random rays through both, plumb_bob and
+/// rational_polynomial, in f64 (the same formula in another order: 10⁻⁹ px) and in f32,
+/// the training dtype (relative rounding 6·10⁻⁸ on ~10³ px coordinates, amplified by the
+/// distortion polynomial's few operations: 10⁻³ px).
+#[test]
+fn the_tensor_projection_is_the_camera_models() {
+    let dev = Device::Cpu;
+    let cams = [
+        Camera {
+            dist: metriscope_camera::plumb_bob([-0.32, 0.11, 0.001, -0.0015, -0.02]),
+            ..Camera::pinhole(1280, 1024, 1050.0, 1048.0, 640.3, 511.2)
+        },
+        Camera {
+            dist: [2.1, 1.3, 0.0012, -0.0007, 0.08, 2.35, 1.6, 0.21],
+            ..Camera::pinhole(1280, 1024, 980.0, 981.5, 643.1, 508.7)
+        },
+    ];
+    let n = 64;
+    let mut xy = Vec::with_capacity(2 * n);
+    let mut state = 7u64;
+    let mut next = || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    for _ in 0..n {
+        xy.push((next() * 1.2, next() * 0.9));
+    }
+    for cam in cams {
+        for (dtype, tol) in [(DType::F64, 1e-9), (DType::F32, 1e-3)] {
+            let rays: Vec<f64> = [
+                xy.iter().map(|p| p.0).collect::<Vec<_>>(),
+                xy.iter().map(|p| p.1).collect(),
+                vec![1.0; n],
+            ]
+            .concat();
+            let rays = Tensor::from_vec(rays, (3, n), &dev)
+                .and_then(|t| t.to_dtype(dtype))
+                .expect("rays");
+            let depth = Tensor::ones((1, 1, 1, n), dtype, &dev).expect("depth");
+            let rot = Tensor::eye(3, dtype, &dev)
+                .and_then(|t| t.unsqueeze(0))
+                .expect("rotation");
+            let trans = Tensor::zeros((1, 3), dtype, &dev).expect("translation");
+            let px = project_to_source(&depth, &cam, &rays, &rot, &trans)
+                .and_then(|t| t.to_dtype(DType::F64))
+                .expect("project");
+            let px = v(&px);
+            for (i, &(x, y)) in xy.iter().enumerate() {
+                let (u, w) = cam
+                    .project(&nalgebra::Point3::new(x, y, 1.0))
+                    .expect("front");
+                let (du, dv) = ((px[2 * i] - u).abs(), (px[2 * i + 1] - w).abs());
+                assert!(
+                    du < tol && dv < tol,
+                    "{dtype:?} ray {i}: off by ({du:e}, {dv:e}) px"
+                );
+            }
         }
     }
 }

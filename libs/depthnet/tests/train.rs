@@ -2,7 +2,6 @@
 //! survive a safetensors round trip exactly.
 
 use metriscope_depthnet::depth_net::DepthNetConfig;
-use metriscope_depthnet::geometry::Intrinsics;
 use metriscope_depthnet::pose_net::PoseNetConfig;
 use metriscope_depthnet::train::{Snippet, TrainConfig, Trainer};
 use metriscope_sim::{Scenario, SimConfig, Simulation};
@@ -17,14 +16,7 @@ fn snippets(n: usize) -> Vec<Snippet> {
         ..SimConfig::default()
     })
     .expect("sim");
-    let c = *sim.camera();
-    let k = Intrinsics {
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        dist: c.dist,
-    };
+    let k = *sim.camera();
     let frames: Vec<Vec<u8>> = (0..n + 2).map(|i| sim.render(i).rgb).collect();
     (1..=n)
         .map(|i| Snippet {

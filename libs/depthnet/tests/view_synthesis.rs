@@ -6,7 +6,7 @@
 //! not produce.
 
 use candle_core::{DType, Device, Tensor};
-use metriscope_depthnet::geometry::{Intrinsics, pixel_rays, project_to_source};
+use metriscope_depthnet::geometry::{pixel_rays, project_to_source};
 use metriscope_depthnet::losses::photometric;
 use metriscope_depthnet::sampler::bilinear_sample;
 use metriscope_sim::{Camera, Scenario, SimConfig, SimFrame, Simulation, Style};
@@ -14,17 +14,6 @@ use nalgebra::Isometry3;
 
 const W: usize = 320;
 const H: usize = 256;
-
-/// The simulator's camera as the depth code's intrinsics.
-fn intrinsics(c: &Camera) -> Intrinsics {
-    Intrinsics {
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        dist: c.dist,
-    }
-}
 
 fn planes(rgb: &[u8]) -> Tensor {
     let mut p = vec![0f32; 3 * W * H];
@@ -38,12 +27,7 @@ fn planes(rgb: &[u8]) -> Tensor {
 
 /// Median photometric error over pixels with ground truth whose warp lands inside the
 /// source image.
-fn warp_error(
-    target: &SimFrame,
-    source: &SimFrame,
-    k: &Intrinsics,
-    motion: &Isometry3<f64>,
-) -> f64 {
+fn warp_error(target: &SimFrame, source: &SimFrame, k: &Camera, motion: &Isometry3<f64>) -> f64 {
     let dev = Device::Cpu;
     let depth: Vec<f32> = target
         .depth
@@ -96,7 +80,7 @@ fn true_depth_and_motion_reproduce_the_target() {
     })
     .expect("sim");
     let c = *sim.camera();
-    let k = intrinsics(&c);
+    let k = c;
     assert!(
         c.dist[0].abs() > 0.02,
         "the test needs visible distortion: {:?}",
@@ -126,8 +110,8 @@ fn true_depth_and_motion_reproduce_the_target() {
     let pinhole = warp_error(
         target,
         source,
-        &Intrinsics {
-            dist: [0.0; 5],
+        &Camera {
+            dist: [0.0; 8],
             ..k
         },
         &motion,
@@ -164,7 +148,7 @@ fn depth_structure_gaps(scenario: Scenario, style: Style, seed: u64) -> Vec<f64>
     })
     .expect("sim");
     let c = *sim.camera();
-    let k = intrinsics(&c);
+    let k = c;
     let frames: Vec<SimFrame> = (0..n).map(|i| sim.render(i)).collect();
     let mut gaps = Vec::new();
     for stride in [1usize, 4, 16] {

@@ -6,7 +6,6 @@
 //! The core has no middleware: [`Simulation`] yields frames and joint samples; the CLI
 //! (`metriscope sim`) writes them to a bag.
 
-pub mod camera;
 pub mod kinematic_error;
 pub mod ply;
 pub mod render;
@@ -17,8 +16,8 @@ pub mod trajectory;
 
 use nalgebra::Isometry3;
 
-pub use camera::Camera;
 pub use kinematic_error::{KinematicError, KinematicErrorModel, Range};
+pub use metriscope_camera::{Camera, plumb_bob};
 pub use render::{Frame, Lighting, Renderer, Sensor};
 pub use surface::{HeightField, Mesh, Shape};
 pub use texture::Style;
@@ -232,13 +231,13 @@ fn base_camera(rng: &mut SimRng) -> Camera {
         fy: f * rng.uniform(0.995, 1.005),
         cx: 160.0 + rng.uniform(-4.0, 4.0),
         cy: 128.0 + rng.uniform(-4.0, 4.0),
-        dist: [
+        dist: plumb_bob([
             rng.uniform(-0.12, 0.06),
             rng.uniform(-0.03, 0.05),
             0.0,
             0.0,
             0.0,
-        ],
+        ]),
     }
 }
 

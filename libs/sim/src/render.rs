@@ -6,9 +6,9 @@
 
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use crate::camera::Camera;
 use crate::surface::Mesh;
 use crate::texture::Appearance;
+use metriscope_camera::Camera;
 
 /// Light and surface reflectance.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -134,7 +134,7 @@ fn native_resolution_noise_averages_down() {
         fy: 260.0,
         cx: 160.0,
         cy: 128.0,
-        dist: [0.0; 5],
+        dist: [0.0; 8],
     };
     let lighting = Lighting {
         power: 1.0,
@@ -235,7 +235,7 @@ fn depth_is_the_depth_along_each_pixels_ray() {
         fy: 131.0,
         cx: 81.3,
         cy: 62.6,
-        dist: [-0.12, 0.05, 0.001, -0.002, 0.0],
+        dist: metriscope_sim::plumb_bob([-0.12, 0.05, 0.001, -0.002, 0.0]),
     };
     let lighting = Lighting {
         power: 1.0,

@@ -14,8 +14,6 @@
 //! trained or tuned on, face-on `wall` views included, and score the network's depth
 //! against a flat depth as well (README, "Held-out checks").
 
-mod common;
-
 use std::path::Path;
 
 use ddso_scale::{
@@ -149,7 +147,7 @@ fn run_styled(
     };
     let frame_ns = 1e9 / cfg.fps;
     let mut sim = Simulation::new(cfg).expect("sim");
-    let cam = common::tracker_camera(sim.camera());
+    let cam = *sim.camera();
     let mut odo = Odometry::new(Tracker::new(tracker.clone()), KeyframePolicy::default());
     let mut all_pixels = (depth == DepthSource::Network)
         .then(|| Odometry::new(Tracker::new(tracker), KeyframePolicy::default()));
@@ -164,7 +162,9 @@ fn run_styled(
     let mut scores = Vec::new();
     for i in 0..frames {
         let f = sim.render(i);
-        let rel = net.predict(&f.rgb, cam.width, cam.height).expect("depth");
+        let rel = net
+            .predict(&f.rgb, cam.width as usize, cam.height as usize)
+            .expect("depth");
         let (mut gt, mut pr): (Vec<f64>, Vec<f64>) = f
             .depth
             .iter()
@@ -207,7 +207,7 @@ fn run_styled(
                 }
                 let mut d = rel;
                 HIGHLIGHTS
-                    .mask_depth(cam.width, cam.height, &f.rgb, &mut d)
+                    .mask_depth(cam.width as usize, cam.height as usize, &f.rgb, &mut d)
                     .expect("highlights");
                 d
             }

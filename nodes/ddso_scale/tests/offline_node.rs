@@ -44,7 +44,16 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
             "/ground_truth/depth" => depths.push(m.decode::<Image>().expect("depth")),
             "/camera/camera_info" if cam.is_none() => {
                 let ci: CameraInfo = m.decode().expect("info");
-                cam = Some(Camera::from_camera_info(&ci).expect("calibration"));
+                cam = Some(
+                    Camera::from_camera_info(
+                        ci.width,
+                        ci.height,
+                        &ci.k,
+                        &ci.d,
+                        &ci.distortion_model,
+                    )
+                    .expect("calibration"),
+                );
             }
             _ => {}
         }

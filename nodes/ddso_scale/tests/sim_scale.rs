@@ -8,8 +8,6 @@
 //! kinematics, and close to the truth — and clearly closer than the uncorrected ratio of
 //! norms on the same pairs.
 
-mod common;
-
 use ddso_scale::{
     DdsoConfig, Estimate, OnlineFilter, PairMotion, PoseHistory, StampedPose, estimate_time_offset,
     offline, pair_motions,
@@ -50,7 +48,7 @@ fn sequence(scenario: Scenario, seed: u64, k: f32, model: KinematicErrorModel) -
     };
     let frame_ns = 1e9 / cfg.fps;
     let mut sim = Simulation::new(cfg).expect("sim");
-    let cam = common::tracker_camera(sim.camera());
+    let cam = *sim.camera();
     let mut odo = Odometry::new(Tracker::default(), KeyframePolicy::default());
     let mut all_pixels = Odometry::new(Tracker::default(), KeyframePolicy::default());
     let (mut tracked, mut with_highlights, mut truth) = (Vec::new(), Vec::new(), Vec::new());
@@ -69,7 +67,7 @@ fn sequence(scenario: Scenario, seed: u64, k: f32, model: KinematicErrorModel) -
         });
         let mut masked = d;
         HIGHLIGHTS
-            .mask_depth(cam.width, cam.height, &f.rgb, &mut masked)
+            .mask_depth(cam.width as usize, cam.height as usize, &f.rgb, &mut masked)
             .expect("mask");
         let frame = Frame::new(&cam, &f.rgb, &masked, 3).expect("frame");
         let (pose, _) = odo.push(frame).expect("track");

@@ -4,9 +4,6 @@
 //! then as the node ships it (`highlight_threshold: 245`): the highlight mask, and both
 //! the masked and the all-pixel frame built and tracked.
 
-#[path = "../tests/common/mod.rs"]
-mod common;
-
 use std::time::Instant;
 
 use metriscope_sim::{Scenario, SimConfig, Simulation};
@@ -31,7 +28,7 @@ fn main() {
             ..SimConfig::default()
         })
         .expect("sim");
-        let cam = common::tracker_camera(sim.camera());
+        let cam = *sim.camera();
         let frames: Vec<_> = (0..n).map(|i| sim.render(i)).collect();
         let tracker = Tracker::default();
         let (mut t_pyr, mut t_track) = (0.0, 0.0);
@@ -51,8 +48,13 @@ fn main() {
         let (mut t_mask, mut t_both) = (0.0, 0.0);
         let mut masked_prev = {
             let mut d = frames[0].depth.clone();
-            mask.mask_depth(cam.width, cam.height, &frames[0].rgb, &mut d)
-                .expect("mask");
+            mask.mask_depth(
+                cam.width as usize,
+                cam.height as usize,
+                &frames[0].rgb,
+                &mut d,
+            )
+            .expect("mask");
             Frame::new(&cam, &frames[0].rgb, &d, 3).expect("frame")
         };
         let mut prev = Frame::new(&cam, &frames[0].rgb, &frames[0].depth, 3).expect("frame");
@@ -60,7 +62,7 @@ fn main() {
         for f in &frames[1..] {
             let t0 = Instant::now();
             let mut d = f.depth.clone();
-            mask.mask_depth(cam.width, cam.height, &f.rgb, &mut d)
+            mask.mask_depth(cam.width as usize, cam.height as usize, &f.rgb, &mut d)
                 .expect("mask");
             let t1 = Instant::now();
             let cur = Frame::new(&cam, &f.rgb, &f.depth, 3).expect("frame");

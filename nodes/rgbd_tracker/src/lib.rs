@@ -17,102 +17,19 @@ pub use stream::{DualTracker, Failure, FramePoses, RestartingOdometry, StaleFram
 
 use nalgebra::{Isometry3, Matrix6, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
 
-/// Pinhole camera with plumb_bob distortion (CameraInfo's k1, k2, p1, p2, k3), pixel
-/// centres at integers.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Camera {
-    pub width: usize,
-    pub height: usize,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    pub dist: [f64; 5],
-}
+pub use metriscope_camera::Camera;
 
-impl Camera {
-    fn distorted(&self) -> bool {
-        self.dist.iter().any(|&d| d != 0.0)
+/// The camera, usable for tracking: valid ([`Camera::validate`]) and at least 16×16.
+fn check_camera(cam: &Camera) -> Result<(), TrackError> {
+    cam.validate()
+        .map_err(|e| TrackError::Input(e.to_string()))?;
+    if cam.width < 16 || cam.height < 16 {
+        return Err(TrackError::Input(format!(
+            "camera {}x{} is too small to track",
+            cam.width, cam.height
+        )));
     }
-
-    /// Normalised undistorted → distorted, and the 2×2 Jacobian [[∂xd/∂x, ∂xd/∂y],
-    /// [∂yd/∂x, ∂yd/∂y]].
-    fn distort(&self, x: f64, y: f64) -> ((f64, f64), [f64; 4]) {
-        let [k1, k2, p1, p2, k3] = self.dist;
-        let r2 = x * x + y * y;
-        let rad = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-        let drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2); // ∂rad/∂(r²)
-        let xd = x * rad + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
-        let yd = y * rad + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-        let j = [
-            rad + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x,
-            2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y,
-            2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y,
-            rad + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x,
-        ];
-        ((xd, yd), j)
-    }
-
-    fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..20 {
-            let ((dx, dy), _) = self.distort(x, y);
-            x -= dx - xd;
-            y -= dy - yd;
-        }
-        (x, y)
-    }
-
-    /// The same camera for an image downsampled by 2 (2×2 block means).
-    fn half(&self) -> Self {
-        Self {
-            width: self.width / 2,
-            height: self.height / 2,
-            fx: self.fx / 2.0,
-            fy: self.fy / 2.0,
-            cx: (self.cx + 0.5) / 2.0 - 0.5,
-            cy: (self.cy + 0.5) / 2.0 - 0.5,
-            dist: self.dist,
-        }
-    }
-
-    /// The camera of a `sensor_msgs/CameraInfo`: its size, K and plumb_bob distortion,
-    /// validated.
-    #[cfg(feature = "camera_info")]
-    pub fn from_camera_info(ci: &metriscope_msgs::sensor_msgs::CameraInfo) -> Result<Self, String> {
-        let dist = metriscope_msgs::image_convert::plumb_bob(ci).map_err(|e| e.to_string())?;
-        let cam = Self {
-            width: ci.width as usize,
-            height: ci.height as usize,
-            fx: ci.k[0],
-            fy: ci.k[4],
-            cx: ci.k[2],
-            cy: ci.k[5],
-            dist,
-        };
-        cam.validate()?;
-        Ok(cam)
-    }
-
-    pub fn validate(&self) -> Result<(), String> {
-        let finite = [self.fx, self.fy, self.cx, self.cy]
-            .iter()
-            .chain(&self.dist)
-            .all(|v| v.is_finite());
-        if !finite || self.fx <= 0.0 || self.fy <= 0.0 {
-            return Err(format!(
-                "camera fx {} fy {} cx {} cy {} dist {:?} is not a valid calibration",
-                self.fx, self.fy, self.cx, self.cy, self.dist
-            ));
-        }
-        if self.width < 16 || self.height < 16 {
-            return Err(format!(
-                "camera {}x{} is too small to track",
-                self.width, self.height
-            ));
-        }
-        Ok(())
-    }
+    Ok(())
 }
 
 /// Tracker settings. Scale-dependent ones are fractions of the reference's median depth.
@@ -214,8 +131,8 @@ pub enum TrackError {
 impl Frame {
     /// From rgb8 (or grey when `rgb.len() == w·h`) and depth of the camera's size.
     pub fn new(cam: &Camera, rgb: &[u8], depth: &[f32], levels: usize) -> Result<Self, TrackError> {
-        cam.validate().map_err(TrackError::Input)?;
-        let n = cam.width * cam.height;
+        check_camera(cam)?;
+        let n = cam.width as usize * cam.height as usize;
         if depth.len() != n {
             return Err(TrackError::Input(format!(
                 "depth has {} values, the camera is {}x{}",
@@ -394,15 +311,12 @@ fn rays(cam: &Camera) -> Rays {
 }
 
 fn compute_rays(cam: &Camera) -> Vec<(f32, f32)> {
-    let mut r = Vec::with_capacity(cam.width * cam.height);
+    let mut r = Vec::with_capacity(cam.width as usize * cam.height as usize);
     for v in 0..cam.height {
         for u in 0..cam.width {
-            let (xd, yd) = ((u as f64 - cam.cx) / cam.fx, (v as f64 - cam.cy) / cam.fy);
-            let (x, y) = if cam.distorted() {
-                cam.undistort(xd, yd)
-            } else {
-                (xd, yd)
-            };
+            // NaN where undistortion does not converge (never inside a validated
+            // camera's image): such a pixel is never matched.
+            let (x, y) = cam.ray(f64::from(u), f64::from(v));
             r.push((x as f32, y as f32));
         }
     }
@@ -412,8 +326,12 @@ fn compute_rays(cam: &Camera) -> Vec<(f32, f32)> {
 impl Level {
     /// 2×2 block means; depth averages the valid values of a block (NaN if none).
     fn downsample(&self) -> Level {
-        let cam = self.cam.half();
-        let (w, h, sw) = (cam.width, cam.height, self.cam.width);
+        let cam = self.cam.binned(2);
+        let (w, h, sw) = (
+            cam.width as usize,
+            cam.height as usize,
+            self.cam.width as usize,
+        );
         let mut gray = vec![0f32; w * h];
         let mut depth = vec![f32::NAN; w * h];
         for y in 0..h {
@@ -448,7 +366,7 @@ impl Level {
     /// sample is missing (outside or NaN).
     #[inline]
     fn sample(&self, img: &[f32], u: f64, v: f64) -> Option<(f64, f64, f64)> {
-        let (w, h) = (self.cam.width, self.cam.height);
+        let (w, h) = (self.cam.width as usize, self.cam.height as usize);
         if !(u >= 0.0 && v >= 0.0) || u > (w - 2) as f64 || v > (h - 2) as f64 {
             return None;
         }
@@ -569,9 +487,10 @@ impl Tracker {
         let rm = rot.matrix();
         let tr = t.translation.vector;
         let mut candidates = 0;
-        for v in (1..r.cam.height - 1).step_by(stride) {
-            for u in (1..r.cam.width - 1).step_by(stride) {
-                let i = v * r.cam.width + u;
+        let (rw, rh) = (r.cam.width as usize, r.cam.height as usize);
+        for v in (1..rh - 1).step_by(stride) {
+            for u in (1..rw - 1).step_by(stride) {
+                let i = v * rw + u;
                 let d = f64::from(r.depth[i]);
                 if !d.is_finite() {
                     continue;
@@ -584,8 +503,8 @@ impl Tracker {
                     continue;
                 }
                 let (x, y) = (q.x / q.z, q.y / q.z);
-                let ((xd, yd), jd) = if cam.distorted() {
-                    cam.distort(x, y)
+                let ((xd, yd), jd) = if cam.is_distorted() {
+                    cam.distort_with_jacobian(x, y)
                 } else {
                     ((x, y), [1.0, 0.0, 0.0, 1.0])
                 };
@@ -978,30 +897,5 @@ mod tests {
             .mask_depth(w, h, &mono, &mut depth[1..])
             .expect_err("short depth");
         assert!(e.to_string().contains("depth has 107"), "{e}");
-    }
-
-    #[test]
-    fn distortion_round_trip_and_jacobian() {
-        let cam = Camera {
-            width: 320,
-            height: 256,
-            fx: 250.0,
-            fy: 251.0,
-            cx: 160.0,
-            cy: 128.0,
-            dist: [-0.1, 0.03, 0.001, -0.002, 0.004],
-        };
-        for &(x, y) in &[(0.3, -0.2), (-0.55, 0.45), (0.01, 0.0)] {
-            let ((xd, yd), j) = cam.distort(x, y);
-            let (ux, uy) = cam.undistort(xd, yd);
-            assert!((ux - x).abs() < 1e-9 && (uy - y).abs() < 1e-9, "{ux} {uy}");
-            let h = 1e-6;
-            let ((a, b), _) = cam.distort(x + h, y);
-            let ((c, d), _) = cam.distort(x, y + h);
-            let fd = [(a - xd) / h, (c - xd) / h, (b - yd) / h, (d - yd) / h];
-            for k in 0..4 {
-                assert!((fd[k] - j[k]).abs() < 1e-5, "{k}: {} vs {}", fd[k], j[k]);
-            }
-        }
     }
 }

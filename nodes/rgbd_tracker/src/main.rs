@@ -58,7 +58,7 @@ impl State {
             return Ok(());
         };
         let (stamp, img, depth) = matched?;
-        if (img.width as usize, img.height as usize) != (cam.width, cam.height)
+        if (img.width, img.height) != (cam.width, cam.height)
             || (depth.width, depth.height) != (img.width, img.height)
         {
             bail!(
@@ -138,8 +138,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
 
     let s = state.clone();
     node.subscribe::<CameraInfo, _>("/camera/camera_info", Qos::SENSOR_DATA, move |ci| {
-        let cam = Camera::from_camera_info(&ci)
-            .map_err(anyhow::Error::msg)
+        let cam = Camera::from_camera_info(ci.width, ci.height, &ci.k, &ci.d, &ci.distortion_model)
             .context("/camera/camera_info")?;
         let mut st = s.borrow_mut();
         let first = st.camera.is_none();

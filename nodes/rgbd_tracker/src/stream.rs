@@ -201,7 +201,7 @@ impl DualTracker {
         let mut masked = depth.to_vec();
         let main = (if self.highlights.is_on() {
             self.highlights
-                .mask_depth(cam.width, cam.height, rgb, &mut masked)
+                .mask_depth(cam.width as usize, cam.height as usize, rgb, &mut masked)
                 .map(|_| ())
         } else {
             Ok(())

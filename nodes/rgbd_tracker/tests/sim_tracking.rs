@@ -3,8 +3,6 @@
 //! Sim(3) alignment the trajectory's ATE is ≤ 1 % of the path length, the recovered
 //! translation scale is 1/k, and broken input is reported as a failure, not a pose.
 
-mod common;
-
 use metriscope_eval::poses::{Alignment, evaluate};
 use metriscope_sim::{Scenario, SimConfig, SimFrame, Simulation};
 use nalgebra::Isometry3;
@@ -18,7 +16,7 @@ fn render(scenario: Scenario, seed: u64, n: usize) -> (Camera, Vec<SimFrame>) {
         ..SimConfig::default()
     })
     .expect("sim");
-    let cam = common::tracker_camera(sim.camera());
+    let cam = *sim.camera();
     (cam, (0..n).map(|i| sim.render(i)).collect())
 }
 

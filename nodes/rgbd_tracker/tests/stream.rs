@@ -1,8 +1,6 @@
 //! The node's logic (`rgbd_tracker::stream`): matching images with depths by stamp, the
 //! restart after repeated failures, and the second track with all pixels.
 
-mod common;
-
 use metriscope_sim::{Scenario, SimConfig, SimFrame, Simulation};
 use nalgebra::Isometry3;
 use rgbd_tracker::{
@@ -68,7 +66,7 @@ fn frames(n: usize) -> (Camera, Vec<SimFrame>) {
         ..SimConfig::default()
     })
     .expect("sim");
-    let cam = common::tracker_camera(sim.camera());
+    let cam = *sim.camera();
     (cam, (0..n).map(|i| sim.render(i)).collect())
 }
 
@@ -83,7 +81,7 @@ fn frame(cam: &Camera, f: &SimFrame) -> Frame {
 /// turned upside down (rows reversed), so geometry and appearance disagree everywhere.
 fn broken(cam: &Camera, f: &SimFrame) -> Frame {
     let mut d: Vec<f32> = f.depth.iter().map(|v| v * K).collect();
-    let w = cam.width;
+    let w = cam.width as usize;
     let rows: Vec<Vec<f32>> = d.chunks(w).rev().map(<[f32]>::to_vec).collect();
     d = rows.concat();
     Frame::new(cam, &f.rgb, &d, 3).expect("frame")
