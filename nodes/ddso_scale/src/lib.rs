@@ -474,6 +474,18 @@ fn residual(p: &PairMotion, s: f64, estimator: Estimator) -> f64 {
     }
 }
 
+/// The paper's filter, the baseline the tests compare with: the geometric mean of
+/// ‖ᴿt‖ / ‖ᴵt‖ over the pairs whose *kinematic* translation is at least 1 mm (biased
+/// under kinematic jitter, see the crate docs). NaN without such pairs.
+pub fn paper_ratio_of_norms(pairs: &[PairMotion]) -> f64 {
+    let logs: Vec<f64> = pairs
+        .iter()
+        .filter(|p| p.kinematic.norm() >= 1e-3)
+        .map(|p| (p.kinematic.norm() / p.image.norm()).ln())
+        .collect();
+    (logs.iter().sum::<f64>() / logs.len() as f64).exp()
+}
+
 /// The window's scale (see the crate docs). None when nothing usable is left.
 pub fn fit(pairs: &[PairMotion], cfg: &DdsoConfig) -> Option<Fit> {
     let usable: Vec<bool> = pairs.iter().map(PairMotion::usable).collect();

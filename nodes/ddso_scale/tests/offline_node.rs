@@ -1,19 +1,16 @@
 //! `ddso_scale --input BAG --output OUT` (online and offline mode) on a shipped simulated
-//! bag: kinematics = its ground-truth camera poses, tracker poses = our tracker on its
-//! ground-truth depth × k. One `/scale` per tracked frame after the first, with its
-//! stamp; every valid scale within 2 % of 1/k; bad poses rejected by name.
+//! bag's stamps: kinematics = its ground-truth camera poses, tracker poses = the same
+//! poses in a depth unit k times the metre. One `/scale` per tracked frame after the
+//! first, with its stamp; every valid scale at 1/k; bad poses rejected by name.
 
 use std::path::Path;
 use std::process::Command;
 
 use metriscope_bag::{BagReader, BagWriter, OfferedQos};
 use metriscope_msgs::geometry_msgs::{PoseStamped, Quaternion};
-use metriscope_msgs::image_convert::{depth_mm, rgb8};
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
-use metriscope_msgs::pose_convert::pose_stamped;
-use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
+use metriscope_msgs::pose_convert::{isometry, pose_stamped};
 use metriscope_msgs::std_msgs::Header;
-use rgbd_tracker::{Camera, Frame, KeyframePolicy, Odometry, Tracker};
 
 fn pose_msg(stamp: i64, p: &nalgebra::Isometry3<f64>) -> PoseStamped {
     pose_stamped(Header::new(stamp, "tracker_odom"), p)
@@ -26,51 +23,29 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
     let dir = tempfile::tempdir().expect("tmp");
     let input = dir.path().join("in.mcap");
     let mut w = BagWriter::create(&input).expect("bag");
-    let (mut images, mut depths, mut cam) = (Vec::new(), Vec::new(), None);
+    // The tracked poses: the true ones in a depth unit k times the metre (what the
+    // tracker gives on ground-truth depth × k, without its small error; the tracker on
+    // that depth is tested in `tests/pipeline`).
+    let mut truth: Vec<PoseStamped> = Vec::new();
     for m in BagReader::open(&shipped).expect("shipped") {
         let m = m.expect("message");
-        match m.topic.name.as_str() {
-            "/ground_truth/camera_pose" => {
-                let p: PoseStamped = m.decode().expect("pose");
-                w.write(
-                    "/kinematics/camera_pose",
-                    m.log_time,
-                    &p,
-                    OfferedQos::reliable(10),
-                )
-                .expect("write");
-            }
-            "/camera/image_raw" => images.push(m.decode::<Image>().expect("image")),
-            "/ground_truth/depth" => depths.push(m.decode::<Image>().expect("depth")),
-            "/camera/camera_info" if cam.is_none() => {
-                let ci: CameraInfo = m.decode().expect("info");
-                cam = Some(
-                    Camera::from_camera_info(
-                        ci.width,
-                        ci.height,
-                        &ci.k,
-                        &ci.d,
-                        &ci.distortion_model,
-                    )
-                    .expect("calibration"),
-                );
-            }
-            _ => {}
+        if m.topic.name == "/ground_truth/camera_pose" {
+            let p: PoseStamped = m.decode().expect("pose");
+            w.write(
+                "/kinematics/camera_pose",
+                m.log_time,
+                &p,
+                OfferedQos::reliable(10),
+            )
+            .expect("write");
+            truth.push(p);
         }
     }
-    let cam = cam.expect("camera_info");
-    let mut odo = Odometry::new(Tracker::default(), KeyframePolicy::default());
     let mut stamps = Vec::new();
-    for (img, d) in images.iter().zip(&depths) {
-        assert_eq!(img.header.stamp, d.header.stamp);
-        let depth: Vec<f32> = depth_mm(d)
-            .expect("depth")
-            .iter()
-            .map(|v| (v / 1000.0) as f32 * k)
-            .collect();
-        let frame = Frame::new(&cam, &rgb8(img).expect("rgb"), &depth, 3).expect("frame");
-        let (pose, _) = odo.push(frame).expect("track");
-        let stamp = img.header.stamp.to_nanos();
+    for p in &truth {
+        let mut pose = isometry(&p.pose).expect("pose");
+        pose.translation.vector *= f64::from(k);
+        let stamp = p.header.stamp.to_nanos();
         stamps.push(stamp);
         // Tracker poses come out a little after their image.
         let t = (stamp + 30_000_000) as u64;
@@ -149,13 +124,15 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
             .map(|e| (e.scale / want - 1.0).abs())
             .fold(0.0, f64::max);
         eprintln!(
-            "{mode}: {} estimates, {} valid, worst {:.2} % from 1/k",
+            "{mode}: {} estimates, {} valid, worst {:.5} % from 1/k",
             got.len(),
             valid.len(),
             worst * 100.0
         );
         assert!(valid.len() >= 10, "{mode}: {} valid", valid.len());
-        assert!(worst <= 0.02, "{mode}: {:.2} %", worst * 100.0);
+        // Exact poses: what is left is the jitter variance the filter measures from this
+        // smooth 25 Hz stream (its curvature, ~10⁻⁹ m² against pairs of millimetres).
+        assert!(worst <= 1e-4, "{mode}: {:.4} %", worst * 100.0);
     }
 }
 

@@ -461,7 +461,7 @@ fn held_out_style_depth_relief_offset_and_scale() {
 }
 
 /// Where the error comes from (printed; run with
-/// `cargo test --release -p ddso_scale --test network_scale -- --ignored --nocapture`,
+/// `cargo test --release -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture`,
 /// README "RGB-D tracker and DDSO scale"): the pipeline before the highlights were
 /// masked, and each cause at the true offset — DDSO on an ideal trajectory in the
 /// network's drifting units (the filter alone), the tracker on true relief in those
@@ -567,7 +567,7 @@ const STYLED_TUNING_SCENES: [(Scenario, Style, u64); 4] = [
     (Scenario::Cavity, Style::Glossy, seeds::TUNING.start + 304),
 ];
 
-/// How the pairing for network depth was chosen (printed; `cargo test -p ddso_scale --test
+/// How the pairing for network depth was chosen (printed; `cargo test -p metriscope_pipeline_tests --test
 /// network_scale -- --ignored --nocapture tuning`): the scale error on these tuning scenes
 /// with pairs by tracked motion (1, 2, 3, 5 mm) or fixed, with either estimator.
 #[test]

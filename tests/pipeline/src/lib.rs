@@ -1,0 +1,3 @@
+//! The workspace's pipeline tests (`tests/*.rs`): cores of several nodes run together on
+//! simulated sequences, as the recorded-bag regression tests of the design will. No code
+//! of its own: each node's tests stay in its crate.
