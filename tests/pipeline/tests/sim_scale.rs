@@ -9,8 +9,7 @@
 //! norms on the same pairs.
 
 use ddso_scale::{
-    DdsoConfig, Estimate, OnlineFilter, PairMotion, PoseHistory, StampedPose, estimate_time_offset,
-    offline, pair_motions,
+    DdsoConfig, Estimate, PoseHistory, StampedPose, estimate_time_offset, offline, pair_motions,
 };
 use metriscope_sim::{KinematicErrorModel, Scenario, SimConfig, Simulation, seeds};
 use rgbd_tracker::{Frame, HighlightMask, KeyframePolicy, Odometry, Tracker};
