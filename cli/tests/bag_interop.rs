@@ -135,3 +135,40 @@ fn truncated_bag_info_names_the_offset_and_lists_what_was_readable() {
         .expect("count");
     assert!(count > 100 && count < 400, "{line}");
 }
+
+/// The case: 64 bytes flipped in the middle of a shipped bag used to pass
+/// silently. `bag info` now exits 1, naming the damaged chunk and where it starts, and
+/// lists the messages of the chunks before it.
+#[test]
+fn flipped_bytes_in_a_chunk_fail_bag_info_with_the_chunk_named() {
+    let shipped =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../bags/sim_folds_s22.mcap");
+    let mut bytes = std::fs::read(&shipped).expect("shipped bag");
+    let mid = bytes.len() / 2;
+    for b in &mut bytes[mid..mid + 64] {
+        *b ^= 0xFF;
+    }
+    let dir = tempfile::tempdir().expect("tmp");
+    let bad = dir.path().join("flipped.mcap");
+    std::fs::write(&bad, &bytes).expect("write");
+    let out = metriscope()
+        .args(["bag", "info"])
+        .arg(&bad)
+        .output()
+        .expect("run");
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.contains("in the chunk record"), "{stderr}");
+    // The damaged chunk starts before the flipped bytes.
+    let at: usize = stderr
+        .split("damaged at byte ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no offset: {stderr}"));
+    assert!(
+        at < mid && bytes[at] == 0x06,
+        "offset {at} is not a chunk's start"
+    );
+}

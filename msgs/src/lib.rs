@@ -118,6 +118,21 @@ macro_rules! for_each_message_type {
     };
 }
 
+/// Whether `bytes` decode as the known type `type_name` (`pkg/msg/Type`): None for a type
+/// this crate does not know, else the decode result (a short or malformed CDR payload is
+/// an error naming the type).
+pub fn check_cdr(type_name: &str, bytes: &[u8]) -> Option<Result<(), CdrError>> {
+    macro_rules! check {
+        ($t:ty) => {
+            if <$t as RosMessage>::type_name() == type_name {
+                return Some(from_cdr::<$t>(bytes).map(|_| ()));
+            }
+        };
+    }
+    for_each_message_type!(check);
+    None
+}
+
 /// Full type names (`pkg/msg/Type`) of every message type this crate knows.
 pub fn known_type_names() -> Vec<String> {
     let mut names = Vec::new();

@@ -9,16 +9,32 @@ pub enum BagError {
         #[source]
         source: std::io::Error,
     },
-    /// The bag is damaged (truncated, corrupt record, bad CRC). Everything before `offset`
-    /// was delivered.
+    /// The bag is damaged (truncated, corrupt record, bad CRC). Every message of the
+    /// records before the damaged `record`, which starts at `offset`, was delivered.
     #[error(
-        "{path}: damaged at byte {offset} of {file_len} ({reason}); {messages_read} messages before it were read"
+        "{path}: damaged at byte {offset} of {file_len}, in the {record} record there: {reason}; {messages_read} messages before it were read"
     )]
     Damaged {
         path: PathBuf,
+        /// Where the damaged record starts (its opcode byte).
         offset: u64,
         file_len: u64,
         messages_read: u64,
+        /// Its kind: `chunk`, `schema`, `channel`, `data end`, … (`record` when unknown).
+        record: String,
+        reason: String,
+    },
+    /// A message whose payload does not decode as its topic's type (the container is
+    /// intact; `bag info` checks every message of a type it knows).
+    #[error(
+        "{path}: message {index} (log time {log_time} ns) on `{topic}` does not decode: {reason}"
+    )]
+    BadMessage {
+        path: PathBuf,
+        topic: String,
+        /// Its place in the bag, from 0.
+        index: u64,
+        log_time: u64,
         reason: String,
     },
     #[error("{path}: not a rosbag2 bag: {reason}")]

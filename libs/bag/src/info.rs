@@ -40,8 +40,9 @@ impl BagInfo {
     }
 }
 
-/// Reads the whole bag once and summarises it. Errors only if the bag cannot be opened at
-/// all; damage further in is returned in [`BagInfo::damage`].
+/// Reads the whole bag once and summarises it, decoding every message of a known type.
+/// Errors only if the bag cannot be opened at all; damage further in (or the first message
+/// that does not decode) is returned in [`BagInfo::damage`].
 pub fn bag_info(path: impl AsRef<Path>) -> Result<BagInfo, BagError> {
     let path = path.as_ref();
     let files = crate::reader::bag_files(path)?;
@@ -67,6 +68,18 @@ pub fn bag_info(path: impl AsRef<Path>) -> Result<BagInfo, BagError> {
                 break;
             }
         };
+        // The first message that does not decode is reported; counting goes on.
+        if info.damage.is_none()
+            && let Some(Err(e)) = metriscope_msgs::check_cdr(&msg.topic.type_name, &msg.data)
+        {
+            info.damage = Some(BagError::BadMessage {
+                path: path.to_owned(),
+                topic: msg.topic.name.clone(),
+                index: info.message_count,
+                log_time: msg.log_time,
+                reason: e.to_string(),
+            });
+        }
         info.message_count += 1;
         info.start = Some(info.start.map_or(msg.log_time, |s| s.min(msg.log_time)));
         info.end = Some(info.end.map_or(msg.log_time, |e| e.max(msg.log_time)));

@@ -7,6 +7,7 @@
 //! A bag is either a single `.mcap` file or a rosbag2 directory (`metadata.yaml` plus
 //! `<dir>_0.mcap`, ...), as `ros2 bag` and Python `rosbags` write it.
 
+mod damage;
 mod error;
 mod info;
 mod merge;

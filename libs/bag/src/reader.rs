@@ -191,11 +191,23 @@ impl BagReader {
             inner: BufReader::with_capacity(1 << 16, file),
             pos: pos.clone(),
         };
+        // Every CRC the format has is checked (a chunk's before any of its messages is
+        // delivered). CRC-32 runs at GB/s, far faster than the zstd decompression every
+        // chunk needs anyway. A record claiming more than 1 GiB, or 64 × the file (a
+        // chunk decompresses to more than it stores), is damage, not an allocation.
+        let limit = usize::try_from(len.saturating_mul(64))
+            .unwrap_or(usize::MAX)
+            .max(1 << 30);
+        let options = mcap::sans_io::linear_reader::LinearReaderOptions::default()
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true)
+            .with_record_length_limit(limit);
         self.current = Some(OpenFile {
             path,
             len,
             pos,
-            messages: mcap::io::MessageReader::new(counting),
+            messages: mcap::io::MessageReader::new_with_options(counting, options),
             topics: HashMap::new(),
             read: 0,
         });
@@ -229,23 +241,32 @@ impl Iterator for BagReader {
                 }
                 Some(Err(e)) => {
                     self.failed = true;
-                    let offset = cur.pos.load(std::sync::atomic::Ordering::Relaxed);
-                    let reason = match e {
-                        mcap::McapError::UnexpectedEof => {
-                            "file ends inside a record (truncated)".to_owned()
+                    // The reader's own position is past the damage (it reads ahead): the
+                    // walk over the records finds the damaged one.
+                    let (record, offset, reason) = match crate::damage::locate(&cur.path, cur.len) {
+                        Some(d) => (d.record, d.offset, d.reason),
+                        None => {
+                            let consumed = cur.pos.load(std::sync::atomic::Ordering::Relaxed);
+                            let reason = match e {
+                                mcap::McapError::UnexpectedEof => {
+                                    "file ends inside a record (truncated)".to_owned()
+                                }
+                                mcap::McapError::Io(io)
+                                    if io.kind() == std::io::ErrorKind::UnexpectedEof =>
+                                {
+                                    "file ends inside a record (truncated)".to_owned()
+                                }
+                                other => other.to_string(),
+                            };
+                            ("record".to_owned(), consumed.min(cur.len), reason)
                         }
-                        mcap::McapError::Io(io)
-                            if io.kind() == std::io::ErrorKind::UnexpectedEof =>
-                        {
-                            "file ends inside a record (truncated)".to_owned()
-                        }
-                        other => other.to_string(),
                     };
                     return Some(Err(BagError::Damaged {
                         path: cur.path.clone(),
-                        offset: offset.min(cur.len),
+                        offset,
                         file_len: cur.len,
                         messages_read: cur.read,
+                        record,
                         reason,
                     }));
                 }

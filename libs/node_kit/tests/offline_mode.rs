@@ -177,4 +177,82 @@ fn offline_mode_reports_bad_usage_and_bad_input() {
             .expect("output finalised")
             .all(|m| m.is_ok())
     );
+
+    // Damage inside the file (64 bytes flipped in its chunk's compressed data, which no
+    // truncation check sees): the run fails naming the chunk and where it starts, and the
+    // output is still a readable bag.
+    let mut flipped = bytes.clone();
+    let len_at = |at: usize| {
+        u64::from_le_bytes(flipped[at + 1..at + 9].try_into().expect("8 bytes")) as usize
+    };
+    let mut chunk = 8;
+    while flipped[chunk] != 0x06 {
+        chunk += 9 + len_at(chunk);
+    }
+    let mid = chunk + 9 + len_at(chunk) / 2;
+    for b in &mut flipped[mid..mid + 64] {
+        *b ^= 0x5A;
+    }
+    let bad = dir.path().join("flipped.mcap");
+    std::fs::write(&bad, &flipped).expect("write");
+    let out = dir.path().join("o3.mcap");
+    let err = run_with_shutdown(
+        "shout",
+        &s(&[
+            "shout",
+            "--input",
+            bad.to_str().expect("utf8"),
+            "--output",
+            out.to_str().expect("utf8"),
+        ]),
+        Shutdown::never(),
+        shout,
+    )
+    .expect_err("flipped bytes ignored");
+    let text = format!("{err:#}");
+    assert!(
+        text.contains(&format!("damaged at byte {chunk} ")) && text.contains("in the chunk record"),
+        "{text}"
+    );
+    assert!(
+        BagReader::open(&out)
+            .expect("output finalised")
+            .all(|m| m.is_ok())
+    );
+}
+
+/// A message whose CDR is short is rejected by name, and the run goes on with the rest
+/// (a node never dies because of one bad message).
+#[test]
+fn a_short_cdr_message_is_rejected_and_the_rest_processed() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let input = dir.path().join("short.mcap");
+    let mut w = BagWriter::create(&input).expect("create");
+    let good = |t: &str| RosString { data: t.into() };
+    w.write("/chatter", 1_000, &good("a"), OfferedQos::DEFAULT)
+        .expect("write");
+    let full = metriscope_msgs::to_cdr(&good("a long enough text")).expect("cdr");
+    let topic = w.topic_id("/chatter").expect("topic");
+    w.write_raw(topic, 1_010, 1_010, &full[..9]).expect("write");
+    w.write("/chatter", 1_020, &good("b"), OfferedQos::DEFAULT)
+        .expect("write");
+    w.finish().expect("finish");
+    let output = dir.path().join("out.mcap");
+    let summary = run_with_shutdown(
+        "shout",
+        &s(&[
+            "shout",
+            "--input",
+            input.to_str().expect("utf8"),
+            "--output",
+            output.to_str().expect("utf8"),
+        ]),
+        Shutdown::never(),
+        shout,
+    )
+    .expect("one bad message is not fatal");
+    assert_eq!((summary.messages_in, summary.rejected), (3, 1));
+    // The node's greeting, then the two good messages shouted.
+    let texts: Vec<String> = read_strings(&output).into_iter().map(|m| m.2).collect();
+    assert_eq!(texts, ["hello", "A!", "B!"]);
 }
