@@ -183,8 +183,12 @@ impl Camera {
     fn radial(&self, r2: f64) -> (f64, f64) {
         let [k1, k2, _, _, k3, k4, k5, k6] = self.dist;
         let num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-        let den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6));
         let dnum = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2);
+        // plumb_bob (the common case, in the tracker's inner loop): no denominator.
+        if k4 == 0.0 && k5 == 0.0 && k6 == 0.0 {
+            return (num, dnum);
+        }
+        let den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6));
         let dden = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2);
         // radial and ∂radial/∂(r²).
         (num / den, (dnum * den - num * dden) / (den * den))
