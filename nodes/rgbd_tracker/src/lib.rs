@@ -131,7 +131,7 @@ pub enum TrackError {
 impl Frame {
     /// From rgb8 (or grey when `rgb.len() == w·h`) and depth of the camera's size.
     pub fn new(cam: &Camera, rgb: &[u8], depth: &[f32], levels: usize) -> Result<Self, TrackError> {
-        check_camera(cam)?;
+        let rays = rays(cam)?;
         let n = cam.width as usize * cam.height as usize;
         if depth.len() != n {
             return Err(TrackError::Input(format!(
@@ -182,13 +182,13 @@ impl Frame {
         let mut out = Vec::with_capacity(levels);
         let mut level = Level {
             cam: *cam,
-            rays: rays(cam),
+            rays,
             gray,
             depth,
         };
         for l in 0..levels {
             let next = if l + 1 < levels && level.cam.width >= 32 && level.cam.height >= 32 {
-                Some(level.downsample())
+                Some(level.downsample()?)
             } else {
                 None
             };
@@ -295,19 +295,22 @@ impl HighlightMask {
 /// more than tracking a frame) and shared.
 type Rays = Arc<Vec<(f32, f32)>>;
 
-fn rays(cam: &Camera) -> Rays {
+/// The rays of a usable camera. A calibration is checked ([`check_camera`]) and its rays
+/// computed the first time it is seen, not per frame.
+fn rays(cam: &Camera) -> Result<Rays, TrackError> {
     static CACHE: Mutex<Vec<(Camera, Rays)>> = Mutex::new(Vec::new());
     let mut cache = CACHE.lock().unwrap_or_else(|p| p.into_inner());
     if let Some((_, r)) = cache.iter().find(|(c, _)| c == cam) {
-        return r.clone();
+        return Ok(r.clone());
     }
+    check_camera(cam)?;
     let r = Arc::new(compute_rays(cam));
     // A handful of calibrations × pyramid levels; a changing camera_info must not grow it.
     if cache.len() >= 16 {
         cache.remove(0);
     }
     cache.push((*cam, r.clone()));
-    r
+    Ok(r)
 }
 
 fn compute_rays(cam: &Camera) -> Vec<(f32, f32)> {
@@ -325,7 +328,7 @@ fn compute_rays(cam: &Camera) -> Vec<(f32, f32)> {
 
 impl Level {
     /// 2×2 block means; depth averages the valid values of a block (NaN if none).
-    fn downsample(&self) -> Level {
+    fn downsample(&self) -> Result<Level, TrackError> {
         let cam = self.cam.binned(2);
         let (w, h, sw) = (
             cam.width as usize,
@@ -354,12 +357,12 @@ impl Level {
                 }
             }
         }
-        Level {
-            rays: rays(&cam),
+        Ok(Level {
+            rays: rays(&cam)?,
             cam,
             gray,
             depth,
-        }
+        })
     }
 
     /// Bilinear value and gradient (∂/∂u, ∂/∂v) of `img` at (u, v); None when a needed
