@@ -118,9 +118,22 @@ fn the_wall_is_seen_face_on_with_little_depth_range() {
 /// Sensor noise added at the native 1280×1024 and averaged down to 320×256 is a quarter
 /// of a native pixel's (4 × 4 native pixels per output pixel): the same frame rendered
 /// with two noise seeds differs by √2 × the output noise.
+/// A plain light at the lens: diffuse, no highlights, a little ambient.
+fn matte_light_at_the_lens() -> metriscope_sim::render::Lighting {
+    metriscope_sim::render::Lighting {
+        power: 1.0,
+        falloff: 2.0,
+        offset: [0.0; 3],
+        specular: 0.0,
+        shininess: 20.0,
+        ambient: 0.02,
+        wrap: 0.0,
+        fresnel: 0.0,
+    }
+}
+
 #[test]
 fn native_resolution_noise_averages_down() {
-    use metriscope_sim::render::Lighting;
     use metriscope_sim::rng::SimRng;
     use metriscope_sim::texture::Appearance;
     use metriscope_sim::{Camera, HeightField, Mesh, Renderer, Sensor, Shape};
@@ -136,16 +149,7 @@ fn native_resolution_noise_averages_down() {
         cy: 128.0,
         dist: [0.0; 8],
     };
-    let lighting = Lighting {
-        power: 1.0,
-        falloff: 2.0,
-        offset: [0.0; 3],
-        specular: 0.0,
-        shininess: 20.0,
-        ambient: 0.02,
-        wrap: 0.0,
-        fresnel: 0.0,
-    };
+    let lighting = matte_light_at_the_lens();
     // Looking down at the tissue 80 mm below.
     let pose = nalgebra::Isometry3::rotation(nalgebra::Vector3::x() * std::f64::consts::PI);
     // Output noise σ (8-bit levels) of a sensor with native width `native`.
@@ -196,7 +200,6 @@ fn native_resolution_noise_averages_down() {
 /// the ray through the pixel, whose projection is checked to land back on the pixel.
 #[test]
 fn depth_is_the_depth_along_each_pixels_ray() {
-    use metriscope_sim::render::Lighting;
     use metriscope_sim::rng::SimRng;
     use metriscope_sim::texture::Appearance;
     use metriscope_sim::{Camera, Mesh, Renderer, Sensor};
@@ -237,16 +240,7 @@ fn depth_is_the_depth_along_each_pixels_ray() {
         cy: 62.6,
         dist: metriscope_sim::plumb_bob([-0.12, 0.05, 0.001, -0.002, 0.0]),
     };
-    let lighting = Lighting {
-        power: 1.0,
-        falloff: 2.0,
-        offset: [0.0; 3],
-        specular: 0.0,
-        shininess: 20.0,
-        ambient: 0.02,
-        wrap: 0.0,
-        fresnel: 0.0,
-    };
+    let lighting = matte_light_at_the_lens();
     let sensor = Sensor {
         target: 0.25,
         speed: 0.1,
