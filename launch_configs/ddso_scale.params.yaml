@@ -19,6 +19,10 @@
     min_translation: 0.003
     max_span: 25
     baseline_frames: 10
+    # No pair spans a tracking gap: tracked stamps further apart than this many frame
+    # periods (after max_failures failures in a row rgbd_tracker restarts from its last good
+    # pose). Keep it below rgbd_tracker's max_failures + 1.
+    max_gap_frames: 3.0
     # Pairs whose norm residual exceeds this many robust sigmas are outliers.
     outlier_sigmas: 3.0
     # Kinematics-to-video offset (s, added to image stamps), or estimate it.

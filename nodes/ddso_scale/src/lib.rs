@@ -266,6 +266,14 @@ pub struct DdsoConfig {
     pub pairing: Pairing,
     /// Added to image stamps to look up kinematics (positive: kinematics stamped late).
     pub time_offset_ns: i64,
+    /// A tracking gap: consecutive tracked stamps further apart than this many frame
+    /// periods (the median spacing of the tracked stamps nearby). No pair, and no motion
+    /// of the offset search, spans one: after `max_failures` failures in a row the
+    /// tracker restarts from its last good pose, so a motion across the gap reads the
+    /// camera as still while the arm moved. Keep it below the tracker's
+    /// `max_failures` + 1; a few skipped frames without a restart are harmless but
+    /// also break pairs at the default.
+    pub max_gap_frames: f64,
 }
 
 /// The window's scale from its pairs.
@@ -327,6 +335,7 @@ impl Default for DdsoConfig {
             estimator: Estimator::EnergyRatio,
             pairing: Pairing::Fixed,
             time_offset_ns: 0,
+            max_gap_frames: 3.0,
         }
     }
 }
@@ -364,11 +373,14 @@ impl DdsoConfig {
         if !(finite_nonneg(self.min_translation_m)
             && self.outlier_sigmas.is_finite()
             && self.outlier_sigmas > 0.0
-            && self.max_rel_se > 0.0)
+            && self.max_rel_se > 0.0
+            && self.max_gap_frames.is_finite()
+            && self.max_gap_frames >= 1.0)
         {
             return Err(DdsoError::Config(format!(
-                "min_translation_m {} must be ≥ 0, outlier_sigmas {} and max_rel_se {} > 0",
-                self.min_translation_m, self.outlier_sigmas, self.max_rel_se
+                "min_translation_m {} must be ≥ 0, outlier_sigmas {} and max_rel_se {} > 0, \
+                 max_gap_frames {} ≥ 1",
+                self.min_translation_m, self.outlier_sigmas, self.max_rel_se, self.max_gap_frames
             )));
         }
         Ok(())
@@ -727,7 +739,8 @@ pub fn pair_motions(
 /// depth, whose unit drifts from frame to frame (tracked translations over 10 fixed frames
 /// put six simulated tuning scenes 10–15 % off); selecting by the tracked motion, never by the kinematic one, keeps the
 /// kinematic noise out of the selection. The start is at least the first frame the
-/// kinematics cover.
+/// kinematics cover, and no earlier than the last tracking gap ([`follows_tracking_gap`]:
+/// None for the frame right after one).
 pub fn pair_at(
     tracked: &[StampedPose],
     i: usize,
@@ -740,6 +753,15 @@ pub fn pair_at(
         return None;
     }
     let end = tracked.get(i)?;
+    let segment = segment_start(
+        tracked,
+        i,
+        cfg.baseline_frames.max(cfg.max_span),
+        cfg.max_gap_frames,
+    );
+    if segment == i {
+        return None;
+    }
     let k1 = kinematics.at(end.stamp_ns + time_offset_ns)?;
     let reach = match scale_hint {
         Some(s) if s.is_finite() && s > 0.0 && cfg.pairing == Pairing::TrackedMotion => {
@@ -757,7 +779,8 @@ pub fn pair_at(
                 .unwrap_or(first)
         }
         _ => i.saturating_sub(cfg.baseline_frames),
-    };
+    }
+    .max(segment);
     // The first frame of the baseline the kinematics cover (at the start of a sequence
     // they may begin after the first images).
     let (j, k0) =
@@ -774,6 +797,43 @@ pub fn pair_at(
         kinematic_noise: noise,
         image: img.translation.vector,
     })
+}
+
+/// Median spacing of consecutive stamps (ns); None for fewer than two.
+fn frame_period_ns(poses: &[StampedPose]) -> Option<f64> {
+    let mut gaps: Vec<f64> = poses
+        .windows(2)
+        .map(|w| (w[1].stamp_ns - w[0].stamp_ns) as f64)
+        .collect();
+    (!gaps.is_empty()).then(|| median(&mut gaps))
+}
+
+/// The first frame of the tracking segment that frame `i` belongs to, looking at most
+/// `lookback` frames back: the frame after the latest gap longer than `max_gap_frames`
+/// times the median spacing of those frames' stamps (see [`DdsoConfig::max_gap_frames`]).
+fn segment_start(tracked: &[StampedPose], i: usize, lookback: usize, max_gap_frames: f64) -> usize {
+    let lo = i.saturating_sub(lookback);
+    let Some(period) = frame_period_ns(&tracked[lo..=i]) else {
+        return i;
+    };
+    let limit = period * max_gap_frames;
+    let mut j = i;
+    while j > lo && ((tracked[j].stamp_ns - tracked[j - 1].stamp_ns) as f64) <= limit {
+        j -= 1;
+    }
+    j
+}
+
+/// Whether tracked frame `i` comes right after a tracking gap (or is the first): no pair
+/// ends at it, since none may span the gap ([`DdsoConfig::max_gap_frames`]).
+pub fn follows_tracking_gap(tracked: &[StampedPose], i: usize, cfg: &DdsoConfig) -> bool {
+    i < tracked.len()
+        && segment_start(
+            tracked,
+            i,
+            cfg.baseline_frames.max(cfg.max_span),
+            cfg.max_gap_frames,
+        ) == i
 }
 
 /// Frames between the two poses of each motion `estimate_time_offset` compares: over
@@ -799,13 +859,15 @@ pub const OFFSET_SMOOTHING_NS: i64 = 50_000_000;
 /// with depth from the shipped network, correlating translation magnitudes (our first
 /// estimator) found 114 ms for a true 50 ms; the rotation finds 47.6–52.7 ms on six
 /// scenes (`tests/network_scale.rs`). Both scores are scale-free, so the unknown depth scale
-/// does not matter. Returns (offset, correlation); None when the motion does not vary
-/// enough to tell.
+/// does not matter. Motions that span a tracking gap (longer than `max_gap_frames` frame
+/// periods, [`DdsoConfig::max_gap_frames`]) are left out. Returns (offset, correlation);
+/// None when the motion does not vary enough to tell.
 pub fn estimate_time_offset(
     tracked: &[StampedPose],
     kinematics: &PoseHistory,
     max_offset_ns: i64,
     step_ns: i64,
+    max_gap_frames: f64,
 ) -> Option<(i64, f64)> {
     // A real arm's rotation jitter (1–3 mrad per sample) moved the offset found by up to
     // 15 ms on tuning seeds with true depth; averaging the kinematics over ±50 ms first,
@@ -816,15 +878,26 @@ pub fn estimate_time_offset(
     if step_ns <= 0 || max_offset_ns < 0 || tracked.len() < 8 + gap {
         return None;
     }
-    let motions: Vec<Isometry3<f64>> = tracked
+    let limit = frame_period_ns(tracked)? * max_gap_frames;
+    let windows: Vec<&[StampedPose]> = tracked
         .windows(gap + 1)
+        .filter(|w| {
+            w.windows(2)
+                .all(|p| ((p[1].stamp_ns - p[0].stamp_ns) as f64) <= limit)
+        })
+        .collect();
+    if windows.len() < 8 {
+        return None;
+    }
+    let motions: Vec<Isometry3<f64>> = windows
+        .iter()
         .map(|w| w[0].pose.inverse() * w[gap].pose)
         .collect();
     // Rotation carries the timing when the kinematics turn by more than ~0.05° per
     // motion on average (the tracked rotation's noise is smaller than that).
     let kinematic_rotation = {
-        let (sum, n) = tracked
-            .windows(gap + 1)
+        let (sum, n) = windows
+            .iter()
             .filter_map(|w| kinematics.relative(w[0].stamp_ns, w[gap].stamp_ns))
             .fold((0.0, 0usize), |(s, n), k| (s + k.rotation.angle(), n + 1));
         if n == 0 {
@@ -844,7 +917,7 @@ pub fn estimate_time_offset(
     let corr_at = |offset: i64| -> Option<f64> {
         let mut a = Vec::new();
         let mut b = Vec::new();
-        for (w, im) in tracked.windows(gap + 1).zip(&image) {
+        for (w, im) in windows.iter().zip(&image) {
             if let Some(k) = kinematics.relative(w[0].stamp_ns + offset, w[gap].stamp_ns + offset) {
                 a.push(signal(&k));
                 b.push(*im);

@@ -78,6 +78,12 @@ impl State {
         if let Some(outcome) = &o.offset {
             log_offset(outcome);
         }
+        for stamp in &o.after_gap {
+            log::info!(
+                "tracking gap before the frame stamped {stamp} ns (the tracker may have \
+                 restarted): no pair spans it"
+            );
+        }
         for stamp in &o.uncovered {
             log::warn!("kinematics do not cover the frame stamped {stamp} ns; no estimate");
         }
@@ -111,6 +117,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             .parse()
             .map_err(anyhow::Error::msg)?,
         time_offset_ns: (offset_s * 1e9).round() as i64,
+        max_gap_frames: node.param("max_gap_frames", d.max_gap_frames)?,
     };
     cfg.validate()?;
     let mode: String = node.param("mode", "online".to_owned())?;

@@ -11,7 +11,7 @@
 
 use crate::{
     DdsoConfig, DdsoError, Estimate, OnlineFilter, PoseHistory, StampedPose, estimate_time_offset,
-    offline, pair_at, pair_motions,
+    follows_tracking_gap, offline, pair_at, pair_motions,
 };
 
 /// Which poses the time offset was estimated from.
@@ -73,6 +73,9 @@ pub struct Output {
     /// Stamps of tracked frames whose pair the kinematics history does not reach (it
     /// starts later, or was trimmed): no estimate for them.
     pub uncovered: Vec<i64>,
+    /// Stamps of tracked frames right after a tracking gap (`DdsoConfig::max_gap_frames`:
+    /// the tracker may have restarted): no pair ends at them.
+    pub after_gap: Vec<i64>,
 }
 
 fn ensure_after(last: Option<&StampedPose>, p: &StampedPose) -> Result<(), DdsoError> {
@@ -112,6 +115,7 @@ fn search(
     search: &OffsetSearch,
     online: bool,
     fallback_ns: i64,
+    max_gap_frames: f64,
 ) -> OffsetOutcome {
     let (poses, source) = offset_poses(tracked, with_highlights, online);
     let step_ns = if online {
@@ -119,7 +123,13 @@ fn search(
     } else {
         OFFLINE_STEP_NS
     };
-    match estimate_time_offset(poses, kinematics, search.max_offset_ns, step_ns) {
+    match estimate_time_offset(
+        poses,
+        kinematics,
+        search.max_offset_ns,
+        step_ns,
+        max_gap_frames,
+    ) {
         Some((offset_ns, correlation)) => OffsetOutcome::Found {
             offset_ns,
             correlation,
@@ -226,6 +236,7 @@ impl OnlineStream {
                 &self.search,
                 true,
                 self.offset_ns,
+                self.filter.config().max_gap_frames,
             );
             self.offset_ns = chosen(&outcome);
             out.offset = Some(outcome);
@@ -245,6 +256,10 @@ impl OnlineStream {
             self.history.drain(..excess);
             let i = self.history.len() - 1;
             if i == 0 {
+                continue;
+            }
+            if follows_tracking_gap(&self.history, i, &cfg) {
+                out.after_gap.push(self.history[i].stamp_ns);
                 continue;
             }
             let hint = self.filter.scale_hint();
@@ -325,6 +340,7 @@ impl OfflineStream {
                 &self.search,
                 false,
                 offset_ns,
+                self.cfg.max_gap_frames,
             );
             offset_ns = chosen(&outcome);
             offset = Some(outcome);

@@ -352,3 +352,130 @@ fn offline_gives_the_centred_filter_with_the_offset_from_any_poses_with_highligh
     let pairs = pair_motions(&all_tracked, &kin, offset_ns, &cfg);
     assert_same(&r.estimates, &offline(&pairs, &cfg).expect("offline"), 0.0);
 }
+
+/// A tracker that loses frames 80–86 and restarts: frame 87 becomes a new keyframe at the
+/// last good pose (frame 79's), as `rgbd_tracker` restarts after `max_failures` failures,
+/// so its poses from then on are offset by the motion it missed.
+fn restarting_track(frames: usize) -> Vec<StampedPose> {
+    let (lost, resumed) = (80i64, 87i64);
+    let last_good = tracked(79 * FRAME_NS, 0).pose;
+    let restart = tracked(resumed * FRAME_NS, 0).pose;
+    (0..frames as i64)
+        .filter(|i| !(lost..resumed).contains(i))
+        .map(|i| {
+            let p = tracked(i * FRAME_NS, 0);
+            if i < lost {
+                p
+            } else {
+                StampedPose {
+                    stamp_ns: p.stamp_ns,
+                    pose: last_good * restart.inverse() * p.pose,
+                }
+            }
+        })
+        .collect()
+}
+
+/// No pair spans a tracking restart: with exact kinematics every estimate stays at the
+/// true scale, online and offline, and the frame after the gap is named. With the gap
+/// rule switched off (`max_gap_frames` larger than the gap) the pairs across the restart
+/// read the camera as still while the arm moved: the check that the rule is what keeps
+/// them out.
+#[test]
+fn no_pair_spans_a_tracking_restart() {
+    let frames = 200;
+    let track = restarting_track(frames);
+    let mut kin = PoseHistory::new(100_000);
+    for (_, input) in arrivals(frames, 0) {
+        if let Input::Kinematics(p) = input {
+            kin.push(p).expect("in order");
+        }
+    }
+    let worst = |estimates: &[ddso_scale::Estimate]| {
+        estimates
+            .iter()
+            .filter(|e| e.valid)
+            .map(|e| (e.scale / SCALE - 1.0).abs())
+            .fold(0.0f64, f64::max)
+    };
+    for pairing in [
+        ddso_scale::Pairing::Fixed,
+        ddso_scale::Pairing::TrackedMotion,
+    ] {
+        let cfg = DdsoConfig {
+            pairing,
+            time_offset_ns: LATENCY_NS,
+            ..DdsoConfig::default()
+        };
+        let off = DdsoConfig {
+            max_gap_frames: 100.0,
+            ..cfg.clone()
+        };
+        let pairs = pair_motions(&track, &kin, LATENCY_NS, &cfg);
+        // One pair per tracked frame but the first and the one after the gap.
+        assert_eq!(pairs.len(), track.len() - 2, "{pairing:?}");
+        assert!(pairs.iter().all(|p| p.stamp_ns != 87 * FRAME_NS));
+        let offline_est = offline(&pairs, &cfg).expect("offline");
+        let online_est = online(&track, &kin, LATENCY_NS, &cfg).expect("online");
+        // Exact kinematics and poses. The only error is the jitter the energy ratio
+        // subtracts, measured from the samples' second differences: on this smooth motion
+        // (≤ 0.015 m/s², 10 ms samples) about 1e-6 mm², against ≥ 9 mm² per pair: ≤ 1e-6.
+        assert!(
+            worst(&offline_est) < 1e-6,
+            "{pairing:?} offline {}",
+            worst(&offline_est)
+        );
+        assert!(
+            worst(&online_est) < 1e-6,
+            "{pairing:?} online {}",
+            worst(&online_est)
+        );
+        // Without the rule, the pairs across the restart are far off. (On these exact
+        // data the filter's outlier rejection still drops them; under a real arm's
+        // jitter it cannot tell them from the rest.)
+        let ratio_error = |pairs: &[ddso_scale::PairMotion]| {
+            pairs
+                .iter()
+                .map(|p| (p.ratio() / SCALE - 1.0).abs())
+                .fold(0.0f64, f64::max)
+        };
+        // A pair's own ratio carries the subtracted jitter against its own motion, which
+        // for a pair of one frame (the first after the gap) can be 0.1 mm: ≤ 1e-4.
+        assert!(
+            ratio_error(&pairs) < 1e-4,
+            "{pairing:?} {}",
+            ratio_error(&pairs)
+        );
+        let across = pair_motions(&track, &kin, LATENCY_NS, &off);
+        assert_eq!(across.len(), track.len() - 1);
+        assert!(
+            ratio_error(&across) > 0.3,
+            "{pairing:?}: the restart did not matter ({})",
+            ratio_error(&across)
+        );
+    }
+    // The node's streams say which frame came after the gap, and find the offset.
+    let mut stream = OnlineStream::new(DdsoConfig::default(), search(60)).expect("stream");
+    let mut after_gap = Vec::new();
+    let mut kept = track.iter().peekable();
+    for (_, input) in arrivals(frames, 0) {
+        let out = match input {
+            Input::Kinematics(p) => stream.push_kinematics(p),
+            // The lost frames never arrive; the others arrive as the restarted track.
+            Input::Tracked(p) => match kept.peek() {
+                Some(k) if k.stamp_ns == p.stamp_ns => {
+                    stream.push_tracked(*kept.next().expect("peeked"))
+                }
+                _ => continue,
+            },
+        }
+        .expect("accepted");
+        after_gap.extend(out.after_gap);
+    }
+    assert_eq!(after_gap, vec![87 * FRAME_NS]);
+    assert!(
+        (stream.offset_ns() - LATENCY_NS).abs() <= 2_000_000,
+        "offset {}",
+        stream.offset_ns()
+    );
+}

@@ -1,7 +1,8 @@
 //! DDSO with the shipped depth network: on six simulated sequences none of the weights
 //! were trained on, the tracker runs on the network's relative depth as the pipeline
-//! ships it (`TrackerConfig::network_depth`, specular highlights left out, the frames
-//! tracked a second time with all pixels for the time offset), the kinematics carry a
+//! ships it (`rgbd_tracker`'s `DualTracker` with `TrackerConfig::network_depth`: specular
+//! highlights left out, the frames tracked a second time with all pixels for the time
+//! offset, each track restarting after five failures in a row), the kinematics carry a
 //! real arm's error (the simulator's default) and are delayed by a further 40 ms, and the
 //! pipeline must recover the time offset to within one frame and the true scale (median
 //! over frames of median(GT depth) / median(relative depth)) to within a guard. These six
@@ -22,7 +23,8 @@ use ddso_scale::{
 use metriscope_depthnet::inference::DepthEstimator;
 use metriscope_eval::poses::{Alignment, evaluate};
 use metriscope_sim::{Scenario, SimConfig, Simulation, Style, seeds};
-use rgbd_tracker::{Frame, HighlightMask, KeyframePolicy, Odometry, Tracker, TrackerConfig};
+use rgbd_tracker::stream::DualTracker;
+use rgbd_tracker::{HighlightMask, KeyframePolicy, Tracker, TrackerConfig};
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -54,6 +56,16 @@ const HIGHLIGHTS: HighlightMask = HighlightMask {
     threshold: 245,
     dilation: 2,
 };
+
+/// No mask (a threshold above 255).
+const NO_MASK: HighlightMask = HighlightMask {
+    threshold: 256,
+    dilation: 0,
+};
+
+/// `rgbd_tracker`'s `max_failures`: after this many failures in a row the odometry
+/// restarts from its last good pose.
+const MAX_FAILURES: usize = 5;
 
 struct Run {
     frame_ns: f64,
@@ -148,9 +160,19 @@ fn run_styled(
     let frame_ns = 1e9 / cfg.fps;
     let mut sim = Simulation::new(cfg).expect("sim");
     let cam = *sim.camera();
-    let mut odo = Odometry::new(Tracker::new(tracker.clone()), KeyframePolicy::default());
-    let mut all_pixels = (depth == DepthSource::Network)
-        .then(|| Odometry::new(Tracker::new(tracker), KeyframePolicy::default()));
+    // The node's tracking: with the network's depth, one track without the highlights and
+    // one with all pixels (for the offset), each restarting as the node does.
+    let mask = if depth == DepthSource::Network {
+        HIGHLIGHTS
+    } else {
+        NO_MASK
+    };
+    let mut tracking = DualTracker::new(
+        Tracker::new(tracker),
+        KeyframePolicy::default(),
+        mask,
+        MAX_FAILURES,
+    );
     let mut offset_poses = Vec::new();
     let mut tracked = Vec::new();
     let mut camera_poses = Vec::new();
@@ -191,35 +213,23 @@ fn run_styled(
         });
         previous_truth = Some(f.camera_pose);
         let input: Vec<f32> = match depth {
-            DepthSource::NetworkAllPixels => rel,
+            DepthSource::Network | DepthSource::NetworkAllPixels => rel,
             DepthSource::TruthInNetworkUnits => {
                 f.depth.iter().map(|&d| d / true_scale as f32).collect()
             }
-            DepthSource::Network => {
-                if let Some(o) = &mut all_pixels {
-                    let frame = Frame::new(&cam, &f.rgb, &rel, 3).expect("frame");
-                    if let Ok((pose, _)) = o.push(frame) {
-                        offset_poses.push(StampedPose {
-                            stamp_ns: f.stamp_ns,
-                            pose,
-                        });
-                    }
-                }
-                let mut d = rel;
-                HIGHLIGHTS
-                    .mask_depth(cam.width as usize, cam.height as usize, &f.rgb, &mut d)
-                    .expect("highlights");
-                d
-            }
         };
-        let frame = Frame::new(&cam, &f.rgb, &input, 3).expect("frame");
-        match odo.push(frame) {
-            Ok((pose, _)) => {
-                tracked.push(StampedPose {
-                    stamp_ns: f.stamp_ns,
-                    pose,
-                });
-            }
+        let poses = tracking.track(&cam, &f.rgb, &input);
+        if let Some(Ok(pose)) = poses.with_highlights {
+            offset_poses.push(StampedPose {
+                stamp_ns: f.stamp_ns,
+                pose,
+            });
+        }
+        match poses.main {
+            Ok(pose) => tracked.push(StampedPose {
+                stamp_ns: f.stamp_ns,
+                pose,
+            }),
             Err(_) => failures += 1,
         }
     }
@@ -233,7 +243,7 @@ fn run_styled(
             })
             .expect("kinematics");
     }
-    if all_pixels.is_none() {
+    if depth != DepthSource::Network {
         offset_poses = tracked.clone();
     }
     Run {
@@ -255,7 +265,13 @@ fn run_styled(
 /// The time offset `poses` give against the run's kinematics, and its correlation
 /// (searched over ±200 ms in 1 ms steps).
 fn offset_of(r: &Run, poses: &[StampedPose]) -> Option<(i64, f64)> {
-    estimate_time_offset(poses, &r.kinematics, 200_000_000, 1_000_000)
+    estimate_time_offset(
+        poses,
+        &r.kinematics,
+        200_000_000,
+        1_000_000,
+        DdsoConfig::network_depth().max_gap_frames,
+    )
 }
 
 /// ATE of `poses` (one run's tracking) after Sim(3) alignment, % of the path.
@@ -368,26 +384,28 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_guarded_scale() {
 /// Test scenes in `fatty`, a style used neither for training the shipped weights nor for
 /// tuning anything, with a real arm's kinematic error (the simulator's default): two of
 /// each scene, the face-on `wall` included. Settings were frozen before these were run.
-/// (Block 5801–5808 chose between two weight sets and is no longer held out.)
+/// (Block 5801–5808 chose between two weight sets and is no longer held out; 5821–5828
+/// was seen while the node's restart was brought into this harness.)
 const HELD_OUT: [(Scenario, u64); 8] = [
-    (Scenario::Wall, seeds::TEST.start + 821),
-    (Scenario::Abdomen, seeds::TEST.start + 822),
-    (Scenario::Folds, seeds::TEST.start + 823),
-    (Scenario::Cavity, seeds::TEST.start + 824),
-    (Scenario::Wall, seeds::TEST.start + 825),
-    (Scenario::Abdomen, seeds::TEST.start + 826),
-    (Scenario::Folds, seeds::TEST.start + 827),
-    (Scenario::Cavity, seeds::TEST.start + 828),
+    (Scenario::Wall, seeds::TEST.start + 831),
+    (Scenario::Abdomen, seeds::TEST.start + 832),
+    (Scenario::Folds, seeds::TEST.start + 833),
+    (Scenario::Cavity, seeds::TEST.start + 834),
+    (Scenario::Wall, seeds::TEST.start + 835),
+    (Scenario::Abdomen, seeds::TEST.start + 836),
+    (Scenario::Folds, seeds::TEST.start + 837),
+    (Scenario::Cavity, seeds::TEST.start + 838),
 ];
 
 /// What the shipped pipeline achieved on `HELD_OUT` when it was first run (README,
-/// "Held-out checks"): the protocol asks for every scene, it got six of eight for the
-/// depth and for the offset, and a scale on seven, within 12.4 %. These guards hold that
-/// level; the protocol's own bounds are printed per scene.
-const HELD_OUT_MIN_DEPTH_OK: usize = 6;
-const HELD_OUT_MIN_OFFSET_OK: usize = 6;
+/// "Held-out checks"): the protocol asks for every scene; it got the depth on five of
+/// eight, the offset on eight (one 38.5 ms off, so the guard leaves one), and a scale on
+/// six, within 22.5 %. These guards hold that level; the protocol's own verdict is
+/// printed per scene.
+const HELD_OUT_MIN_DEPTH_OK: usize = 5;
+const HELD_OUT_MIN_OFFSET_OK: usize = 7;
 const HELD_OUT_MIN_SCALES: usize = 6;
-const HELD_OUT_SCALE_GUARD: f64 = 0.15;
+const HELD_OUT_SCALE_GUARD: f64 = 0.25;
 
 /// The held-out checks of the evaluation protocol, per scene: the shipped network's depth
 /// at most 0.6 × a flat depth's Abs Rel (median-scaled, the same frames) with a median

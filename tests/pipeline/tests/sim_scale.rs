@@ -185,6 +185,7 @@ fn scale_and_offset_across_the_kinematic_error_range() {
                 &seq.kinematics,
                 200_000_000,
                 1_000_000,
+                DdsoConfig::default().max_gap_frames,
             )
             .expect("offset");
             let pairs = pair_motions(&seq.tracked, &seq.kinematics, offset, &cfg);
@@ -307,6 +308,7 @@ fn tuning_of_the_filter_on_tuning_seeds() {
                 &seq.kinematics,
                 200_000_000,
                 1_000_000,
+                DdsoConfig::default().max_gap_frames,
             )
             .expect("offset");
             eprintln!(
