@@ -55,6 +55,11 @@ pub struct SimArgs {
     /// end) instead of drawing per seed: one point of the range, for sweeps.
     #[arg(long, value_parser = unit_fraction)]
     pub kinematic_error_level: Option<f64>,
+    /// Also write `/kinematics/camera_pose`, as the `kinematics` node computes it from each
+    /// `/joint_states` (with their errors): a bag that photometric training with known
+    /// poses (`metriscope train depth --pose-topic`) can read on its own.
+    #[arg(long)]
+    pub kinematic_pose: bool,
     /// zstd level of the bag's chunks (19 for the shipped bags: smallest, slower).
     #[arg(long, default_value_t = 3)]
     pub compression_level: u32,
@@ -112,7 +117,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
 
     // Static transforms of the arm, as the kinematics node would publish them.
     let model = RobotModel::from_urdf_file(kinematics::default_urdf_path())?;
-    let kin = Kinematics::new(model, KinConfig::default())?;
+    let mut kin = Kinematics::new(model, KinConfig::default())?;
     let start = Time::from_nanos(cfg.start_ns);
     let statics = TFMessage {
         transforms: kin
@@ -186,6 +191,23 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
                 &msg,
                 OfferedQos::SENSOR_DATA,
             )?;
+            if args.kinematic_pose {
+                // A sample the node would refuse (a repeated stamp) gets no pose, as there.
+                if let Ok(u) = kin.update(j.stamp_ns, &msg.name, &msg.position) {
+                    w.write(
+                        "/kinematics/camera_pose",
+                        (j.stamp_ns + JOINT_TRANSPORT_NS) as u64,
+                        &pose_convert::pose_stamped(
+                            Header {
+                                stamp: msg.header.stamp,
+                                frame_id: kin.config().base_frame.clone(),
+                            },
+                            &u.camera_pose,
+                        ),
+                        OfferedQos::DEFAULT,
+                    )?;
+                }
+            }
             next_joint += 1;
         }
         let stamp = Time::from_nanos(f.stamp_ns);

@@ -12,6 +12,8 @@ use metriscope_depthnet::geometry::Camera;
 use metriscope_depthnet::inference::export_depth_weights;
 use metriscope_depthnet::pose_net::PoseNetConfig;
 use metriscope_depthnet::train::{DepthSample, Snippet, TrainConfig, Trainer};
+use metriscope_msgs::geometry_msgs::PoseStamped;
+use metriscope_msgs::pose_convert;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
 use serde::{Deserialize, Serialize};
 
@@ -83,6 +85,17 @@ pub struct DepthArgs {
     pub depth_topic: String,
     #[arg(long, default_value = "/camera/image_raw")]
     pub image_topic: String,
+    /// With --supervision photometric: the camera poses of a known motion
+    /// (geometry_msgs/PoseStamped, translation in metres; e.g. `/kinematics/camera_pose`
+    /// from the robot, or SCARED's imported poses). Each warp then takes its rotation and
+    /// translation direction from them, and PoseNet only the depth's unit. Snippets the
+    /// poses do not cover are left out (and counted).
+    #[arg(long)]
+    pub pose_topic: Option<String>,
+    /// Added to image stamps to look the poses up (s; positive: poses stamped late), e.g.
+    /// the offset `ddso_scale` found.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub pose_time_offset: f64,
     #[arg(long, default_value = "/camera/camera_info")]
     pub info_topic: String,
 }
@@ -189,10 +202,19 @@ fn rgb_of(img: &Image) -> anyhow::Result<Vec<u8>> {
     Ok(metriscope_msgs::image_convert::rgb8(img)?)
 }
 
-/// Frames of one bag at the training size, in stamp order, with the camera (from the
-/// camera_info nearest in stamp; its size must be the image's).
-fn load_bag(path: &Path, args: &DepthArgs) -> anyhow::Result<(Vec<Vec<u8>>, Camera)> {
+/// One bag's frames at the training size, in stamp order: their stamps, the camera (from
+/// the camera_info nearest in stamp; its size must be the image's) and, with
+/// `--pose-topic`, the poses on it.
+struct BagFrames {
+    stamps: Vec<i64>,
+    frames: Vec<Vec<u8>>,
+    camera: Camera,
+    poses: Option<ddso_scale::PoseHistory>,
+}
+
+fn load_bag(path: &Path, args: &DepthArgs) -> anyhow::Result<BagFrames> {
     let mut infos: Vec<(i64, CameraInfo)> = Vec::new();
+    let mut poses: Vec<ddso_scale::StampedPose> = Vec::new();
     // (stamp, original size, rgb at the training size)
     let mut frames: Vec<(i64, (u32, u32), Vec<u8>)> = Vec::new();
     for m in BagReader::open(path)? {
@@ -221,6 +243,16 @@ fn load_bag(path: &Path, args: &DepthArgs) -> anyhow::Result<(Vec<Vec<u8>>, Came
                 .into_raw()
             };
             frames.push((img.header.stamp.to_nanos(), (img.width, img.height), rgb));
+        } else if Some(&m.topic.name) == args.pose_topic.as_ref() {
+            let p: PoseStamped = m
+                .decode()
+                .with_context(|| format!("{}: {}", path.display(), m.topic.name))?;
+            let pose = pose_convert::isometry(&p.pose)
+                .with_context(|| format!("{}: {}", path.display(), m.topic.name))?;
+            poses.push(ddso_scale::StampedPose {
+                stamp_ns: p.header.stamp.to_nanos(),
+                pose,
+            });
         }
     }
     let Some((stamp, size, _)) = frames.first() else {
@@ -251,7 +283,43 @@ fn load_bag(path: &Path, args: &DepthArgs) -> anyhow::Result<(Vec<Vec<u8>>, Came
         .with_context(|| format!("{}: camera_info", path.display()))?
         .scaled(args.width as u32, args.height as u32);
     frames.sort_by_key(|f| f.0);
-    Ok((frames.into_iter().map(|f| f.2).collect(), k))
+    let poses = match &args.pose_topic {
+        None => None,
+        Some(topic) => {
+            if poses.is_empty() {
+                bail!("{}: no poses on {topic}", path.display());
+            }
+            poses.sort_by_key(|p| p.stamp_ns);
+            // Repeated stamps (a recorder's duplicates) keep their first pose.
+            poses.dedup_by_key(|p| p.stamp_ns);
+            let mut h = ddso_scale::PoseHistory::new(usize::MAX);
+            for p in poses {
+                h.push(p)
+                    .with_context(|| format!("{}: {topic}", path.display()))?;
+            }
+            Some(h)
+        }
+    };
+    let (stamps, frames) = frames.into_iter().map(|f| (f.0, f.2)).unzip();
+    Ok(BagFrames {
+        stamps,
+        frames,
+        camera: k,
+        poses,
+    })
+}
+
+/// The motion from the target frame's camera to a source frame's (points in the target's
+/// frame to the source's, metres), from poses looked up at the stamps plus `offset_ns`.
+fn known_motion(
+    poses: &ddso_scale::PoseHistory,
+    target_ns: i64,
+    source_ns: i64,
+    offset_ns: i64,
+) -> Option<nalgebra::Isometry3<f64>> {
+    let target = poses.at(target_ns + offset_ns)?;
+    let source = poses.at(source_ns + offset_ns)?;
+    Some(source.inverse() * target)
 }
 
 pub fn run(cmd: &TrainCommand) -> anyhow::Result<()> {
@@ -279,6 +347,17 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let mut snippets = Vec::new();
     let mut samples = Vec::new();
+    if a.pose_time_offset.abs() > 1.0 || !a.pose_time_offset.is_finite() {
+        bail!(
+            "--pose-time-offset {} s is not a plausible offset (|·| ≤ 1 s)",
+            a.pose_time_offset
+        );
+    }
+    if a.pose_topic.is_some() && a.supervision != Supervision::Photometric {
+        bail!("--pose-topic is for --supervision photometric");
+    }
+    // Snippets the poses do not cover.
+    let mut uncovered = 0usize;
     let mut preview = None;
     if a.supervision == Supervision::Depth {
         for b in &a.bags {
@@ -299,7 +378,12 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         .iter()
         .filter(|_| a.supervision == Supervision::Photometric)
     {
-        let (frames, cam) = load_bag(b, a)?;
+        let BagFrames {
+            stamps,
+            frames,
+            camera: cam,
+            poses,
+        } = load_bag(b, a)?;
         let k = a.frame_stride.max(1);
         if frames.len() < 2 * k + 1 {
             log::warn!("{}: fewer than {} frames; skipped", b.display(), 2 * k + 1);
@@ -308,7 +392,22 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         if preview.is_none() {
             preview = Some(frames[frames.len() / 2].clone());
         }
+        let offset_ns = (a.pose_time_offset * 1e9).round() as i64;
         for i in k..frames.len() - k {
+            let motions = match &poses {
+                None => None,
+                Some(p) => {
+                    let m =
+                        [i - k, i + k].map(|j| known_motion(p, stamps[i], stamps[j], offset_ns));
+                    match m {
+                        [Some(prev), Some(next)] => Some([prev, next]),
+                        _ => {
+                            uncovered += 1;
+                            continue;
+                        }
+                    }
+                }
+            };
             snippets.push(Snippet {
                 frames: [
                     frames[i - k].clone(),
@@ -316,8 +415,12 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
                     frames[i + k].clone(),
                 ],
                 k: cam,
+                motions,
             });
         }
+    }
+    if uncovered > 0 {
+        log::warn!("{uncovered} snippets left out: the poses do not cover their stamps");
     }
     let n_items = match a.supervision {
         Supervision::Photometric => snippets.len(),

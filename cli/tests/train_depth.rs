@@ -203,3 +203,96 @@ fn supervised_from_reference_depth_and_its_errors() {
         text(&o.stderr)
     );
 }
+
+/// `metriscope sim --kinematic-pose` writes the kinematics node's camera pose for every
+/// joint state it would accept, near the true pose (the error model's jitter, drift,
+/// hand-eye error and ≤ 50 ms latency keep it within a few millimetres on this slow
+/// motion; a wrong frame or a missing hand-eye transform would put it centimetres off),
+/// and `train depth --pose-topic` trains on it, or names the topic a bag lacks.
+#[test]
+fn training_with_the_robots_poses() {
+    use metriscope_msgs::geometry_msgs::PoseStamped;
+    use metriscope_msgs::sensor_msgs::JointState;
+    let dir = tempfile::tempdir().expect("tmp");
+    let bag = dir.path().join("sim.mcap");
+    let o = metriscope()
+        .args(["sim", "--scenario", "folds", "--seed", "6", "--frames", "6"])
+        .args([
+            "--width",
+            "64",
+            "--height",
+            "64",
+            "--kinematic-pose",
+            "--out",
+        ])
+        .arg(&bag)
+        .output()
+        .expect("sim");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let (mut joint_stamps, mut kinematic, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+    for m in metriscope_bag::BagReader::open(&bag).expect("bag") {
+        let m = m.expect("message");
+        match m.topic.name.as_str() {
+            "/joint_states" => {
+                let j: JointState = m.decode().expect("joint state");
+                joint_stamps.push(j.header.stamp.to_nanos());
+            }
+            "/kinematics/camera_pose" | "/ground_truth/camera_pose" => {
+                let p: PoseStamped = m.decode().expect("pose");
+                let iso = metriscope_msgs::pose_convert::isometry(&p.pose).expect("pose");
+                let v = if m.topic.name.starts_with("/kin") {
+                    &mut kinematic
+                } else {
+                    &mut truth
+                };
+                v.push((p.header.stamp.to_nanos(), iso));
+            }
+            _ => {}
+        }
+    }
+    // One pose per joint state with a new stamp (repeated samples are refused).
+    joint_stamps.dedup();
+    assert_eq!(kinematic.len(), joint_stamps.len());
+    for (stamp, pose) in &truth {
+        let (_, nearest) = kinematic
+            .iter()
+            .min_by_key(|(s, _)| (s - stamp).abs())
+            .expect("poses");
+        let off = (nearest.translation.vector - pose.translation.vector).norm();
+        assert!(off < 5e-3, "kinematic pose {off} m from the true one");
+    }
+    let train = |b: &std::path::Path, name: &str| {
+        metriscope()
+            .args(["train", "depth", "--bags"])
+            .arg(b)
+            .arg("--out")
+            .arg(dir.path().join(name))
+            .args(["--width", "64", "--height", "64", "--epochs", "1"])
+            .args(["--pose-topic", "/kinematics/camera_pose"])
+            .output()
+            .expect("train")
+    };
+    let o = train(&bag, "run");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stdout).contains("4 snippets"),
+        "{}",
+        text(&o.stdout)
+    );
+    // The same scene without the poses.
+    let plain = dir.path().join("plain.mcap");
+    let o = metriscope()
+        .args(["sim", "--scenario", "folds", "--seed", "6", "--frames", "6"])
+        .args(["--width", "64", "--height", "64", "--out"])
+        .arg(&plain)
+        .output()
+        .expect("sim");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let o = train(&plain, "bad");
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("no poses on /kinematics/camera_pose"),
+        "{}",
+        text(&o.stderr)
+    );
+}

@@ -78,7 +78,17 @@ pub struct Snippet {
     /// t−1, t, t+1; each `3 · width · height` bytes, row major.
     pub frames: [Vec<u8>; 3],
     pub k: Camera,
+    /// The known camera motions from the target (t) to each source (t−1, t+1): the
+    /// isometry taking points in the target camera's frame to the source camera's, with
+    /// the translation in metres (e.g. from the robot's kinematics). With them, the warp
+    /// uses their rotations and translation directions, and PoseNet gives only the
+    /// depth's unit (see [`Trainer::loss`]).
+    pub motions: Option<[nalgebra::Isometry3<f64>; 2]>,
 }
+
+/// Known motions shorter than this (m, both together) leave the snippet to PoseNet: a
+/// still scope gives no direction, and the unit would be 0/0.
+const MIN_KNOWN_MOTION_M: f64 = 1e-5;
 
 /// One rgb8 frame at the training size and its reference depth (`width · height`
 /// values, any unit, NaN = none), for training from simulated ground truth.
@@ -276,7 +286,7 @@ impl Trainer {
 
     /// The snippet as `[1, 3, H, W]` tensors in [0, 1], augmented (same flip and colour
     /// change for all three frames) and its camera (cx and p2 mirrored on a flip).
-    fn tensors(&mut self, s: &Snippet) -> Result<([Tensor; 3], Camera)> {
+    fn tensors(&mut self, s: &Snippet) -> Result<([Tensor; 3], Camera, bool)> {
         let (out, flip) = self.augment(&[&s.frames[0], &s.frames[1], &s.frames[2]])?;
         let mut k = s.k;
         if flip {
@@ -288,7 +298,7 @@ impl Trainer {
         let [a, b, c]: [Tensor; 3] = out
             .try_into()
             .map_err(|_| candle_core::Error::msg("3 frames"))?;
-        Ok(([a, b, c], k))
+        Ok(([a, b, c], k, flip))
     }
 
     /// rgb8 frames at the training size as `[1, 3, H, W]` tensors in [0, 1], with one
@@ -494,13 +504,56 @@ impl Trainer {
     }
 
     /// The loss of one snippet (a graph to differentiate) and its auto-mask fraction.
+    ///
+    /// With known motions ([`Snippet::motions`]), each warp takes its rotation and its
+    /// translation's direction from them, and one factor λ (depth units per metre) turns
+    /// their metres into the depth's unit: λ = Σ‖t_PoseNet‖ / Σ‖t_known‖ over the two
+    /// sources, so PoseNet learns only the unit. The ambiguity that self-supervision
+    /// otherwise resolves from the images alone (a rotation that mimics a translation,
+    /// the ratio of the two motions) is taken away.
     pub fn loss(&mut self, s: &Snippet) -> Result<(Tensor, f64)> {
-        let ([prev, target, next], k) = self.tensors(s)?;
+        let ([prev, target, next], k, flip) = self.tensors(s)?;
         let disps = self.depth.forward(&target)?;
         let mut motions = Vec::new();
         for src in [&prev, &next] {
             let (aa, t) = self.pose.forward(&target, src)?;
             motions.push((rodrigues(&aa)?, t));
+        }
+        if let Some(known) = &s.motions {
+            let metres: f64 = known.iter().map(|m| m.translation.vector.norm()).sum();
+            if metres >= MIN_KNOWN_MOTION_M {
+                let units = motions.iter().try_fold(None::<Tensor>, |acc, (_, t)| {
+                    let n = t.sqr()?.sum_keepdim(1)?.sqrt()?; // [B, 1]
+                    Ok::<_, candle_core::Error>(Some(match acc {
+                        None => n,
+                        Some(a) => (a + n)?,
+                    }))
+                })?;
+                let lambda = units
+                    .ok_or_else(|| candle_core::Error::msg("no sources"))?
+                    .affine(1.0 / metres, 0.0)?;
+                let dev = target.device().clone();
+                motions = known
+                    .iter()
+                    .map(|m| {
+                        // A flipped snippet sees the mirrored motion: M R M and M t, with
+                        // M = diag(−1, 1, 1).
+                        let sign = |i: usize| if flip && i == 0 { -1.0 } else { 1.0 };
+                        let r = m.rotation.to_rotation_matrix();
+                        let mut rot = [0f32; 9];
+                        let mut t = [0f32; 3];
+                        for i in 0..3 {
+                            for j in 0..3 {
+                                rot[3 * i + j] = (sign(i) * sign(j) * r[(i, j)]) as f32;
+                            }
+                            t[i] = (sign(i) * m.translation.vector[i]) as f32;
+                        }
+                        let rot = Tensor::from_slice(&rot, (1, 3, 3), &dev)?;
+                        let t = Tensor::from_slice(&t, (1, 3), &dev)?.broadcast_mul(&lambda)?;
+                        Ok((rot, t))
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+            }
         }
         // Appearance flow of each source, predicted once at full resolution from the
         // full-resolution rigid warp (then pooled per scale).

@@ -26,6 +26,33 @@ fn snippets(n: usize) -> Vec<Snippet> {
                 frames[i + 1].clone(),
             ],
             k,
+            motions: None,
+        })
+        .collect()
+}
+
+/// `snippets` with the true camera motions as known motions (target → each source).
+fn snippets_with_motions(n: usize) -> Vec<Snippet> {
+    let mut sim = Simulation::new(SimConfig {
+        scenario: Scenario::Folds,
+        seed: 3,
+        frames: n + 2,
+        width: 64,
+        height: 64,
+        ..SimConfig::default()
+    })
+    .expect("sim");
+    let poses: Vec<_> = (0..n + 2).map(|i| sim.render(i).camera_pose).collect();
+    snippets(n)
+        .into_iter()
+        .enumerate()
+        .map(|(j, mut s)| {
+            let i = j + 1;
+            s.motions = Some([
+                poses[i - 1].inverse() * poses[i],
+                poses[i + 1].inverse() * poses[i],
+            ]);
+            s
         })
         .collect()
 }
@@ -64,6 +91,50 @@ fn training_is_deterministic_and_reduces_the_loss() {
     let first: f64 = a[..6].iter().sum::<f64>() / 6.0;
     let last: f64 = a[18..].iter().sum::<f64>() / 6.0;
     assert!(last < first, "loss did not fall: {first} → {last} ({a:?})");
+}
+
+/// Known motions (`Snippet::motions`, here the simulator's true ones) drive the warp:
+/// training with them is deterministic and lowers the loss, a snippet's loss changes
+/// with them, and motions too short to give a direction (a still scope) leave it exactly
+/// to PoseNet.
+#[test]
+fn known_motions_drive_the_warp() {
+    let data = snippets_with_motions(6);
+    let run = |seed: u64| -> Vec<f64> {
+        let mut t = trainer(seed);
+        (0..24)
+            .map(|s| {
+                t.train_step(&data[s % data.len()..s % data.len() + 1], 24)
+                    .expect("step")
+                    .loss
+            })
+            .collect()
+    };
+    let a = run(1);
+    assert_eq!(a, run(1), "same seed, different losses");
+    let first: f64 = a[..6].iter().sum::<f64>() / 6.0;
+    let last: f64 = a[18..].iter().sum::<f64>() / 6.0;
+    assert!(last < first, "loss did not fall: {first} → {last} ({a:?})");
+    // One snippet's loss from fresh trainers of one seed (same weights, same
+    // augmentation draw): without motions, with still ones, with the true ones.
+    let loss_of = |s: &Snippet| -> f64 {
+        let (l, _) = trainer(5).loss(s).expect("loss");
+        f64::from(l.to_scalar::<f32>().expect("scalar"))
+    };
+    let plain = snippets(1).remove(0);
+    let mut still = plain.clone();
+    still.motions = Some([nalgebra::Isometry3::identity(); 2]);
+    let moving = data[0].clone();
+    assert_eq!(
+        loss_of(&plain),
+        loss_of(&still),
+        "still motions are PoseNet's"
+    );
+    assert_ne!(
+        loss_of(&plain),
+        loss_of(&moving),
+        "the known motions were not used"
+    );
 }
 
 #[test]

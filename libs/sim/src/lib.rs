@@ -41,7 +41,8 @@ pub mod seeds {
     pub const TUNING: Range<u64> = 1000..2000;
     /// Reported numbers; nothing is chosen on these. Blocks in use: 5601–5604 the depth
     /// table per style, 5731–5753 the DDSO sweep on true depth, 5811–5818 self-supervised
-    /// adaptation, 5831–5838 the held-out chain check. Used up (run while a setting was
+    /// adaptation, 5831–5838 the held-out chain check, 5841–5848 self-supervised
+    /// adaptation with known poses. Used up (run while a setting was
     /// being chosen, no longer held out): 5001–5523 (the DDSO filter), 5801–5808 (a
     /// choice between two weight sets), 5821–5828 (seen while the tracker's restart went
     /// into the chain check). Retired: 5701–5723 (the DDSO sweep before the ground-truth
