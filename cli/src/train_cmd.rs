@@ -76,6 +76,10 @@ pub struct DepthArgs {
     pub gradient_matching: f64,
     #[arg(long, default_value_t = 0.0)]
     pub depth_smoothness: f64,
+    /// With --supervision photometric: weight of the edge-aware disparity smoothness
+    /// (Monodepth2's 1e-3; it pulls the relief towards flat).
+    #[arg(long, default_value_t = 1e-3)]
+    pub smoothness: f64,
     /// Probability per snippet of a random smooth illumination gain field and gamma
     /// (augmentation against depth read from brightness; 0 = off).
     #[arg(long, default_value_t = 0.0)]
@@ -339,6 +343,7 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         ("--lr", a.lr),
         ("--gradient-matching", a.gradient_matching),
         ("--depth-smoothness", a.depth_smoothness),
+        ("--smoothness", a.smoothness),
     ] {
         if !(v.is_finite() && v >= 0.0) {
             bail!("{name} must be a finite number ≥ 0, not {v}");
@@ -441,6 +446,7 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         appearance_flow: a.appearance_flow,
         gradient_matching: a.gradient_matching,
         depth_smoothness: a.depth_smoothness,
+        smoothness: a.smoothness,
         illumination: a.illumination_jitter,
         ..TrainConfig::default()
     };

@@ -188,6 +188,21 @@ fn supervised_from_reference_depth_and_its_errors() {
         "{}",
         text(&o.stderr)
     );
+    // So is a negative smoothness weight.
+    let o = metriscope()
+        .args(["train", "depth", "--bags"])
+        .arg(&bag)
+        .arg("--out")
+        .arg(dir.path().join("bad_smoothness"))
+        .args(["--smoothness=-1"])
+        .output()
+        .expect("bad smoothness");
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("--smoothness must be a finite number ≥ 0"),
+        "{}",
+        text(&o.stderr)
+    );
     // The shipped samples bag has no depth on the reference topic.
     let o = metriscope()
         .args(["train", "depth", "--supervision", "depth", "--bags"])
