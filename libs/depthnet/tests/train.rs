@@ -6,8 +6,9 @@ use metriscope_depthnet::pose_net::PoseNetConfig;
 use metriscope_depthnet::train::{Snippet, TrainConfig, Trainer};
 use metriscope_sim::{Scenario, SimConfig, Simulation};
 
-fn snippets(n: usize) -> Vec<Snippet> {
-    let mut sim = Simulation::new(SimConfig {
+/// The simulation the snippets are rendered from.
+fn simulation(n: usize) -> Simulation {
+    Simulation::new(SimConfig {
         scenario: Scenario::Folds,
         seed: 3,
         frames: n + 2,
@@ -15,7 +16,11 @@ fn snippets(n: usize) -> Vec<Snippet> {
         height: 64,
         ..SimConfig::default()
     })
-    .expect("sim");
+    .expect("sim")
+}
+
+fn snippets(n: usize) -> Vec<Snippet> {
+    let mut sim = simulation(n);
     let k = *sim.camera();
     let frames: Vec<Vec<u8>> = (0..n + 2).map(|i| sim.render(i).rgb).collect();
     (1..=n)
@@ -33,15 +38,7 @@ fn snippets(n: usize) -> Vec<Snippet> {
 
 /// `snippets` with the true camera motions as known motions (target → each source).
 fn snippets_with_motions(n: usize) -> Vec<Snippet> {
-    let mut sim = Simulation::new(SimConfig {
-        scenario: Scenario::Folds,
-        seed: 3,
-        frames: n + 2,
-        width: 64,
-        height: 64,
-        ..SimConfig::default()
-    })
-    .expect("sim");
+    let mut sim = simulation(n);
     let poses: Vec<_> = (0..n + 2).map(|i| sim.render(i).camera_pose).collect();
     snippets(n)
         .into_iter()
@@ -72,21 +69,23 @@ fn trainer(seed: u64) -> Trainer {
     .expect("trainer")
 }
 
+/// The losses of 24 single-snippet steps over `data`, in turn.
+fn losses(data: &[Snippet], seed: u64) -> Vec<f64> {
+    let mut t = trainer(seed);
+    (0..24)
+        .map(|s| {
+            t.train_step(&data[s % data.len()..s % data.len() + 1], 24)
+                .expect("step")
+                .loss
+        })
+        .collect()
+}
+
 #[test]
 fn training_is_deterministic_and_reduces_the_loss() {
     let data = snippets(6);
-    let run = |seed: u64| -> Vec<f64> {
-        let mut t = trainer(seed);
-        (0..24)
-            .map(|s| {
-                t.train_step(&data[s % data.len()..s % data.len() + 1], 24)
-                    .expect("step")
-                    .loss
-            })
-            .collect()
-    };
-    let a = run(1);
-    let b = run(1);
+    let a = losses(&data, 1);
+    let b = losses(&data, 1);
     assert_eq!(a, b, "same seed, different losses");
     let first: f64 = a[..6].iter().sum::<f64>() / 6.0;
     let last: f64 = a[18..].iter().sum::<f64>() / 6.0;
@@ -100,18 +99,8 @@ fn training_is_deterministic_and_reduces_the_loss() {
 #[test]
 fn known_motions_drive_the_warp() {
     let data = snippets_with_motions(6);
-    let run = |seed: u64| -> Vec<f64> {
-        let mut t = trainer(seed);
-        (0..24)
-            .map(|s| {
-                t.train_step(&data[s % data.len()..s % data.len() + 1], 24)
-                    .expect("step")
-                    .loss
-            })
-            .collect()
-    };
-    let a = run(1);
-    assert_eq!(a, run(1), "same seed, different losses");
+    let a = losses(&data, 1);
+    assert_eq!(a, losses(&data, 1), "same seed, different losses");
     let first: f64 = a[..6].iter().sum::<f64>() / 6.0;
     let last: f64 = a[18..].iter().sum::<f64>() / 6.0;
     assert!(last < first, "loss did not fall: {first} → {last} ({a:?})");
