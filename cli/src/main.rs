@@ -5,6 +5,7 @@ mod bench_dds;
 mod dyn_topics;
 mod eval_cmd;
 mod frame_names;
+mod labels_cmd;
 mod plot;
 mod scared_cmd;
 mod sim_cmd;
@@ -39,6 +40,9 @@ enum Command {
     /// Train the networks (self-supervised, from bags).
     #[command(subcommand)]
     Train(train_cmd::TrainCommand),
+    /// Labels for the metric student, built from bags without ground truth.
+    #[command(subcommand)]
+    Labels(labels_cmd::LabelsCommand),
     /// Evaluate depth, poses or a reconstruction against ground truth.
     #[command(subcommand)]
     Eval(eval_cmd::EvalCommand),
@@ -84,6 +88,7 @@ fn main() -> ExitCode {
         Command::Eval(c) => eval_cmd::run(c),
         Command::Scared(c) => scared_cmd::run(c),
         Command::Train(c) => train_cmd::run(c),
+        Command::Labels(c) => labels_cmd::run(c),
         Command::Bench(BenchCommand::Dds(a)) => bench_dds::run(a),
         Command::Bench(BenchCommand::DdsPeer(a)) => bench_dds::peer(a, &shutdown),
     };

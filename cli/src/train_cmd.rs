@@ -9,7 +9,7 @@ use anyhow::{Context as _, bail};
 use metriscope_bag::BagReader;
 use metriscope_depthnet::depth_net::DepthNetConfig;
 use metriscope_depthnet::geometry::Camera;
-use metriscope_depthnet::inference::export_depth_weights;
+use metriscope_depthnet::inference::{export_depth_weights, export_metric_weights};
 use metriscope_depthnet::pose_net::PoseNetConfig;
 use metriscope_depthnet::train::{DepthSample, Snippet, TrainConfig, Trainer};
 use metriscope_msgs::geometry_msgs::PoseStamped;
@@ -22,6 +22,67 @@ pub enum TrainCommand {
     /// Train DepthNet: self-supervised on 3-frame snippets of the bags (with PoseNet, and
     /// optionally AFNet), or against the bags' reference depth (`--supervision depth`).
     Depth(DepthArgs),
+    /// Train the metric student (MetricDepthS-Net): a DepthNet whose output is metric
+    /// depth in metres, against ensemble labels (`metriscope labels ensemble`), with the
+    /// paper's eq. 11 loss. Writes what `metric_depth` (mode: student) loads.
+    Metric(MetricArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct MetricArgs {
+    /// Label bags, or directories of them (`*.mcap`): images and `--label-topic`.
+    #[arg(long, num_args = 1.., required = true)]
+    pub labels: Vec<PathBuf>,
+    /// Output directory: checkpoints, state.json, loss and validation plots.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Bag with /ground_truth/depth: metric Abs Rel (no median scaling) after every epoch.
+    #[arg(long)]
+    pub val_bag: Option<PathBuf>,
+    /// Start from these weights, e.g. the relative network (its relief carries over; the
+    /// unit is learnt).
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Continue from OUT/last.safetensors and OUT/state.json.
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(long, default_value_t = 10)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 1)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, value_enum, default_value_t = Arch::Fast)]
+    pub arch: Arch,
+    #[arg(long, default_value_t = 320)]
+    pub width: usize,
+    #[arg(long, default_value_t = 256)]
+    pub height: usize,
+    /// The output's bounds in metres (stored in the weights): depth =
+    /// 1 / (1/max + (1/min − 1/max)·σ), the relative network's parametrisation, so that
+    /// `--init` from it starts from its relief.
+    #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], default_values_t = [0.01, 0.3])]
+    pub depth_range: Vec<f64>,
+    /// θ of eq. 11: (1 − θ)·L1 + θ·(1 − SSIM)/2.
+    #[arg(long, default_value_t = 0.85)]
+    pub theta: f64,
+    /// Probability per frame of a random smooth illumination gain field and gamma.
+    #[arg(long, default_value_t = 0.0)]
+    pub illumination_jitter: f64,
+    #[arg(long, default_value = "/depth/ensemble")]
+    pub label_topic: String,
+    #[arg(long, default_value = "/camera/image_raw")]
+    pub image_topic: String,
+}
+
+/// What `train metric` changes in the depth-supervised training.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MetricOptions {
+    pub min_depth_m: f64,
+    pub max_depth_m: f64,
+    pub theta: f64,
 }
 
 #[derive(Debug, clap::Args)]
@@ -102,6 +163,9 @@ pub struct DepthArgs {
     pub pose_time_offset: f64,
     #[arg(long, default_value = "/camera/camera_info")]
     pub info_topic: String,
+    /// Set by `train metric`: labels in metres, eq. 11, metric validation and weights.
+    #[arg(skip)]
+    pub metric: Option<MetricOptions>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -121,7 +185,8 @@ struct State {
     epoch: usize,
     step: usize,
     epoch_losses: Vec<f64>,
-    /// Median-scaled Abs Rel on --val-bag after each epoch.
+    /// Abs Rel on --val-bag after each epoch: median-scaled for `train depth`, metric
+    /// (no median scaling) for `train metric`.
     val_abs_rel: Vec<f64>,
     seconds: f64,
 }
@@ -130,11 +195,12 @@ struct State {
 fn load_with_depth(
     path: &Path,
     args: &DepthArgs,
+    depth_topic: &str,
 ) -> anyhow::Result<Vec<(Vec<u8>, metriscope_eval::depth::DepthMap)>> {
     let mut gt = std::collections::BTreeMap::new();
     for m in BagReader::open(path)? {
         let m = m?;
-        if m.topic.name == args.depth_topic {
+        if m.topic.name == depth_topic {
             let d: Image = m.decode()?;
             let map = metriscope_eval::depth::DepthMap {
                 width: d.width as usize,
@@ -167,22 +233,34 @@ fn load_with_depth(
     }
     if out.is_empty() {
         bail!(
-            "{}: no image with {} at its stamp",
-            path.display(),
-            args.depth_topic
+            "{}: no image with {depth_topic} at its stamp",
+            path.display()
         );
     }
     Ok(out)
 }
 
-/// Mean median-scaled Abs Rel of the network's depth on the validation frames.
+/// Whether a bag has any message on `topic`.
+fn has_topic(path: &Path, topic: &str) -> anyhow::Result<bool> {
+    for m in BagReader::open(path)? {
+        if m?.topic.name == topic {
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
+/// Mean Abs Rel of the network's depth on the validation frames: median-scaled, or for
+/// a metric network (`metric`: its depth is in metres) as it is.
 fn validate(
     trainer: &Trainer,
     val: &[(Vec<u8>, metriscope_eval::depth::DepthMap)],
     w: usize,
     h: usize,
+    metric: bool,
 ) -> anyhow::Result<f64> {
     let mut frames = Vec::new();
+    let to_mm = if metric { 1e3 } else { 1.0 };
     for (rgb, gt) in val {
         let disp = trainer.predict_disparity(rgb)?;
         let (lo, hi) = (1.0 / trainer.cfg.max_depth, 1.0 / trainer.cfg.min_depth);
@@ -191,11 +269,11 @@ fn validate(
             height: h,
             mm: disp
                 .iter()
-                .map(|&s| 1.0 / (lo + (hi - lo) * f64::from(s)))
+                .map(|&s| to_mm / (lo + (hi - lo) * f64::from(s)))
                 .collect(),
         }
         .resized(gt.width, gt.height);
-        if let Ok(f) = metriscope_eval::depth::evaluate_frame(&pred, gt, true, 0) {
+        if let Ok(f) = metriscope_eval::depth::evaluate_frame(&pred, gt, !metric, 0) {
             frames.push(f);
         }
     }
@@ -329,7 +407,67 @@ fn known_motion(
 pub fn run(cmd: &TrainCommand) -> anyhow::Result<()> {
     match cmd {
         TrainCommand::Depth(a) => train_depth(a),
+        TrainCommand::Metric(a) => train_depth(&metric_as_depth(a)?),
     }
+}
+
+/// `train metric` as the depth-supervised training with metric options.
+fn metric_as_depth(a: &MetricArgs) -> anyhow::Result<DepthArgs> {
+    let (lo, hi) = (a.depth_range[0], a.depth_range[1]);
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
+        bail!("--depth-range {lo} {hi}: need 0 < MIN < MAX (metres)");
+    }
+    if !(0.0..=1.0).contains(&a.theta) {
+        bail!("--theta {} must lie in [0, 1]", a.theta);
+    }
+    let mut bags = Vec::new();
+    for p in &a.labels {
+        if p.is_dir() {
+            let mut in_dir: Vec<PathBuf> = std::fs::read_dir(p)
+                .with_context(|| format!("--labels {}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.extension().is_some_and(|x| x == "mcap"))
+                .collect();
+            if in_dir.is_empty() {
+                bail!("--labels {}: no .mcap bags in it", p.display());
+            }
+            in_dir.sort();
+            bags.extend(in_dir);
+        } else {
+            bags.push(p.clone());
+        }
+    }
+    Ok(DepthArgs {
+        bags,
+        out: a.out.clone(),
+        arch: a.arch,
+        width: a.width,
+        height: a.height,
+        epochs: a.epochs,
+        batch: a.batch,
+        frame_stride: 1,
+        lr: a.lr,
+        seed: a.seed,
+        init: a.init.clone(),
+        resume: a.resume,
+        val_bag: a.val_bag.clone(),
+        supervision: Supervision::Depth,
+        appearance_flow: false,
+        gradient_matching: 0.0,
+        depth_smoothness: 0.0,
+        smoothness: 0.0,
+        illumination_jitter: a.illumination_jitter,
+        depth_topic: a.label_topic.clone(),
+        image_topic: a.image_topic.clone(),
+        pose_topic: None,
+        pose_time_offset: 0.0,
+        info_topic: "/camera/camera_info".into(),
+        metric: Some(MetricOptions {
+            min_depth_m: lo,
+            max_depth_m: hi,
+            theta: a.theta,
+        }),
+    })
 }
 
 fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
@@ -364,19 +502,44 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
     // Snippets the poses do not cover.
     let mut uncovered = 0usize;
     let mut preview = None;
+    // Label pixels outside the metric output's range (it cannot reach them), and all.
+    let (mut outside, mut labelled) = (0usize, 0usize);
     if a.supervision == Supervision::Depth {
+        // Metric labels in metres (depth_mm gives millimetres); else any unit.
+        let unit = if a.metric.is_some() { 1e-3 } else { 1.0 };
         for b in &a.bags {
-            for (rgb, gt) in load_with_depth(b, a)? {
+            let frames = match load_with_depth(b, a, &a.depth_topic) {
+                // A label bag may have no label: the chain found no valid scale on it.
+                Err(e) if a.metric.is_some() && !has_topic(b, &a.depth_topic)? => {
+                    log::warn!("{e:#}; skipped");
+                    continue;
+                }
+                r => r?,
+            };
+            for (rgb, gt) in frames {
                 let d = gt.resized(a.width, a.height);
                 if preview.is_none() {
                     preview = Some(rgb.clone());
                 }
-                samples.push(DepthSample {
-                    rgb,
-                    depth: d.mm.iter().map(|&v| v as f32).collect(),
-                });
+                let depth: Vec<f32> = d.mm.iter().map(|&v| (v * unit) as f32).collect();
+                if let Some(m) = &a.metric {
+                    for &v in depth.iter().filter(|v| v.is_finite() && **v > 0.0) {
+                        labelled += 1;
+                        let v = f64::from(v);
+                        if v < m.min_depth_m || v > m.max_depth_m {
+                            outside += 1;
+                        }
+                    }
+                }
+                samples.push(DepthSample { rgb, depth });
             }
         }
+    }
+    if outside > 0 {
+        log::warn!(
+            "{outside} of {labelled} label pixels lie outside --depth-range: the student \
+             cannot reach them"
+        );
     }
     for b in a
         .bags
@@ -435,7 +598,9 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         bail!("no training items in the bags (3-frame snippets or frames with depth)");
     }
     let val = match &a.val_bag {
-        Some(v) => Some(load_with_depth(v, a)?),
+        // The metric student's labels are not ground truth: it is validated on the truth.
+        Some(v) if a.metric.is_some() => Some(load_with_depth(v, a, "/ground_truth/depth")?),
+        Some(v) => Some(load_with_depth(v, a, &a.depth_topic)?),
         None => None,
     };
     let cfg = TrainConfig {
@@ -449,6 +614,15 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         smoothness: a.smoothness,
         illumination: a.illumination_jitter,
         ..TrainConfig::default()
+    };
+    let cfg = match &a.metric {
+        Some(m) => TrainConfig {
+            min_depth: m.min_depth_m,
+            max_depth: m.max_depth_m,
+            metric_theta: m.theta,
+            ..cfg
+        },
+        None => cfg,
     };
     let arch = match a.arch {
         Arch::Fast => DepthNetConfig::fast(),
@@ -480,6 +654,7 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         "{n_items} {}, {steps_per_epoch} steps per epoch, {} epochs, {}x{}",
         match a.supervision {
             Supervision::Photometric => "snippets",
+            Supervision::Depth if a.metric.is_some() => "labelled frames",
             Supervision::Depth => "frames with depth",
         },
         a.epochs,
@@ -517,7 +692,11 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
                 Supervision::Depth => {
                     let batch: Vec<DepthSample> =
                         chunk.iter().map(|&i| samples[i].clone()).collect();
-                    trainer.train_step_depth(&batch, total)?
+                    if a.metric.is_some() {
+                        trainer.train_step_metric(&batch, total)?
+                    } else {
+                        trainer.train_step_depth(&batch, total)?
+                    }
                 }
             };
             sum += s.loss;
@@ -541,8 +720,14 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
         state.seconds += epoch_start.elapsed().as_secs_f64();
         trainer.save(&a.out.join(format!("epoch_{:03}.safetensors", epoch + 1)))?;
         trainer.save(&last)?;
-        // The depth network alone with its input size: what `mono_depth` loads.
-        export_depth_weights(
+        // The depth network alone with its input size: what `mono_depth` (or, marked
+        // metric, `metric_depth`) loads.
+        let export = if a.metric.is_some() {
+            export_metric_weights
+        } else {
+            export_depth_weights
+        };
+        export(
             &trainer.varmap,
             &a.out.join("depth.safetensors"),
             a.width,
@@ -602,12 +787,25 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
             state.epoch_losses[epoch]
         );
         if let Some(v) = &val {
-            let abs_rel = validate(&trainer, v, a.width, a.height)?;
+            let metric = a.metric.is_some();
+            let abs_rel = validate(&trainer, v, a.width, a.height, metric)?;
             state.val_abs_rel.push(abs_rel);
             std::fs::write(&state_path, serde_json::to_string_pretty(&state)?)?;
-            line.push_str(&format!(
-                ", validation Abs Rel (median-scaled) {abs_rel:.4}"
-            ));
+            let kind = if metric { "metric" } else { "median-scaled" };
+            line.push_str(&format!(", validation Abs Rel ({kind}) {abs_rel:.4}"));
+            let curve: Vec<(f64, f64)> = state
+                .val_abs_rel
+                .iter()
+                .enumerate()
+                .map(|(i, v)| ((i + 1) as f64, *v))
+                .collect();
+            crate::plot::line_plot(
+                &a.out.join("val_abs_rel.png"),
+                &format!("Validation Abs Rel ({kind})"),
+                "epoch",
+                "Abs Rel",
+                &[("Abs Rel", &curve)],
+            )?;
         }
         if bar.is_hidden() {
             println!("{line}");

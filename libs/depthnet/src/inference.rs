@@ -14,6 +14,9 @@ use crate::depth_net::{DepthNet, DepthNetConfig};
 /// Names of the metadata tensors stored beside the weights by [`export_depth_weights`].
 pub const META_INPUT_SIZE: &str = "meta.input_size";
 pub const META_DEPTH_RANGE: &str = "meta.depth_range";
+/// Present (value 1) in the weights of a metric student ([`export_metric_weights`]):
+/// its depth is in metres, not in an arbitrary unit.
+pub const META_METRIC: &str = "meta.metric";
 
 /// Why weights could not be used or a frame could not be processed.
 #[derive(Debug, thiserror::Error)]
@@ -45,6 +48,8 @@ pub struct DepthEstimator {
     pub height: usize,
     min_depth: f64,
     max_depth: f64,
+    /// The weights are a metric student's: [`DepthEstimator::predict`] gives metres.
+    pub metric: bool,
 }
 
 /// Writes the depth network's weights of a training var map (names `depth.*`) with the
@@ -56,6 +61,36 @@ pub fn export_depth_weights(
     height: usize,
     min_depth: f64,
     max_depth: f64,
+) -> candle_core::Result<()> {
+    export(varmap, path, (width, height), (min_depth, max_depth), false)
+}
+
+/// As [`export_depth_weights`] for a metric student: the depth range is in metres and
+/// the file is marked metric, so that a node can refuse relative weights where it needs
+/// metres (and say so).
+pub fn export_metric_weights(
+    varmap: &candle_nn::VarMap,
+    path: &Path,
+    width: usize,
+    height: usize,
+    min_depth_m: f64,
+    max_depth_m: f64,
+) -> candle_core::Result<()> {
+    export(
+        varmap,
+        path,
+        (width, height),
+        (min_depth_m, max_depth_m),
+        true,
+    )
+}
+
+fn export(
+    varmap: &candle_nn::VarMap,
+    path: &Path,
+    (width, height): (usize, usize),
+    (min_depth, max_depth): (f64, f64),
+    metric: bool,
 ) -> candle_core::Result<()> {
     let data = varmap
         .data()
@@ -74,6 +109,9 @@ pub fn export_depth_weights(
         META_DEPTH_RANGE.into(),
         Tensor::new(&[min_depth as f32, max_depth as f32], &Device::Cpu)?,
     );
+    if metric {
+        out.insert(META_METRIC.into(), Tensor::new(&[1u32], &Device::Cpu)?);
+    }
     candle_core::safetensors::save(&out, path)
 }
 
@@ -153,6 +191,16 @@ impl DepthEstimator {
                 (d.min_depth, d.max_depth)
             }
         };
+        let metric = match tensors.get(META_METRIC) {
+            Some(t) => {
+                let v = t
+                    .to_dtype(DType::U32)
+                    .and_then(|t| t.to_vec1::<u32>())
+                    .map_err(|e| bad(format!("{META_METRIC}: {e}")))?;
+                v == [1]
+            }
+            None => false,
+        };
         let vb = VarBuilder::from_tensors(tensors, DType::F32, &Device::Cpu);
         let net = DepthNet::new(&cfg, vb.pp("depth")).map_err(|source| InferenceError::Load {
             path: p.clone(),
@@ -164,6 +212,7 @@ impl DepthEstimator {
             height,
             min_depth,
             max_depth,
+            metric,
         })
     }
 
@@ -171,7 +220,12 @@ impl DepthEstimator {
         self.net.config()
     }
 
-    /// Relative depth (unitless, positive) of an rgb8 frame `width × height`, at the
+    /// The output's bounds (metres for a metric student, else the relative unit's).
+    pub fn depth_range(&self) -> (f64, f64) {
+        (self.min_depth, self.max_depth)
+    }
+
+    /// Depth (relative, unitless, positive; metres for a metric student) of an rgb8 frame `width × height`, at the
     /// frame's size: the frame is resized to the network's input (area-weighted, as in
     /// training), the finest disparity resized bilinearly to the frame (for a frame of
     /// the network's size that is exactly the network's own ×fold upsampling) and

@@ -11,8 +11,8 @@ use crate::depth_net::{DepthNet, DepthNetConfig};
 use crate::geometry::{Camera, pixel_rays, project_to_source, rodrigues};
 use crate::layers::disp_to_depth;
 use crate::losses::{
-    appearance_flow_smoothness, edge_aware_smoothness, min_reprojection_automask,
-    min_reprojection_automask_refined,
+    appearance_flow_smoothness, box3, edge_aware_smoothness, min_reprojection_automask,
+    min_reprojection_automask_refined, reflect_pad1, ssim_loss,
 };
 use crate::pose_net::{PoseNet, PoseNetConfig};
 use crate::sampler::bilinear_sample;
@@ -47,6 +47,8 @@ pub struct TrainConfig {
     /// Weights of the appearance-flow constraint and smoothness (AF-SfMLearner: 0.01).
     pub af_constraint: f64,
     pub af_smoothness: f64,
+    /// θ of the metric student's loss (the paper's eq. 11): (1 − θ)·L1 + θ·(1 − SSIM)/2.
+    pub metric_theta: f64,
 }
 
 impl Default for TrainConfig {
@@ -68,6 +70,7 @@ impl Default for TrainConfig {
             appearance_flow: false,
             af_constraint: 0.01,
             af_smoothness: 0.01,
+            metric_theta: 0.85,
         }
     }
 }
@@ -454,6 +457,98 @@ impl Trainer {
         }
         let total = total.ok_or_else(|| candle_core::Error::msg("no scale has reference depth"))?;
         Ok(((total / disps.len() as f64)?, n_valid / (w * h) as f64))
+    }
+
+    /// The metric student's loss of one frame against a metric label (`s.depth` in metres;
+    /// NaN, ∞ or ≤ 0 = no label): the paper's eq. 11, (1 − θ)·L1 + θ·(1 − SSIM)/2 with
+    /// θ = [`TrainConfig::metric_theta`], at every scale, over labelled pixels, on the
+    /// depth `disp_to_depth(σ, min_depth, max_depth)` in metres. Two changes make the
+    /// terms mean what they mean on images, where the paper took them from:
+    /// - the L1 term is relative, |D − D*| / D* (the Abs Rel being minimised), because in
+    ///   metres a 1 mm error weighs 0.001 and vanishes against the SSIM term;
+    /// - SSIM compares D and D* divided by the frame's mean label, because SSIM's
+    ///   constants (C1 = 0.01², C2 = 0.03²) are sized for values in [0, 1]: on depths of
+    ///   0.03–0.15 m, whose local variances are ~1e-6 m², they dominate, and SSIM would be
+    ///   ≈ 1 whatever the prediction's structure.
+    ///
+    /// SSIM is taken only where the whole 3×3 window is labelled. Returns the loss and
+    /// the labelled fraction.
+    pub fn metric_loss(&mut self, s: &DepthSample) -> Result<(Tensor, f64)> {
+        let (w, h) = (self.cfg.width, self.cfg.height);
+        if s.depth.len() != w * h {
+            candle_core::bail!("label has {} values, expected {}", s.depth.len(), w * h);
+        }
+        let (img, flip) = self.augment(&[&s.rgb])?;
+        let mut label = vec![0f32; w * h];
+        let mut valid = vec![0f32; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let sx = if flip { w - 1 - x } else { x };
+                let d = s.depth[y * w + sx];
+                if d.is_finite() && d > 0.0 {
+                    label[y * w + x] = d;
+                    valid[y * w + x] = 1.0;
+                }
+            }
+        }
+        let n_valid = valid.iter().sum::<f32>() as f64;
+        if n_valid < 16.0 {
+            candle_core::bail!("label has only {n_valid} valid pixels");
+        }
+        let mean_label = label.iter().map(|&v| f64::from(v)).sum::<f64>() / n_valid;
+        let label = Tensor::from_vec(label, (1, 1, h, w), &self.device)?;
+        let valid = Tensor::from_vec(valid, (1, 1, h, w), &self.device)?;
+        let theta = self.cfg.metric_theta;
+        let disps = self.depth.forward(&img[0])?;
+        let mut total: Option<Tensor> = None;
+        for (scale, disp) in disps.iter().enumerate() {
+            let f = 1usize << scale;
+            // The label at this scale: the masked mean over each f×f block, kept where the
+            // whole block is labelled.
+            let (lab, m) = if f == 1 {
+                (label.clone(), valid.clone())
+            } else {
+                let m = valid.avg_pool2d(f)?;
+                let lab = (&label * &valid)?.avg_pool2d(f)?.div(&(&m + 1e-12)?)?;
+                (lab, m.ge(0.999)?.to_dtype(DType::F32)?)
+            };
+            let n = m.sum_all()?.to_scalar::<f32>()? as f64;
+            if n < 4.0 {
+                continue;
+            }
+            let depth = disp_to_depth(disp, self.cfg.min_depth, self.cfg.max_depth)?;
+            // Unlabelled pixels get the value 1 so that the division and SSIM stay finite;
+            // the masks leave them out.
+            let unlabelled = m.affine(-1.0, 1.0)?;
+            let lab = ((&lab * &m)? + &unlabelled)?;
+            let l1 = (((&depth - &lab)?.abs()? / &lab)? * &m)?.sum_all()? / n;
+            let pred_n = depth.affine(1.0 / mean_label, 0.0)?;
+            let lab_n = lab.affine(1.0 / mean_label, 0.0)?;
+            // Windows wholly labelled: the 3×3 mean of the mask is 1.
+            let m3 = box3(&reflect_pad1(&m)?)?.ge(0.999)?.to_dtype(DType::F32)?;
+            let n3 = m3.sum_all()?.to_scalar::<f32>()? as f64;
+            let ssim = if n3 >= 1.0 {
+                ((ssim_loss(&pred_n, &lab_n)? * &m3)?.sum_all()? / n3)?
+            } else {
+                Tensor::zeros((), DType::F32, &self.device)?
+            };
+            let term = (l1?.affine(1.0 - theta, 0.0)? + ssim.affine(theta, 0.0)?)?;
+            total = Some(match total {
+                None => term,
+                Some(t) => (t + term)?,
+            });
+        }
+        let total = total.ok_or_else(|| candle_core::Error::msg("no scale has a label"))?;
+        Ok(((total / disps.len() as f64)?, n_valid / (w * h) as f64))
+    }
+
+    /// One optimisation step of the metric student on a batch of labelled frames.
+    pub fn train_step_metric(
+        &mut self,
+        batch: &[DepthSample],
+        total_steps: usize,
+    ) -> Result<StepStats> {
+        self.step_on(batch, total_steps, Self::metric_loss)
     }
 
     /// One optimisation step on a batch of frames with reference depth.

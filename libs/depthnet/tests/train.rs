@@ -3,7 +3,7 @@
 
 use metriscope_depthnet::depth_net::DepthNetConfig;
 use metriscope_depthnet::pose_net::PoseNetConfig;
-use metriscope_depthnet::train::{Snippet, TrainConfig, Trainer};
+use metriscope_depthnet::train::{DepthSample, Snippet, TrainConfig, Trainer};
 use metriscope_sim::{Scenario, SimConfig, Simulation};
 
 /// The simulation the snippets are rendered from.
@@ -261,4 +261,91 @@ fn depth_supervision_learns_the_shape_not_the_unit() {
         assert!(a > 1e-4, "frame {i}: degenerate loss {a}");
         assert!((a - b).abs() <= 1e-4 * a, "frame {i}: {a} (m) vs {b} (mm)");
     }
+}
+
+/// The metric student's loss (eq. 11 with a relative L1 and SSIM on label-normalised
+/// depth) is unit-free where that is exact, and training on metric labels moves the
+/// output to their unit.
+#[test]
+fn metric_loss_is_unit_free_and_training_learns_the_unit() {
+    let mut sim = Simulation::new(SimConfig {
+        scenario: Scenario::Abdomen,
+        seed: 8,
+        frames: 2,
+        width: 64,
+        height: 64,
+        ..SimConfig::default()
+    })
+    .expect("sim");
+    let samples: Vec<DepthSample> = (0..2)
+        .map(|i| {
+            let f = sim.render(i);
+            DepthSample {
+                rgb: f.rgb,
+                depth: f.depth,
+            }
+        })
+        .collect();
+    let student = |range: (f64, f64)| {
+        Trainer::new(
+            TrainConfig {
+                width: 64,
+                height: 64,
+                learning_rate: 1e-3,
+                seed: 4,
+                min_depth: range.0,
+                max_depth: range.1,
+                flip: 0.0,
+                jitter: 0.0,
+                ..TrainConfig::default()
+            },
+            &DepthNetConfig::small(),
+            &PoseNetConfig::small(),
+        )
+        .expect("trainer")
+    };
+    // Same weights, the range and the labels in millimetres instead of metres: the
+    // sigmoid outputs are bit-identical and the depth is 1000× (1/(a + b·σ) with a, b
+    // divided by 1000), up to a few f32 roundings (~1e-7 relative) per value. Both terms
+    // are ratios of depths, so the loss (≈ 0.1–1) moves by ~1e-6 relative at most; 1e-4
+    // is safe. A loss that saw the unit (the paper's L1 in metres) would differ 1000×.
+    let in_mm = DepthSample {
+        rgb: samples[0].rgb.clone(),
+        depth: samples[0].depth.iter().map(|d| d * 1000.0).collect(),
+    };
+    let loss = |t: &mut Trainer, s: &DepthSample| -> f64 {
+        let (l, _) = t.metric_loss(s).expect("loss");
+        f64::from(l.to_scalar::<f32>().expect("scalar"))
+    };
+    let a = loss(&mut student((0.01, 0.3)), &samples[0]);
+    let b = loss(&mut student((10.0, 300.0)), &in_mm);
+    assert!(a > 1e-3, "degenerate loss {a}");
+    assert!((a - b).abs() <= 1e-4 * a, "{a} (m) vs {b} (mm)");
+
+    // Training: the metric error against the labels (no median scaling) falls. At the
+    // seeded start σ ≈ 0.5 gives ≈ 20 mm where the labels are 40–120 mm.
+    let abs_rel = |t: &Trainer, s: &DepthSample| -> f64 {
+        let disp = t.predict_disparity(&s.rgb).expect("predict");
+        let (lo, hi) = (1.0 / t.cfg.max_depth, 1.0 / t.cfg.min_depth);
+        let (mut sum, mut n) = (0.0, 0.0);
+        for (&s, &d) in disp.iter().zip(&s.depth) {
+            if d.is_finite() && d > 0.0 {
+                let p = 1.0 / (lo + (hi - lo) * f64::from(s));
+                sum += (p - f64::from(d)).abs() / f64::from(d);
+                n += 1.0;
+            }
+        }
+        sum / n
+    };
+    let mut t = student((0.01, 0.3));
+    let before = abs_rel(&t, &samples[1]);
+    for k in 0..30 {
+        t.train_step_metric(&samples[k % 2..k % 2 + 1], 30)
+            .expect("step");
+    }
+    let after = abs_rel(&t, &samples[1]);
+    assert!(
+        after < 0.5 * before && after < 0.25,
+        "metric Abs Rel {before:.3} → {after:.3}"
+    );
 }

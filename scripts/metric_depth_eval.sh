@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# Scores /metric_depth in both modes on test scenes (README, "Metric depth"), metric (no
+# median scaling): for each of the four scenes twice (seeds SEED … SEED+7, 150 frames,
+# the simulator's real-arm kinematic error) the nodes run offline as shipped —
+#   student: metric_depth (mode: student) on the images;
+#   teacher: mono_depth → rgbd_tracker → kinematics → ddso_scale (online, time offset
+#            estimated) → metric_depth (mode: teacher);
+# then `metriscope eval depth` per mode. The teacher has no output until ddso_scale's
+# first valid scale, so its frames are fewer.
+#   scripts/metric_depth_eval.sh STYLE SEED [STUDENT_WEIGHTS]
+# Bags go to ${DATA:-/tmp/metriscope_metric_eval}.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+style=$1
+seed0=$2
+student=${3:-weights/metric_depth_sim.safetensors}
+cargo build --locked -p metriscope -p mono_depth -p rgbd_tracker -p kinematics -p ddso_scale \
+  -p metric_depth
+bin=target/debug
+data=${DATA:-/tmp/metriscope_metric_eval}
+mkdir -p "$data"
+scenes=(abdomen folds cavity wall abdomen folds cavity wall)
+# field FILE KEY.PATH: one value of an eval JSON.
+field() {
+  python3 -c "import json,sys,functools; print(functools.reduce(lambda d,k: d[k], sys.argv[2].split('.'), json.load(open(sys.argv[1]))))" "$@"
+}
+printf '| scene, seed | student: frames, Abs Rel, RMSE mm, δ<1.25 | teacher: frames, Abs Rel, RMSE mm, δ<1.25 |\n|---|---|---|\n'
+for k in 0 1 2 3 4 5 6 7; do
+  sc=${scenes[$k]}
+  seed=$((seed0 + k))
+  bag="$data/${style}_${sc}_$seed.mcap"
+  [ -f "$bag" ] || $bin/metriscope sim --scenario $sc --style $style --seed $seed --frames 150 \
+    --out "$bag" > /dev/null
+  p="$data/${style}_${sc}_$seed"
+  $bin/metric_depth --input "$bag" --output "$p.student.mcap" \
+    --ros-args -p weights:="$student" 2> /dev/null
+  $bin/mono_depth --input "$bag" --output "$p.rel.mcap" 2> /dev/null
+  $bin/rgbd_tracker --input "$bag" --input "$p.rel.mcap" --output "$p.trk.mcap" \
+    --ros-args --params-file launch_configs/rgbd_tracker.params.yaml 2> /dev/null
+  $bin/kinematics --input "$bag" --output "$p.kin.mcap" 2> /dev/null
+  $bin/ddso_scale --input "$p.kin.mcap" --input "$p.trk.mcap" --output "$p.scale.mcap" \
+    --ros-args --params-file launch_configs/ddso_scale.params.yaml -p estimate_time_offset:=true \
+    2> /dev/null
+  $bin/metric_depth --input "$p.rel.mcap" --input "$p.scale.mcap" --output "$p.teacher.mcap" \
+    --ros-args -p mode:=teacher 2> /dev/null
+  row="| $sc $seed"
+  for mode in student teacher; do
+    if $bin/metriscope eval depth "$p.$mode.mcap" "$bag" --json "$p.$mode.json" > /dev/null 2>&1; then
+      j="$p.$mode.json"
+      row="$row | $(field "$j" frames), $(printf '%.4f, %.2f, %.3f' "$(field "$j" mean.abs_rel)" \
+        "$(field "$j" mean.rmse)" "$(field "$j" mean.a1)")"
+    else
+      row="$row | no output"
+    fi
+  done
+  echo "$row |"
+done
