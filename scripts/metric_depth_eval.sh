@@ -8,7 +8,9 @@
 # then `metriscope eval depth` per mode. The teacher has no output until ddso_scale's
 # first valid scale, so its frames are fewer.
 #   scripts/metric_depth_eval.sh STYLE SEED [STUDENT_WEIGHTS]
-# Bags go to ${DATA:-/tmp/metriscope_metric_eval}.
+# Bags go to ${DATA:-/tmp/metriscope_metric_eval}; the teacher's outputs are kept there
+# between runs (they do not depend on the student). Without the student's weights only
+# the teacher is scored.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 style=$1
@@ -32,17 +34,23 @@ for k in 0 1 2 3 4 5 6 7; do
   [ -f "$bag" ] || $bin/metriscope sim --scenario $sc --style $style --seed $seed --frames 150 \
     --out "$bag" > /dev/null
   p="$data/${style}_${sc}_$seed"
-  $bin/metric_depth --input "$bag" --output "$p.student.mcap" \
-    --ros-args -p weights:="$student" 2> /dev/null
-  $bin/mono_depth --input "$bag" --output "$p.rel.mcap" 2> /dev/null
-  $bin/rgbd_tracker --input "$bag" --input "$p.rel.mcap" --output "$p.trk.mcap" \
-    --ros-args --params-file launch_configs/rgbd_tracker.params.yaml 2> /dev/null
-  $bin/kinematics --input "$bag" --output "$p.kin.mcap" 2> /dev/null
-  $bin/ddso_scale --input "$p.kin.mcap" --input "$p.trk.mcap" --output "$p.scale.mcap" \
-    --ros-args --params-file launch_configs/ddso_scale.params.yaml -p estimate_time_offset:=true \
-    2> /dev/null
-  $bin/metric_depth --input "$p.rel.mcap" --input "$p.scale.mcap" --output "$p.teacher.mcap" \
-    --ros-args -p mode:=teacher 2> /dev/null
+  rm -f "$p.student.mcap"
+  if [ -f "$student" ]; then
+    $bin/metric_depth --input "$bag" --output "$p.student.mcap" \
+      --ros-args -p weights:="$student" 2> /dev/null
+  fi
+  # The teacher's chain does not depend on the student: kept between runs.
+  if [ ! -f "$p.teacher.mcap" ]; then
+    $bin/mono_depth --input "$bag" --output "$p.rel.mcap" 2> /dev/null
+    $bin/rgbd_tracker --input "$bag" --input "$p.rel.mcap" --output "$p.trk.mcap" \
+      --ros-args --params-file launch_configs/rgbd_tracker.params.yaml 2> /dev/null
+    $bin/kinematics --input "$bag" --output "$p.kin.mcap" 2> /dev/null
+    $bin/ddso_scale --input "$p.kin.mcap" --input "$p.trk.mcap" --output "$p.scale.mcap" \
+      --ros-args --params-file launch_configs/ddso_scale.params.yaml \
+      -p estimate_time_offset:=true 2> /dev/null
+    $bin/metric_depth --input "$p.rel.mcap" --input "$p.scale.mcap" --output "$p.teacher.mcap" \
+      --ros-args -p mode:=teacher 2> /dev/null
+  fi
   row="| $sc $seed"
   for mode in student teacher; do
     if $bin/metriscope eval depth "$p.$mode.mcap" "$bag" --json "$p.$mode.json" > /dev/null 2>&1; then

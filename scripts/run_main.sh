@@ -4,17 +4,19 @@
 # the simulator's ground truth, runs the mono_depth node (shipped weights) over both
 # shipped bags and scores its relative depth (median-scaled), tracks the camera on that
 # depth (rgbd_tracker, Sim(3) ATE), estimates the metric scale from the kinematics
-# (ddso_scale, offline), and replays a bag over DDS (localhost only) while recording it,
-# comparing what came back. Outputs go to out/main/. Later issues add metric depth and
-# fusion here.
+# (ddso_scale, offline), scores /metric_depth in both modes of metric_depth (the student,
+# and the teacher riding on the chain's online scale) on a rendered 300-frame sequence,
+# and replays a bag over DDS (localhost only) while recording it, comparing what came
+# back. Outputs go to out/main/. Later issues add fusion here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale
+cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale \
+  -p metric_depth
 bin=target/debug
 bag=bags/sim_abdomen_s11.mcap
 mkdir -p out/main
-rm -rf out/main/replayed.mcap out/main/kinematics.mcap out/main/mono_depth_*.mcap \
-  out/main/tracker.mcap out/main/scale.mcap
+rm -rf out/main/sim_abdomen_s71.mcap out/main/replayed.mcap out/main/kinematics.mcap out/main/mono_depth_*.mcap \
+  out/main/tracker.mcap out/main/scale.mcap out/main/metric_*.mcap
 
 echo "== shipped bag"
 $bin/metriscope bag info $bag
@@ -46,6 +48,31 @@ echo "== ddso_scale, offline: /kinematics/camera_pose + /tracker/pose -> /scale 
 $bin/ddso_scale --input out/main/kinematics.mcap --input out/main/tracker.mcap --output out/main/scale.mcap \
   --ros-args --params-file launch_configs/ddso_scale.params.yaml -p mode:=offline -p min_pairs:=8
 $bin/metriscope bag info out/main/scale.mcap
+
+# The shipped bags (32 frames) are shorter than ddso_scale's warm-up, so metric depth runs
+# on a rendered sequence (deterministic: the same bytes every time).
+seq=out/main/sim_abdomen_s71.mcap
+echo "== metric_depth on $seq (300 frames rendered by metriscope sim; seed 71 tuned the chain, the student never saw it)"
+[ -f $seq ] || $bin/metriscope sim --scenario abdomen --seed 71 --frames 300 --out $seq > /dev/null
+m=out/main/metric
+$bin/metric_depth --input $seq --output ${m}_student.mcap \
+  --ros-args --params-file launch_configs/metric_depth.params.yaml
+$bin/mono_depth --input $seq --output ${m}_relative.mcap
+$bin/rgbd_tracker --input $seq --input ${m}_relative.mcap --output ${m}_tracker.mcap \
+  --ros-args --params-file launch_configs/rgbd_tracker.params.yaml
+$bin/kinematics --input $seq --output ${m}_kinematics.mcap
+$bin/ddso_scale --input ${m}_kinematics.mcap --input ${m}_tracker.mcap --output ${m}_scale.mcap \
+  --ros-args --params-file launch_configs/ddso_scale.params.yaml -p estimate_time_offset:=true
+$bin/metric_depth --input ${m}_relative.mcap --input ${m}_scale.mcap --output ${m}_teacher.mcap \
+  --ros-args --params-file launch_configs/metric_depth.params.yaml -p mode:=teacher
+for mode in student teacher; do
+  echo "-- /metric_depth, mode: $mode, against the ground truth (metric: no median scaling)"
+  if [ "$($bin/metriscope bag info ${m}_$mode.mcap | grep -c 'Topic: /metric_depth')" -eq 0 ]; then
+    echo "no /metric_depth: ddso_scale's online scale never became valid on this sequence"
+    continue
+  fi
+  $bin/metriscope eval depth ${m}_$mode.mcap $seq --json ${m}_$mode.json
+done
 
 echo "== replay bags/samples.mcap over DDS and record it"
 ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh bash -c '

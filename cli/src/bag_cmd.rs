@@ -90,6 +90,9 @@ pub struct PlayArgs {
 
 /// `bag play`: publishes each message at its recorded log time (scaled by `--rate`), with
 /// the QoS its publisher offered when recorded.
+/// How long `play` keeps its participant after the last message.
+const LINGER: std::time::Duration = std::time::Duration::from_millis(300);
+
 pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     if !(args.rate.is_finite() && args.rate > 0.0) {
         bail!("--rate must be a positive number, got {}", args.rate);
@@ -228,6 +231,13 @@ pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
         }
     }));
     println!("played {played} messages from {}", args.bag.display());
+    // The participant stays a moment after the last message: a reliable sample lost on
+    // the wire is repaired from the writer's history (heartbeat, NACK, resend), which
+    // goes with the process. Without this, the last sample was seen to go missing under
+    // load (ros2-client's publisher cannot wait for acknowledgments).
+    if result.is_ok() {
+        std::thread::sleep(LINGER);
+    }
     drop(node);
     drop(executor);
     result

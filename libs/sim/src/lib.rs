@@ -33,7 +33,8 @@ use rng::SimRng;
 pub mod seeds {
     use std::ops::Range;
 
-    /// Sequences depth networks are trained on.
+    /// Sequences depth networks are trained on (100–115 the relative weights, 200–202 the
+    /// metric student's labels, 300–307 the self-supervised adaptation runs).
     pub const TRAINING: Range<u64> = 100..900;
     /// Validation during training (checkpoint choice).
     pub const VALIDATION: Range<u64> = 900..1000;
@@ -42,7 +43,8 @@ pub mod seeds {
     /// Reported numbers; nothing is chosen on these. Blocks in use: 5601–5604 the depth
     /// table per style, 5731–5753 the DDSO sweep on true depth, 5811–5818 self-supervised
     /// adaptation, 5831–5838 the held-out chain check, 5841–5848 self-supervised
-    /// adaptation with known poses. Used up (run while a setting was
+    /// adaptation with known poses, 5851–5858 (`fatty`) and 5861–5868 (`mottled`) metric
+    /// depth in both modes. Used up (run while a setting was
     /// being chosen, no longer held out): 5001–5523 (the DDSO filter), 5801–5808 (a
     /// choice between two weight sets), 5821–5828 (seen while the tracker's restart went
     /// into the chain check). Retired: 5701–5723 (the DDSO sweep before the ground-truth

@@ -49,8 +49,7 @@ impl StampGuard {
     }
 }
 
-fn student(node: &mut Node) -> anyhow::Result<()> {
-    let weights: PathBuf = node.param("weights", PathBuf::from(DEFAULT_WEIGHTS))?;
+fn student(node: &mut Node, weights: PathBuf) -> anyhow::Result<()> {
     let weights = if weights.is_relative() && !weights.exists() {
         workspace_root().join(weights)
     } else {
@@ -98,8 +97,7 @@ struct Teacher {
     last: StampGuard,
 }
 
-fn teacher(node: &mut Node) -> anyhow::Result<()> {
-    let max_age: f64 = node.param("max_scale_age", 5.0)?;
+fn teacher(node: &mut Node, max_age: f64) -> anyhow::Result<()> {
     if !(max_age.is_finite() && max_age > 0.0) {
         bail!("max_scale_age must be a positive number of seconds, not {max_age}");
     }
@@ -156,9 +154,13 @@ fn teacher(node: &mut Node) -> anyhow::Result<()> {
 
 fn setup(node: &mut Node) -> anyhow::Result<()> {
     let mode: String = node.param("mode", "student".to_owned())?;
+    // Both modes' parameters are read in either, so that one params file serves both
+    // without an unused-parameter warning.
+    let weights: PathBuf = node.param("weights", PathBuf::from(DEFAULT_WEIGHTS))?;
+    let max_age: f64 = node.param("max_scale_age", 5.0)?;
     match mode.as_str() {
-        "student" => student(node),
-        "teacher" => teacher(node),
+        "student" => student(node, weights),
+        "teacher" => teacher(node, max_age),
         other => bail!("mode must be student or teacher, not {other:?}"),
     }
 }

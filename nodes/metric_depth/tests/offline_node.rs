@@ -15,7 +15,8 @@ use metriscope_depthnet::depth_net::DepthNetConfig;
 use metriscope_depthnet::inference::{DepthEstimator, export_metric_weights};
 use metriscope_depthnet::pose_net::PoseNetConfig;
 use metriscope_depthnet::train::{TrainConfig, Trainer};
-use metriscope_msgs::image_convert::{float_image, rgb8};
+use metriscope_eval::depth::{DepthMap, evaluate_frame, mean};
+use metriscope_msgs::image_convert::{depth_mm, float_image, rgb8};
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
 use metriscope_msgs::sensor_msgs::Image;
 use metriscope_msgs::std_msgs::Header;
@@ -248,4 +249,58 @@ fn student_gives_the_estimators_metric_depth_and_refuses_relative_weights() {
         stderr.contains("mode must be student or teacher"),
         "{stderr}"
     );
+}
+
+/// The shipped student on a shipped bag (mottled folds, seed 22: a style it was trained
+/// on, a seed it was not), through the shipped params file, scored metric (no median
+/// scaling) against the bag's ground truth by the library `metriscope eval depth` uses.
+#[test]
+fn shipped_student_meets_its_bound_on_a_shipped_bag() {
+    let bag = root().join("bags/sim_folds_s22.mcap");
+    let dir = tempfile::tempdir().expect("tmp");
+    let output = dir.path().join("out.mcap");
+    let params = root().join("launch_configs/metric_depth.params.yaml");
+    let (ok, stderr) = run(&[
+        "--input",
+        bag.to_str().expect("utf8"),
+        "--output",
+        output.to_str().expect("utf8"),
+        "--ros-args",
+        "--params-file",
+        params.to_str().expect("utf8"),
+    ]);
+    assert!(ok, "{stderr}");
+    let mut gt = std::collections::BTreeMap::new();
+    for m in BagReader::open(&bag).expect("bag") {
+        let m = m.expect("message");
+        if m.topic.name == "/ground_truth/depth" {
+            let d: Image = m.decode().expect("depth");
+            gt.insert(d.header.stamp.to_nanos(), d);
+        }
+    }
+    let out = outputs(&output);
+    assert_eq!(out.len(), gt.len(), "one metric depth per image");
+    let frames: Vec<_> = out
+        .iter()
+        .map(|d| {
+            let map = |mm| DepthMap {
+                width: d.width as usize,
+                height: d.height as usize,
+                mm,
+            };
+            let truth = depth_mm(&gt[&d.header.stamp.to_nanos()]).expect("gt");
+            evaluate_frame(&map(depth_mm(d).expect("32FC1")), &map(truth), false, 0)
+                .expect("evaluate")
+        })
+        .collect();
+    let m = mean(&frames);
+    eprintln!(
+        "student on the shipped folds bag: Abs Rel {:.4}, RMSE {:.2} mm, δ<1.25 {:.3}",
+        m.abs_rel, m.rmse, m.a1
+    );
+    // A guard of the level reached (0.270 when the weights shipped), not the protocol's
+    // target (0.06, not met: README, "Metric depth"). Relative weights read as metres, or
+    // a wrong range, are off by factors, not by 30 %.
+    assert!(m.abs_rel <= 0.35, "metric Abs Rel {}", m.abs_rel);
+    assert!(m.rmse <= 35.0, "RMSE {} mm", m.rmse);
 }
