@@ -16,7 +16,7 @@ use std::path::PathBuf;
 use std::rc::Rc;
 
 use anyhow::{Context as _, bail};
-use metric_depth::teacher::{ScaleHistory, to_metric};
+use metric_depth::teacher::{NoScale, ScaleHistory, to_metric};
 use metriscope_depthnet::inference::DepthEstimator;
 use metriscope_msgs::image_convert::{depth_mm, float_image, rgb8};
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
@@ -92,8 +92,9 @@ fn student(node: &mut Node, weights: PathBuf) -> anyhow::Result<()> {
 
 struct Teacher {
     scales: ScaleHistory,
-    /// Why the last frame had no scale (logged once per change, not per frame).
-    waiting: Option<String>,
+    /// Why the last frame had no scale (logged once per change of reason, not per frame:
+    /// a too-old scale's age changes every frame).
+    waiting: Option<std::mem::Discriminant<NoScale>>,
     last: StampGuard,
 }
 
@@ -134,10 +135,10 @@ fn teacher(node: &mut Node, max_age: f64) -> anyhow::Result<()> {
             let scale = match st.scales.scale_for(stamp) {
                 Ok(s) => s,
                 Err(why) => {
-                    let why = why.to_string();
-                    if st.waiting.as_deref() != Some(why.as_str()) {
+                    let kind = std::mem::discriminant(&why);
+                    if st.waiting != Some(kind) {
                         log::info!("no /metric_depth until a usable scale arrives: {why}");
-                        st.waiting = Some(why);
+                        st.waiting = Some(kind);
                     }
                     return Ok(());
                 }

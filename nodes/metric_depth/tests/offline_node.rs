@@ -3,8 +3,8 @@
 //! Teacher: synthetic relative depths and scales written as ddso_scale's online output
 //! arrives (each scale 26 ms after its frame's depth): every output is exactly the
 //! relative depth × the latest valid scale not newer than it, nothing comes out before
-//! the first usable scale (one log line says why), bad and stale frames are rejected by
-//! name. Student: metric weights give the estimator's own output with the image's header
+//! the first usable scale (one log line says why), a scale older than `max_scale_age` is
+//! not used, bad and stale frames are rejected by name. Student: metric weights give the estimator's own output with the image's header
 //! and size; relative weights are refused by name.
 
 use std::path::{Path, PathBuf};
@@ -122,17 +122,22 @@ fn teacher_multiplies_by_the_latest_valid_scale_not_newer_than_the_depth() {
     w.finish().expect("finish");
     let output = dir.path().join("out.mcap");
     let params = root().join("launch_configs/metric_depth.params.yaml");
-    let (ok, stderr) = run(&[
-        "--input",
-        input.to_str().expect("utf8"),
-        "--output",
-        output.to_str().expect("utf8"),
-        "--ros-args",
-        "--params-file",
-        params.to_str().expect("utf8"),
-        "-p",
-        "mode:=teacher",
-    ]);
+    let teacher = |max_age: &str| {
+        run(&[
+            "--input",
+            input.to_str().expect("utf8"),
+            "--output",
+            output.to_str().expect("utf8"),
+            "--ros-args",
+            "--params-file",
+            params.to_str().expect("utf8"),
+            "-p",
+            "mode:=teacher",
+            "-p",
+            &format!("max_scale_age:={max_age}"),
+        ])
+    };
+    let (ok, stderr) = teacher("5.0");
     assert!(ok, "{stderr}");
     assert_eq!(
         stderr
@@ -163,6 +168,21 @@ fn teacher_multiplies_by_the_latest_valid_scale_not_newer_than_the_depth() {
             }
         }
     }
+
+    // A scale older than max_scale_age is not used: with 0.1 s, frame 7 (120 ms after
+    // frame 4's scale) gets nothing, and the reason is logged once.
+    let (ok, stderr) = teacher("0.1");
+    assert!(ok, "{stderr}");
+    assert_eq!(
+        stderr.matches("more than max_scale_age").count(),
+        1,
+        "{stderr}"
+    );
+    let stamps: Vec<i64> = outputs(&output)
+        .iter()
+        .map(|o| o.header.stamp.to_nanos())
+        .collect();
+    assert_eq!(stamps, [5, 6, 8, 9].map(stamp));
 }
 
 /// Metric student weights for the tests: the shipped relative network's weights (as
