@@ -240,6 +240,16 @@ fn load_with_depth(
     Ok(out)
 }
 
+/// One value per epoch (epoch 1 first) as a line plot.
+fn plot_per_epoch(path: &Path, title: &str, what: &str, values: &[f64]) -> anyhow::Result<()> {
+    let curve: Vec<(f64, f64)> = values
+        .iter()
+        .enumerate()
+        .map(|(i, v)| ((i + 1) as f64, *v))
+        .collect();
+    crate::plot::line_plot(path, title, "epoch", what, &[(what, &curve)])
+}
+
 /// Whether a bag has any message on `topic`.
 fn has_topic(path: &Path, topic: &str) -> anyhow::Result<bool> {
     for m in BagReader::open(path)? {
@@ -736,18 +746,11 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
             trainer.cfg.max_depth,
         )?;
         std::fs::write(&state_path, serde_json::to_string_pretty(&state)?)?;
-        let curve: Vec<(f64, f64)> = state
-            .epoch_losses
-            .iter()
-            .enumerate()
-            .map(|(i, l)| ((i + 1) as f64, *l))
-            .collect();
-        crate::plot::line_plot(
+        plot_per_epoch(
             &a.out.join("loss.png"),
             "Training loss",
-            "epoch",
             "loss",
-            &[("loss", &curve)],
+            &state.epoch_losses,
         )?;
         if let Some(p) = &preview {
             let d = trainer.predict_disparity(p)?;
@@ -793,18 +796,11 @@ fn train_depth(a: &DepthArgs) -> anyhow::Result<()> {
             std::fs::write(&state_path, serde_json::to_string_pretty(&state)?)?;
             let kind = if metric { "metric" } else { "median-scaled" };
             line.push_str(&format!(", validation Abs Rel ({kind}) {abs_rel:.4}"));
-            let curve: Vec<(f64, f64)> = state
-                .val_abs_rel
-                .iter()
-                .enumerate()
-                .map(|(i, v)| ((i + 1) as f64, *v))
-                .collect();
-            crate::plot::line_plot(
+            plot_per_epoch(
                 &a.out.join("val_abs_rel.png"),
                 &format!("Validation Abs Rel ({kind})"),
-                "epoch",
                 "Abs Rel",
-                &[("Abs Rel", &curve)],
+                &state.val_abs_rel,
             )?;
         }
         if bar.is_hidden() {

@@ -15,12 +15,12 @@ use metriscope_msgs::image_convert::rgb8;
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
 use metriscope_msgs::sensor_msgs::Image;
 
-/// A copy of `from` without its `/ground_truth/*` topics.
-fn strip_ground_truth(from: &Path, to: &Path) {
+/// A copy of `from` without the topics `drop` names.
+fn copy_without(from: &Path, to: &Path, drop: impl Fn(&str) -> bool) {
     let mut w = BagWriter::create(to).expect("bag");
     for m in BagReader::open(from).expect("bag") {
         let m = m.expect("message");
-        if m.topic.name.starts_with("/ground_truth/") {
+        if drop(&m.topic.name) {
             continue;
         }
         let id = w
@@ -81,7 +81,7 @@ fn ensemble_labels_and_a_student_trained_on_them() {
     assert!(o.status.success(), "{}", text(&o.stderr));
     std::fs::create_dir(dir.path().join("stripped")).expect("dir");
     let stripped = dir.path().join("stripped/seq.mcap");
-    strip_ground_truth(&bag, &stripped);
+    copy_without(&bag, &stripped, |t| t.starts_with("/ground_truth/"));
 
     let build = |input: &Path, out: &Path| -> String {
         let o = metriscope()
@@ -131,7 +131,14 @@ fn ensemble_labels_and_a_student_trained_on_them() {
     assert!(labelled >= 60, "{labelled} of 120 labelled");
     let abs_rel = r["quality"]["errors"]["abs_rel"].as_f64().expect("quality");
     assert!(abs_rel > 0.0 && abs_rel <= 0.15, "label Abs Rel {abs_rel}");
-    assert!(json_null(&json_at(&out_b), "quality"));
+    let json_b: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out_b.join("labels.json")).expect("labels.json"),
+    )
+    .expect("json");
+    assert!(
+        json_b[0]["quality"].is_null(),
+        "no reference depth, no quality"
+    );
 
     // Each label is its frame's valid scale × the relative network's depth of its image,
     // with the image's header.
@@ -237,15 +244,6 @@ fn ensemble_labels_and_a_student_trained_on_them() {
     );
 }
 
-fn json_at(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("labels.json")).expect("labels.json"))
-        .expect("json")
-}
-
-fn json_null(v: &serde_json::Value, key: &str) -> bool {
-    v[0][key].is_null()
-}
-
 #[test]
 fn unusable_inputs_are_named() {
     let dir = tempfile::tempdir().expect("tmp");
@@ -267,21 +265,7 @@ fn unusable_inputs_are_named() {
         .expect("sim");
     assert!(o.status.success(), "{}", text(&o.stderr));
     let stripped = dir.path().join("stripped.mcap");
-    {
-        let mut w = BagWriter::create(&stripped).expect("bag");
-        for m in BagReader::open(&bag).expect("bag") {
-            let m = m.expect("message");
-            if m.topic.name == "/joint_states" {
-                continue;
-            }
-            let id = w
-                .add_topic(&m.topic.name, &m.topic.type_name, &m.topic.definition, &[])
-                .expect("topic");
-            w.write_raw(id, m.log_time, m.publish_time, &m.data)
-                .expect("write");
-        }
-        w.finish().expect("finish");
-    }
+    copy_without(&bag, &stripped, |t| t == "/joint_states");
     let o = metriscope()
         .args(["labels", "ensemble", "--bags"])
         .arg(&stripped)

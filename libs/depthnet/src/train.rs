@@ -101,6 +101,41 @@ pub struct DepthSample {
     pub depth: Vec<f32>,
 }
 
+/// A reference depth (`width · height`, NaN, ∞ or ≤ 0 = none) mirrored like its image
+/// when `flip`: `map(d)` where there is one (0 elsewhere), and the mask of those pixels.
+fn flipped_reference(
+    depth: &[f32],
+    w: usize,
+    h: usize,
+    flip: bool,
+    map: impl Fn(f32) -> f32,
+) -> (Vec<f32>, Vec<f32>) {
+    let mut values = vec![0f32; w * h];
+    let mut valid = vec![0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let sx = if flip { w - 1 - x } else { x };
+            let d = depth[y * w + sx];
+            if d.is_finite() && d > 0.0 {
+                values[y * w + x] = map(d);
+                valid[y * w + x] = 1.0;
+            }
+        }
+    }
+    (values, valid)
+}
+
+/// `values` ([1, 1, H, W]) at scale 1/f: the masked mean over each f×f block, and the
+/// mask of the blocks wholly valid.
+fn masked_pool(values: &Tensor, valid: &Tensor, f: usize) -> Result<(Tensor, Tensor)> {
+    if f == 1 {
+        return Ok((values.clone(), valid.clone()));
+    }
+    let m = valid.avg_pool2d(f)?;
+    let v = (values * valid)?.avg_pool2d(f)?.div(&(&m + 1e-12)?)?;
+    Ok((v, m.ge(0.999)?.to_dtype(DType::F32)?))
+}
+
 /// A small deterministic generator for augmentation draws.
 #[derive(Debug, Clone)]
 struct Rng(u64);
@@ -389,18 +424,7 @@ impl Trainer {
             );
         }
         let (img, flip) = self.augment(&[&s.rgb])?;
-        let mut log_ref = vec![0f32; w * h];
-        let mut valid = vec![0f32; w * h];
-        for y in 0..h {
-            for x in 0..w {
-                let sx = if flip { w - 1 - x } else { x };
-                let d = s.depth[y * w + sx];
-                if d.is_finite() && d > 0.0 {
-                    log_ref[y * w + x] = d.ln();
-                    valid[y * w + x] = 1.0;
-                }
-            }
-        }
+        let (log_ref, valid) = flipped_reference(&s.depth, w, h, flip, f32::ln);
         let n_valid = valid.iter().sum::<f32>() as f64;
         if n_valid < 16.0 {
             candle_core::bail!("reference depth has only {n_valid} valid pixels");
@@ -412,13 +436,7 @@ impl Trainer {
         for (scale, disp) in disps.iter().enumerate() {
             let f = 1usize << scale;
             // Reference at this scale: masked average of log depth.
-            let (lr, m) = if f == 1 {
-                (log_ref.clone(), valid.clone())
-            } else {
-                let m = valid.avg_pool2d(f)?;
-                let lr = (&log_ref * &valid)?.avg_pool2d(f)?.div(&(&m + 1e-12)?)?;
-                (lr, m.ge(0.999)?.to_dtype(DType::F32)?)
-            };
+            let (lr, m) = masked_pool(&log_ref, &valid, f)?;
             let depth = disp_to_depth(disp, self.cfg.min_depth, self.cfg.max_depth)?;
             let n = m.sum_all()?.to_scalar::<f32>()? as f64;
             if n < 4.0 {
@@ -479,18 +497,7 @@ impl Trainer {
             candle_core::bail!("label has {} values, expected {}", s.depth.len(), w * h);
         }
         let (img, flip) = self.augment(&[&s.rgb])?;
-        let mut label = vec![0f32; w * h];
-        let mut valid = vec![0f32; w * h];
-        for y in 0..h {
-            for x in 0..w {
-                let sx = if flip { w - 1 - x } else { x };
-                let d = s.depth[y * w + sx];
-                if d.is_finite() && d > 0.0 {
-                    label[y * w + x] = d;
-                    valid[y * w + x] = 1.0;
-                }
-            }
-        }
+        let (label, valid) = flipped_reference(&s.depth, w, h, flip, |d| d);
         let n_valid = valid.iter().sum::<f32>() as f64;
         if n_valid < 16.0 {
             candle_core::bail!("label has only {n_valid} valid pixels");
@@ -505,13 +512,7 @@ impl Trainer {
             let f = 1usize << scale;
             // The label at this scale: the masked mean over each f×f block, kept where the
             // whole block is labelled.
-            let (lab, m) = if f == 1 {
-                (label.clone(), valid.clone())
-            } else {
-                let m = valid.avg_pool2d(f)?;
-                let lab = (&label * &valid)?.avg_pool2d(f)?.div(&(&m + 1e-12)?)?;
-                (lab, m.ge(0.999)?.to_dtype(DType::F32)?)
-            };
+            let (lab, m) = masked_pool(&label, &valid, f)?;
             let n = m.sum_all()?.to_scalar::<f32>()? as f64;
             if n < 4.0 {
                 continue;
