@@ -6,17 +6,18 @@
 # depth (rgbd_tracker, Sim(3) ATE), estimates the metric scale from the kinematics
 # (ddso_scale, offline), scores /metric_depth in both modes of metric_depth (the student,
 # and the teacher riding on the chain's online scale) on a rendered 300-frame sequence,
-# and replays a bag over DDS (localhost only) while recording it, comparing what came
-# back. Outputs go to out/main/. Later issues add fusion here.
+# fuses that sequence's image + /metric_depth + kinematics into surfels (surfel_fusion,
+# both modes; poses and reconstruction scored), and replays a bag over DDS (localhost
+# only) while recording it, comparing what came back. Outputs go to out/main/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale \
-  -p metric_depth
+  -p metric_depth -p surfel_fusion
 bin=target/debug
 bag=bags/sim_abdomen_s11.mcap
 mkdir -p out/main
 rm -rf out/main/sim_abdomen_s71.mcap out/main/replayed.mcap out/main/kinematics.mcap out/main/mono_depth_*.mcap \
-  out/main/tracker.mcap out/main/scale.mcap out/main/metric_*.mcap
+  out/main/tracker.mcap out/main/scale.mcap out/main/metric_*.mcap out/main/fusion_*
 
 echo "== shipped bag"
 $bin/metriscope bag info $bag
@@ -72,6 +73,23 @@ for mode in student teacher; do
     continue
   fi
   $bin/metriscope eval depth ${m}_$mode.mcap $seq --json ${m}_$mode.json
+done
+
+echo "== surfel_fusion on $seq: image + /metric_depth + /kinematics/camera_pose -> /surfel_cloud, /fusion/pose"
+# The map in the robot's base frame (map_origin: kinematics), so that the cloud is scored
+# against the true surface without registration too (then after a rigid ICP).
+for mode in student teacher; do
+  if [ "$($bin/metriscope bag info ${m}_$mode.mcap | grep -c 'Topic: /metric_depth')" -eq 0 ]; then
+    continue
+  fi
+  f=out/main/fusion_$mode
+  $bin/surfel_fusion --input $seq --input ${m}_$mode.mcap --input ${m}_kinematics.mcap --output $f.mcap \
+    --ros-args --params-file launch_configs/surfel_fusion.params.yaml -p map_origin:=kinematics \
+    -p ply_path:=$f.ply
+  echo "-- fusion from /metric_depth ($mode): /fusion/pose against the truth (SE(3))"
+  $bin/metriscope eval poses $f.mcap $seq --pred-topic /fusion/pose --align se3 --json ${f}_poses.json
+  echo "-- fusion from /metric_depth ($mode): the final /surfel_cloud against the true surface"
+  $bin/metriscope eval cloud $f.mcap ${seq%.mcap}.surface.ply --json ${f}_cloud.json
 done
 
 echo "== replay bags/samples.mcap over DDS and record it"

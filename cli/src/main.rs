@@ -4,6 +4,7 @@ mod bag_cmd;
 mod bench_dds;
 mod dyn_topics;
 mod eval_cmd;
+mod export_cmd;
 mod frame_names;
 mod labels_cmd;
 mod plot;
@@ -49,6 +50,9 @@ enum Command {
     /// Benchmarks that print a table.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Export a bag's outputs to other formats.
+    #[command(subcommand)]
+    Export(export_cmd::ExportCommand),
 }
 
 #[derive(Debug, Subcommand)]
@@ -89,6 +93,7 @@ fn main() -> ExitCode {
         Command::Scared(c) => scared_cmd::run(c),
         Command::Train(c) => train_cmd::run(c),
         Command::Labels(c) => labels_cmd::run(c),
+        Command::Export(c) => export_cmd::run(c),
         Command::Bench(BenchCommand::Dds(a)) => bench_dds::run(a),
         Command::Bench(BenchCommand::DdsPeer(a)) => bench_dds::peer(a, &shutdown),
     };

@@ -19,6 +19,7 @@ mod rosgraph_msgs_msgs;
 pub mod samples;
 mod sensor_msgs_msgs;
 mod std_msgs_msgs;
+pub mod surfel_cloud;
 mod tf2_msgs_msgs;
 
 pub use cdr::{CdrError, from_cdr, to_cdr};

@@ -1,0 +1,51 @@
+# Parameters of the surfel_fusion node (ROS 2 params-file layout): ElasticFusion-style
+# fusion of /camera/image_raw + /metric_depth, with the robot's kinematics as the motion
+# prior. Gates are fractions of the depth (the scene is 30–150 mm away); the values are
+# the node's defaults (README, "Surfel fusion").
+# Use: surfel_fusion --ros-args --params-file launch_configs/surfel_fusion.params.yaml
+/surfel_fusion:
+  ros__parameters:
+    # Map: most surfels kept (36 B each on /surfel_cloud, ~48 B in memory), and what to
+    # give up when full: evict_stale (unstable, then inactive, least recently seen first)
+    # or refuse_new.
+    capacity: 1500000
+    capacity_policy: evict_stale
+    # Depth used (m); outside is ignored.
+    min_depth: 0.002
+    max_depth: 0.5
+    # Association: along-ray distance gate (fraction of the depth), normal gate (rad).
+    depth_gate: 0.03
+    normal_gate: 0.5
+    # ElasticFusion's confidence threshold (stable from 10), unstable surfels removed after
+    # 20 frames unseen, inactive after 200.
+    confidence_threshold: 10.0
+    unstable_age: 20
+    time_window: 200
+    # Free-space violation: the current depth lies this fraction of the depth behind.
+    free_space_gate: 0.05
+    # Tracking: ICP distance gate (fraction of the depth), photometric information weight
+    # against ICP (ElasticFusion's 1/10², unit-free here), finest-level pixel stride.
+    icp_distance: 0.05
+    photometric_weight: 0.01
+    finest_stride: 2
+    # Kinematics: /kinematics/camera_pose interpolated at stamp + offset (s; ddso_scale
+    # logs the offset it finds) as each frame's initial guess; optionally a weak prior in
+    # the solve (σ in m and rad; 0 and 0 = off).
+    use_kinematics: true
+    kinematic_time_offset: 0.0
+    kinematic_prior_translation: 0.0
+    kinematic_prior_rotation: 0.0
+    # Frames waiting for their kinematics before being fused without them.
+    max_pending: 3
+    # Outputs: /surfel_cloud at most this often (Hz of stamps; 0 = every frame), all stable
+    # surfels or only the active ones; /fusion/pose and /tf in map_frame; the /tf child is
+    # the image's frame unless tf_child_frame is set (set it when the kinematics already
+    # give the camera frame a parent in /tf); the final map as PLY when ply_path is set.
+    cloud_rate: 1.0
+    cloud_content: all
+    map_frame: map
+    # first_camera: the map frame is the first fused camera; kinematics: the robot's base
+    # frame (the first fused camera placed at its kinematic pose).
+    map_origin: first_camera
+    tf_child_frame: ""
+    ply_path: ""
