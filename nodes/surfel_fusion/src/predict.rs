@@ -52,6 +52,46 @@ pub(crate) fn max_ray2(rays: &[(f32, f32)], w: usize, h: usize) -> f32 {
     r2 * 1.44
 }
 
+/// A surfel seen from a camera: its index, position and normal in the camera frame, and
+/// the pixel its centre projects to.
+struct Seen {
+    k: usize,
+    p: Point3<f32>,
+    n: nalgebra::Vector3<f32>,
+    u: f64,
+    v: f64,
+}
+
+/// The surfels for which `include` holds that face `cam` at `camera_in_map`, in front of
+/// it and within the image's field of view (with a margin), with their projections.
+fn visible<'a>(
+    surfels: &'a [Surfel],
+    include: impl Fn(&Surfel) -> bool + 'a,
+    cam: &'a Camera,
+    rays: &[(f32, f32)],
+    camera_in_map: &Isometry3<f64>,
+) -> impl Iterator<Item = Seen> + 'a {
+    let limit = max_ray2(rays, cam.width as usize, cam.height as usize);
+    let to_cam = camera_in_map.inverse().cast::<f32>();
+    let rot = to_cam.rotation.to_rotation_matrix();
+    surfels.iter().enumerate().filter_map(move |(k, s)| {
+        if !include(s) {
+            return None;
+        }
+        let p = to_cam * s.position;
+        if p.z <= 1e-4 || (p.x * p.x + p.y * p.y) > limit * p.z * p.z {
+            return None;
+        }
+        let n = rot * s.normal;
+        // Back-facing discs are the far side of a surface.
+        if n.dot(&p.coords) >= 0.0 {
+            return None;
+        }
+        let (u, v) = cam.project(&Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)))?;
+        Some(Seen { k, p, n, u, v })
+    })
+}
+
 /// Renders the surfels for which `include` holds, seen by `cam` at `camera_in_map`.
 pub fn render(
     surfels: &[Surfel],
@@ -70,28 +110,9 @@ pub fn render(
     let mut vertex = vec![NONE3; n];
     let mut normal = vec![NONE3; n];
     let mut color = vec![[0u8; 3]; n];
-    let to_cam = camera_in_map.inverse().cast::<f32>();
-    let rot = to_cam.rotation.to_rotation_matrix();
     let f = ((cam.fx + cam.fy) * 0.5) as f32;
-    let limit = max_ray2(rays, w, h);
-    for (k, s) in surfels.iter().enumerate() {
-        if !include(s) {
-            continue;
-        }
-        let p = to_cam * s.position;
-        if p.z <= 1e-4 || (p.x * p.x + p.y * p.y) > limit * p.z * p.z {
-            continue;
-        }
-        let nrm = rot * s.normal;
-        // Back-facing discs are the far side of a surface.
-        if nrm.dot(&p.coords) >= 0.0 {
-            continue;
-        }
-        let Some((u, v)) =
-            cam.project(&Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)))
-        else {
-            continue;
-        };
+    for Seen { k, p, n: nrm, u, v } in visible(surfels, include, cam, rays, camera_in_map) {
+        let s = &surfels[k];
         let rp = s.radius * f / p.z;
         let (u, v) = (u as f32, v as f32);
         // Pixels whose centres the disc can cover (truncation is floor here: the bounds
@@ -180,31 +201,12 @@ pub(crate) fn centre_index(
     camera_in_map: &Isometry3<f64>,
 ) -> CentreIndex {
     let (w, h) = (cam.width as usize, cam.height as usize);
-    let limit = max_ray2(rays, w, h);
     let mut out = CentreIndex {
         id: vec![u32::MAX; w * h],
         position: vec![NONE3; w * h],
         normal: vec![NONE3; w * h],
     };
-    let to_cam = camera_in_map.inverse().cast::<f32>();
-    let rot = to_cam.rotation.to_rotation_matrix();
-    for (k, s) in surfels.iter().enumerate() {
-        if !include(s) {
-            continue;
-        }
-        let p = to_cam * s.position;
-        if p.z <= 1e-4 || (p.x * p.x + p.y * p.y) > limit * p.z * p.z {
-            continue;
-        }
-        let n = rot * s.normal;
-        if n.dot(&p.coords) >= 0.0 {
-            continue;
-        }
-        let Some((u, v)) =
-            cam.project(&Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)))
-        else {
-            continue;
-        };
+    for Seen { k, p, n, u, v } in visible(surfels, include, cam, rays, camera_in_map) {
         let (x, y) = ((u + 0.5).floor(), (v + 0.5).floor());
         if x < 0.0 || y < 0.0 || x >= w as f64 || y >= h as f64 {
             continue;

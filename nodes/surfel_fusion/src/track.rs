@@ -17,7 +17,7 @@
 //! photometric information is weighted by `1/w² = 0.01` — ElasticFusion's ratio, now
 //! independent of the scene's size and the image's brightness.
 
-use nalgebra::{Isometry3, Matrix6, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix6, SMatrix, SVector, Vector3};
 
 use crate::frame::{Level, p3, v3, valid3};
 
@@ -125,20 +125,8 @@ pub enum TrackFailure {
     NoDepth { valid: usize },
 }
 
-/// Exponential map of a twist (v, ω), exact.
-pub fn exp_se3(v: &Vector3<f64>, w: &Vector3<f64>) -> Isometry3<f64> {
-    let rot = UnitQuaternion::from_scaled_axis(*w);
-    let theta = w.norm();
-    let t = if theta < 1e-9 {
-        *v + 0.5 * w.cross(v)
-    } else {
-        let k = nalgebra::Matrix3::new(0.0, -w.z, w.y, w.z, 0.0, -w.x, -w.y, w.x, 0.0);
-        let a = (1.0 - theta.cos()) / (theta * theta);
-        let b = (theta - theta.sin()) / (theta * theta * theta);
-        (nalgebra::Matrix3::identity() + k * a + k * k * b) * v
-    };
-    Isometry3::from_parts(Translation3::from(t), rot)
-}
+// The exponential map is the RGB-D tracker's (same twist order: v, then ω).
+pub use rgbd_tracker::exp_se3;
 
 const P: usize = 8;
 type M8 = SMatrix<f64, P, P>;
