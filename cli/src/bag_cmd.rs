@@ -86,12 +86,17 @@ pub struct PlayArgs {
     /// Wait this long after creating publishers before playing (lets discovery finish).
     #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
     pub delay: f64,
+    /// Keep the participant this long after the last message (at least 0.3 s): a lost
+    /// reliable sample is repaired from the writer's history, and a launch that ends when
+    /// the player ends gives its nodes this long to finish.
+    #[arg(long, default_value_t = 0.3, value_name = "SECONDS")]
+    pub linger: f64,
 }
 
 /// `bag play`: publishes each message at its recorded log time (scaled by `--rate`), with
 /// the QoS its publisher offered when recorded.
-/// How long `play` keeps its participant after the last message.
-const LINGER: std::time::Duration = std::time::Duration::from_millis(300);
+/// The shortest time `play` keeps its participant after the last message.
+const MIN_LINGER: f64 = 0.3;
 
 pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     if !(args.rate.is_finite() && args.rate > 0.0) {
@@ -102,6 +107,9 @@ pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
             "--start-offset must be >= 0 seconds, got {}",
             args.start_offset
         );
+    }
+    if !(args.linger.is_finite() && args.linger >= 0.0) {
+        bail!("--linger must be >= 0 seconds, got {}", args.linger);
     }
     if let Some(hz) = args.clock
         && !(hz.is_finite() && hz > 0.0)
@@ -236,7 +244,9 @@ pub fn play(args: &PlayArgs, shutdown: &Shutdown) -> anyhow::Result<()> {
     // goes with the process. Without this, the last sample was seen to go missing under
     // load (ros2-client's publisher cannot wait for acknowledgments).
     if result.is_ok() {
-        std::thread::sleep(LINGER);
+        std::thread::sleep(std::time::Duration::from_secs_f64(
+            args.linger.max(MIN_LINGER),
+        ));
     }
     drop(node);
     drop(executor);

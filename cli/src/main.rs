@@ -7,6 +7,7 @@ mod eval_cmd;
 mod export_cmd;
 mod frame_names;
 mod labels_cmd;
+mod launch_cmd;
 mod plot;
 mod scared_cmd;
 mod sim_cmd;
@@ -53,6 +54,8 @@ enum Command {
     /// Export a bag's outputs to other formats.
     #[command(subcommand)]
     Export(export_cmd::ExportCommand),
+    /// Run a node graph from a ROS 2 YAML launch file (each node its own process).
+    Launch(launch_cmd::LaunchArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -77,6 +80,17 @@ enum BenchCommand {
 fn main() -> ExitCode {
     metriscope_node_kit::init_logging(None);
     let cli = Cli::parse();
+    // The launcher handles its own signals: it stops its processes in order, and a second
+    // Ctrl-C kills them rather than leaving them behind.
+    if let Command::Launch(a) = &cli.command {
+        return match launch_cmd::run(a) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     let shutdown = match metriscope_node_kit::Shutdown::install() {
         Ok(s) => s,
         Err(e) => {
@@ -96,6 +110,7 @@ fn main() -> ExitCode {
         Command::Export(c) => export_cmd::run(c),
         Command::Bench(BenchCommand::Dds(a)) => bench_dds::run(a),
         Command::Bench(BenchCommand::DdsPeer(a)) => bench_dds::peer(a, &shutdown),
+        Command::Launch(_) => unreachable!("handled above"),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

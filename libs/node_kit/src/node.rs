@@ -50,16 +50,31 @@ impl ErrorCounter {
     }
 }
 
-/// The node's notion of now: wall time live, the current message's log time offline.
+/// The node's notion of now: wall time live; the latest `/clock` live with
+/// `use_sim_time: true` (0 until the first arrives, as in ROS 2); the current message's log
+/// time offline.
 #[derive(Debug, Clone)]
 pub struct Clock {
-    offline_now: Option<Rc<Cell<u64>>>,
+    follows: Option<Rc<Cell<u64>>>,
 }
 
 impl Clock {
+    fn wall() -> Self {
+        Self { follows: None }
+    }
+
+    fn following(t: Rc<Cell<u64>>) -> Self {
+        Self { follows: Some(t) }
+    }
+
+    /// True unless the clock is the wall clock.
+    pub fn is_simulated(&self) -> bool {
+        self.follows.is_some()
+    }
+
     /// Nanoseconds since the epoch.
     pub fn now_ns(&self) -> u64 {
-        match &self.offline_now {
+        match &self.follows {
             Some(t) => t.get(),
             None => std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
@@ -183,6 +198,9 @@ enum Backend {
         node: Box<ros2_client::Node>,
         spawns: Vec<LiveSpawn>,
         stats: Rc<LiveStats>,
+        /// Every publisher, held until shutdown: one used only in setup (a latched
+        /// `/tf_static`) would otherwise be dropped with its sample before anyone matched it.
+        publishers: Vec<Rc<dyn std::any::Any>>,
     },
     Offline {
         inputs: Vec<PathBuf>,
@@ -291,12 +309,19 @@ impl Node {
     ) -> anyhow::Result<Publisher<T>> {
         let resolved = self.resolve(topic)?;
         let inner = match &mut self.backend {
-            Backend::Live { node, stats, .. } => {
+            Backend::Live {
+                node,
+                stats,
+                publishers,
+                ..
+            } => {
                 let t = Self::dds_topic::<T>(node, &resolved, &qos)?;
-                let p = node
-                    .create_publisher::<T>(&t, Some(qos.profile()))
-                    .map_err(|e| anyhow!("creating publisher on {resolved}: {e:?}"))?;
-                PubInner::Live(Rc::new(p), stats.clone())
+                let p = Rc::new(
+                    node.create_publisher::<T>(&t, Some(qos.profile()))
+                        .map_err(|e| anyhow!("creating publisher on {resolved}: {e:?}"))?,
+                );
+                publishers.push(p.clone());
+                PubInner::Live(p, stats.clone())
             }
             Backend::Offline { sink, .. } => {
                 let id = sink
@@ -317,7 +342,23 @@ impl Node {
 
     /// Declares a subscription. The callback's errors are counted and logged (rate
     /// limited) with the topic name; the node keeps running.
-    pub fn subscribe<T, F>(&mut self, topic: &str, qos: Qos, mut callback: F) -> anyhow::Result<()>
+    pub fn subscribe<T, F>(&mut self, topic: &str, qos: Qos, callback: F) -> anyhow::Result<()>
+    where
+        T: RosMessage + ros2_client::Message,
+        F: FnMut(T) -> anyhow::Result<()> + 'static,
+    {
+        self.subscribe_counted(topic, qos, true, callback)
+    }
+
+    /// `subscribe`, with the messages counted in the run summary or not (the runtime's
+    /// own `/clock`).
+    fn subscribe_counted<T, F>(
+        &mut self,
+        topic: &str,
+        qos: Qos,
+        counted: bool,
+        mut callback: F,
+    ) -> anyhow::Result<()>
     where
         T: RosMessage + ros2_client::Message,
         F: FnMut(T) -> anyhow::Result<()> + 'static,
@@ -329,6 +370,7 @@ impl Node {
                 node,
                 spawns,
                 stats,
+                ..
             } => {
                 let stats = stats.clone();
                 // Subscribers ask for no more than they need: a best-effort reader matches
@@ -345,7 +387,9 @@ impl Node {
                         while let Some(item) = stream.next().await {
                             match item {
                                 Ok((msg, _info)) => {
-                                    stats.messages_in.set(stats.messages_in.get() + 1);
+                                    if counted {
+                                        stats.messages_in.set(stats.messages_in.get() + 1);
+                                    }
                                     if let Err(e) = callback(msg) {
                                         stats.rejected.set(stats.rejected.get() + 1);
                                         errors.record(&format!("{e:#}"));
@@ -442,6 +486,10 @@ pub fn init_logging(level: Option<&str>) {
         b.filter_module("rustdds", log::LevelFilter::Warn)
             .filter_module("rustdds::network::udp_sender", log::LevelFilter::Error)
             .filter_module("ros2_client", log::LevelFilter::Warn);
+        // ros2-client 0.12 announces /clock as builtin_interfaces/Time in every
+        // participant; a real /clock (rosgraph_msgs/Clock, the same bytes) then makes
+        // RustDDS log an "inconsistent topic" error in every node on every launch.
+        b.filter_module("rustdds::discovery::discovery_db", log::LevelFilter::Off);
         // Without a ROS install there is no ROS_DISTRO to compare with.
         if std::env::var_os("ROS_DISTRO").is_none() {
             b.filter_module("ros2_client::distributions", log::LevelFilter::Error);
@@ -552,14 +600,34 @@ where
         namespace,
         ros,
         params,
-        clock: Clock { offline_now: None },
+        clock: Clock::wall(),
         backend: Backend::Live {
             node: Box::new(ros_node),
             spawns: Vec::new(),
             stats: Rc::new(LiveStats::default()),
+            publishers: Vec::new(),
         },
         finish: Vec::new(),
     };
+    // ROS 2's `use_sim_time`, which every node has: follow /clock (e.g. `bag play
+    // --clock`) instead of the wall clock.
+    if node.param("use_sim_time", false)? {
+        let sim_now = Rc::new(Cell::new(0u64));
+        node.clock = Clock::following(sim_now.clone());
+        node.subscribe_counted(
+            "/clock",
+            Qos::SENSOR_DATA.with_depth(1),
+            false,
+            move |c: metriscope_msgs::rosgraph_msgs::Clock| {
+                sim_now.set(u64::try_from(c.clock.to_nanos()).unwrap_or(0));
+                Ok(())
+            },
+        )?;
+        log::info!(
+            "{}: use_sim_time: following /clock",
+            node.fully_qualified_name()
+        );
+    }
     setup(&mut node)?;
     warn_unused(&node.params, &node.fully_qualified_name());
     let fqn = node.fully_qualified_name();
@@ -568,6 +636,7 @@ where
         node: mut ros_node,
         spawns,
         stats,
+        publishers,
     } = node.backend
     else {
         unreachable!("live backend")
@@ -585,9 +654,17 @@ where
     );
     smol::block_on(executor.run(shutdown.wait()));
     log::info!("{fqn}: shutting down");
+    let published = stats.messages_out.get();
     run_finish(&fqn, finish);
-    // Node first (its drop tells the spinner to stop), then the executor, then the
-    // context, whose drop lets RustDDS announce that we leave.
+    // What the finish hooks published (a fusion node's whole map) is repaired from the
+    // writer's history if a fragment is lost, and that history goes with the process
+    // (ros2-client's publisher cannot wait for acknowledgments): stay a moment.
+    if stats.messages_out.get() > published {
+        std::thread::sleep(FINISH_LINGER);
+    }
+    // Publishers, then the node (its drop tells the spinner to stop), then the executor,
+    // then the context, whose drop lets RustDDS announce that we leave.
+    drop(publishers);
     drop(ros_node);
     drop(executor);
     drop(context);
@@ -597,6 +674,9 @@ where
         rejected: stats.rejected.get(),
     })
 }
+
+/// How long a live node stays after its finish hooks published.
+const FINISH_LINGER: std::time::Duration = std::time::Duration::from_secs(1);
 
 fn run_finish(fqn: &str, hooks: Vec<FinishHook>) {
     for hook in hooks {
@@ -634,9 +714,7 @@ where
         namespace,
         ros,
         params,
-        clock: Clock {
-            offline_now: Some(now.clone()),
-        },
+        clock: Clock::following(now.clone()),
         backend: Backend::Offline {
             inputs,
             sink: sink.clone(),
@@ -644,6 +722,8 @@ where
         },
         finish: Vec::new(),
     };
+    // Offline, the clock is the bag's time whatever `use_sim_time` says.
+    node.param("use_sim_time", false)?;
     setup(&mut node)?;
     let fqn = node.fully_qualified_name();
     let finish = std::mem::take(&mut node.finish);

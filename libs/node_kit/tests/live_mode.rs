@@ -117,3 +117,114 @@ fn live_node_over_dds() {
     assert!(summary.messages_out >= 3, "{summary:?}");
     assert!(summary.messages_in >= summary.messages_out + summary.rejected - 1);
 }
+
+/// Replies on `time` with the node clock's now, in nanoseconds, to every `ask`.
+fn timekeeper(node: &mut Node) -> anyhow::Result<()> {
+    let clock = node.clock();
+    let out = node.publisher::<RosString>("time", Qos::RELIABLE)?;
+    node.subscribe::<RosString, _>("ask", Qos::RELIABLE, move |_| {
+        out.publish(RosString {
+            data: clock.now_ns().to_string(),
+        })
+    })
+}
+
+/// Runs `timekeeper` with `extra` ROS args on its own domain, publishes /clock at
+/// `sim_ns`, and returns the first answer.
+fn ask_time(domain_id: u16, extra: &[&str], sim_ns: i64) -> u64 {
+    use metriscope_msgs::builtin_interfaces::Time;
+    use metriscope_msgs::rosgraph_msgs::Clock;
+    let dds = DdsConfig {
+        domain_id,
+        range: DiscoveryRange::Localhost,
+        socket_buffer_bytes: None,
+    };
+    let shutdown = Shutdown::never();
+    let node_shutdown = shutdown.clone();
+    let node_dds = dds.clone();
+    let args: Vec<String> = ["timekeeper", "--ros-args"]
+        .iter()
+        .chain(extra)
+        .map(|s| s.to_string())
+        .collect();
+    let node_thread = std::thread::spawn(move || {
+        run_with_config(
+            "timekeeper",
+            &args,
+            node_shutdown,
+            Some(node_dds),
+            timekeeper,
+        )
+    });
+    let context = dds.context().expect("context");
+    let mut node = context
+        .new_node(
+            NodeName::new("/", "asker").expect("name"),
+            NodeOptions::new(),
+        )
+        .expect("node");
+    let qos = Qos::RELIABLE.profile();
+    let topic = |node: &mut ros2_client::Node, name: &str, pkg: &str, ty: &str| {
+        node.create_topic(
+            &Name::parse(name).expect("name"),
+            MessageTypeName::new(pkg, ty),
+            &qos,
+        )
+        .expect("topic")
+    };
+    let ask_t = topic(&mut node, "/ask", "std_msgs", "String");
+    let time_t = topic(&mut node, "/time", "std_msgs", "String");
+    let clock_t = topic(&mut node, "/clock", "rosgraph_msgs", "Clock");
+    let ask = node
+        .create_publisher::<RosString>(&ask_t, Some(qos.clone()))
+        .expect("publisher");
+    let clock = node
+        .create_publisher::<Clock>(&clock_t, Some(qos.clone()))
+        .expect("publisher");
+    let answers = node
+        .create_subscription::<RosString>(&time_t, Some(qos.clone()))
+        .expect("subscription");
+    let executor = smol::LocalExecutor::new();
+    let spinner = node.spinner().expect("spinner");
+    executor
+        .spawn(async move {
+            let _ = spinner.spin().await;
+        })
+        .detach();
+    let mut answer = None;
+    smol::block_on(executor.run(async {
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(30) && answer.is_none() {
+            let _ = clock.publish(Clock {
+                clock: Time::from_nanos(sim_ns),
+            });
+            smol::Timer::after(Duration::from_millis(50)).await;
+            let _ = ask.publish(RosString {
+                data: "now?".into(),
+            });
+            smol::Timer::after(Duration::from_millis(100)).await;
+            while let Ok(Some((m, _))) = answers.take() {
+                let t: u64 = m.data.parse().expect("a number");
+                // Before the node has seen a /clock its sim time is 0: ask again.
+                if t != 0 {
+                    answer = Some(t);
+                }
+            }
+        }
+    }));
+    shutdown.trigger();
+    node_thread.join().expect("node thread").expect("node run");
+    answer.expect("no answer within 30 s")
+}
+
+#[test]
+fn use_sim_time_makes_the_clock_follow_clock_messages() {
+    let sim_ns = 1_234_500_000_000;
+    assert_eq!(
+        ask_time(44, &["-p", "use_sim_time:=true"], sim_ns),
+        sim_ns as u64
+    );
+    // Without it, the wall clock (some time after 2023).
+    let wall = ask_time(45, &[], sim_ns);
+    assert!(wall > 1_700_000_000_000_000_000, "{wall}");
+}

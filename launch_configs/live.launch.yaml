@@ -1,0 +1,72 @@
+# The metriscope node graph against a live robot (or anything that publishes its topics):
+# /camera/image_raw, /camera/camera_info, /joint_states in; /metric_depth, /surfel_cloud,
+# /fusion/pose, /scale, /tf out (docs/topics.md). Nodes only: no player, no recorder.
+#   metriscope launch launch_configs/live.launch.yaml [metric_mode:=teacher] [use_sim_time:=true]
+# Uses only standard ROS 2 launch tags, so `ros2 launch` reads it too where the metriscope
+# binaries are installed as package `metriscope`.
+launch:
+- arg: {name: metric_mode, default: student, choice: [{value: student}, {value: teacher}], description: "metric_depth's mode: student (one image, no warm-up) or teacher (relative depth × the kinematic scale)"}
+- arg: {name: use_sim_time, default: "false", description: "follow /clock (set true when a bag is played with --clock)"}
+- arg: {name: mono_weights, default: "$(find-pkg-share metriscope)/weights/mono_depth_sim.safetensors", description: "mono_depth's relative-depth weights"}
+- arg: {name: metric_weights, default: "$(find-pkg-share metriscope)/weights/metric_depth_sim.safetensors", description: "metric_depth's student weights"}
+- arg: {name: ply, default: "", description: "surfel_fusion writes its final map to this PLY at shutdown (empty: none)"}
+- arg: {name: log_output, default: screen, choice: [{value: screen}, {value: log}, {value: both}], description: "where the nodes' output goes"}
+- let: {name: configs, value: "$(find-pkg-share metriscope)/launch_configs"}
+
+- node:
+    pkg: metriscope
+    exec: kinematics
+    name: kinematics
+    output: $(var log_output)
+    param:
+    - from: $(var configs)/kinematics.params.yaml
+    - {name: use_sim_time, value: $(var use_sim_time)}
+- node:
+    pkg: metriscope
+    exec: mono_depth
+    name: mono_depth
+    output: $(var log_output)
+    param:
+    - from: $(var configs)/mono_depth.params.yaml
+    - {name: weights, value: $(var mono_weights)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+- node:
+    pkg: metriscope
+    exec: rgbd_tracker
+    name: rgbd_tracker
+    output: $(var log_output)
+    param:
+    - from: $(var configs)/rgbd_tracker.params.yaml
+    - {name: use_sim_time, value: $(var use_sim_time)}
+- node:
+    pkg: metriscope
+    exec: ddso_scale
+    name: ddso_scale
+    output: $(var log_output)
+    param:
+    - from: $(var configs)/ddso_scale.params.yaml
+    # The kinematics' latency is unknown on a real arm: estimate it.
+    - {name: estimate_time_offset, value: true}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+- node:
+    pkg: metriscope
+    exec: metric_depth
+    name: metric_depth
+    output: $(var log_output)
+    param:
+    - from: $(var configs)/metric_depth.params.yaml
+    - {name: mode, value: $(var metric_mode)}
+    - {name: weights, value: $(var metric_weights)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+- node:
+    pkg: metriscope
+    exec: surfel_fusion
+    name: surfel_fusion
+    output: $(var log_output)
+    param:
+    - from: $(var configs)/surfel_fusion.params.yaml
+    # The kinematics node already gives the camera frame a parent in /tf.
+    - {name: map_origin, value: kinematics}
+    - {name: tf_child_frame, value: fusion_camera}
+    - {name: ply_path, value: $(var ply)}
+    - {name: use_sim_time, value: $(var use_sim_time)}

@@ -1,0 +1,49 @@
+# The metriscope node graph over a recorded bag: the bag is played with /clock, every node
+# runs live over DDS (loopback only unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise),
+# the contract outputs are recorded, and the launch ends by itself once the bag has played
+# and every node has flushed (metriscope launch stops processes in launch order: the
+# player, the nodes upstream first, the recorder last).
+#   metriscope launch launch_configs/replay.launch.yaml bag:=bags/sim_abdomen_s11.mcap \
+#     record:=out/graph.mcap [metric_mode:=teacher] [rate:=0.5]
+# Uses only standard ROS 2 launch tags.
+launch:
+- arg: {name: bag, description: "the bag to play (its /camera/image_raw, /camera/camera_info, /joint_states)"}
+- arg: {name: record, default: "", description: "record every contract output to this MCAP (empty: no recording)"}
+- arg: {name: metric_mode, default: student, choice: [{value: student}, {value: teacher}], description: "metric_depth's mode"}
+- arg: {name: rate, default: "1.0", description: "playback speed factor"}
+- arg: {name: start_delay, default: "3.0", description: "seconds between starting the nodes and playing (discovery, weights loading)"}
+- arg: {name: linger, default: "3.0", description: "seconds the player waits after the last message before the graph is stopped (lets the nodes finish)"}
+- arg: {name: use_sim_time, default: "true", description: "nodes follow the bag's /clock"}
+- arg: {name: mono_weights, default: "$(find-pkg-share metriscope)/weights/mono_depth_sim.safetensors"}
+- arg: {name: metric_weights, default: "$(find-pkg-share metriscope)/weights/metric_depth_sim.safetensors"}
+- arg: {name: ply, default: "", description: "surfel_fusion's final map as PLY (empty: none)"}
+- arg: {name: log_output, default: screen, choice: [{value: screen}, {value: log}, {value: both}]}
+
+# The source first: when it has played the bag, the launch stops the rest in order.
+- executable:
+    name: player
+    cmd: >-
+      metriscope bag play $(var bag) --clock --rate $(var rate) --delay $(var start_delay)
+      --linger $(var linger) --topics /camera/image_raw /camera/camera_info /joint_states
+    output: $(var log_output)
+    on_exit: shutdown
+
+- include:
+    file: $(dirname)/live.launch.yaml
+    arg:
+    - {name: metric_mode, value: $(var metric_mode)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+    - {name: mono_weights, value: $(var mono_weights)}
+    - {name: metric_weights, value: $(var metric_weights)}
+    - {name: ply, value: $(var ply)}
+    - {name: log_output, value: $(var log_output)}
+
+# Last, so that it is stopped last and keeps what the nodes publish as they stop.
+- executable:
+    name: recorder
+    if: $(not-equals '$(var record)' '')
+    cmd: >-
+      metriscope bag record -o $(var record)
+      /tf /tf_static /kinematics/camera_pose /depth/relative /tracker/pose
+      /tracker/pose_with_highlights /scale /metric_depth /surfel_cloud /fusion/pose
+    output: $(var log_output)
