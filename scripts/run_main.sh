@@ -7,8 +7,9 @@
 # (ddso_scale, offline), scores /metric_depth in both modes of metric_depth (the student,
 # and the teacher riding on the chain's online scale) on a rendered 300-frame sequence,
 # fuses that sequence's image + /metric_depth + kinematics into surfels (surfel_fusion,
-# both modes; poses and reconstruction scored), and replays a bag over DDS (localhost
-# only) while recording it, comparing what came back. Outputs go to out/main/.
+# both modes; poses and reconstruction scored), runs the whole graph live on that sequence
+# with metriscope launch (every output recorded and scored), and replays a bag over DDS
+# (localhost only) while recording it, comparing what came back. Outputs go to out/main/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale \
@@ -91,6 +92,27 @@ for mode in student teacher; do
   echo "-- fusion from /metric_depth ($mode): the final /surfel_cloud against the true surface"
   $bin/metriscope eval cloud $f.mcap ${seq%.mcap}.surface.ply --json ${f}_cloud.json
 done
+
+echo "== the whole graph live over DDS: metriscope launch launch_configs/replay.launch.yaml on $seq"
+# Every node its own process, DDS on loopback only (a private network namespace), the
+# sequence played at half speed with /clock; the contract outputs recorded, the final map
+# written as PLY. The launch ends by itself once the bag has played and the nodes flushed.
+g=out/main/graph
+rm -rf $g.mcap $g.ply out/main/graph_log
+ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh \
+  $bin/metriscope launch launch_configs/replay.launch.yaml bag:=$seq record:=$g.mcap ply:=$g.ply \
+  rate:=0.5 --log-dir out/main/graph_log > out/main/graph_launch.log 2>&1 \
+  || { tail -40 out/main/graph_launch.log; exit 1; }
+grep -E '\[launch\]|done \(' out/main/graph_launch.log
+$bin/metriscope bag info $g.mcap
+echo "-- graph: /depth/relative (median-scaled) and /metric_depth (metric, student) against the truth"
+$bin/metriscope eval depth $g.mcap $seq --pred-topic /depth/relative --median-scaling --json ${g}_relative.json
+$bin/metriscope eval depth $g.mcap $seq --json ${g}_metric.json
+echo "-- graph: /tracker/pose (Sim(3)) and /fusion/pose (SE(3)) against the truth"
+$bin/metriscope eval poses $g.mcap $seq --pred-topic /tracker/pose --align sim3 --json ${g}_tracker.json
+$bin/metriscope eval poses $g.mcap $seq --pred-topic /fusion/pose --align se3 --json ${g}_fusion.json
+echo "-- graph: the final /surfel_cloud against the true surface"
+$bin/metriscope eval cloud $g.mcap ${seq%.mcap}.surface.ply --json ${g}_cloud.json
 
 echo "== replay bags/samples.mcap over DDS and record it"
 ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh bash -c '
