@@ -24,9 +24,10 @@
     # Free-space violation: the current depth lies this fraction of the depth behind.
     free_space_gate: 0.05
     # Tracking: ICP distance gate (fraction of the depth), photometric information weight
-    # against ICP (ElasticFusion's 1/10², unit-free here), finest-level pixel stride.
+    # against ICP (both whitened; 10 lets the image lead where network depth is
+    # inconsistent from frame to frame: README, "Surfel fusion"), finest-level pixel stride.
     icp_distance: 0.05
-    photometric_weight: 0.01
+    photometric_weight: 10.0
     finest_stride: 2
     # Kinematics: /kinematics/camera_pose interpolated at stamp + offset (s; ddso_scale
     # logs the offset it finds) as each frame's initial guess; optionally a weak prior in

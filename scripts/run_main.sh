@@ -95,13 +95,13 @@ done
 
 echo "== the whole graph live over DDS: metriscope launch launch_configs/replay.launch.yaml on $seq"
 # Every node its own process, DDS on loopback only (a private network namespace), the
-# sequence played at half speed with /clock; the contract outputs recorded, the final map
+# sequence played at a quarter of real time (two cores) with /clock; the contract outputs recorded, the final map
 # written as PLY. The launch ends by itself once the bag has played and the nodes flushed.
 g=out/main/graph
 rm -rf $g.mcap $g.ply out/main/graph_log
 ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh \
   $bin/metriscope launch launch_configs/replay.launch.yaml bag:=$seq record:=$g.mcap ply:=$g.ply \
-  rate:=0.5 --log-dir out/main/graph_log > out/main/graph_launch.log 2>&1 \
+  rate:=0.25 --log-dir out/main/graph_log > out/main/graph_launch.log 2>&1 \
   || { tail -40 out/main/graph_launch.log; exit 1; }
 grep -E '\[launch\]|done \(' out/main/graph_launch.log
 $bin/metriscope bag info $g.mcap

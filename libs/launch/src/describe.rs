@@ -233,6 +233,15 @@ struct Attrs<'m> {
 }
 
 impl<'m> Attrs<'m> {
+    fn new(tag: &str, map: &'m Mapping, line: Option<usize>) -> Self {
+        Self {
+            tag: tag.to_owned(),
+            map,
+            read: BTreeSet::new(),
+            line,
+        }
+    }
+
     fn get(&mut self, name: &str) -> Option<&'m Value> {
         let v = self.map.get(name)?;
         self.read.insert(name.to_owned());
@@ -491,6 +500,26 @@ impl<'a> Describer<'a> {
             .collect()
     }
 
+    /// A list of `{name, value}` entries (include's `arg`, group's `keep`, `env`).
+    fn name_values(
+        &self,
+        a: &mut Attrs<'_>,
+        key: &str,
+        scope: &Scope,
+        fc: &FileCtx<'_>,
+    ) -> Result<Vec<(String, String)>, LaunchError> {
+        let line = self.attr_line(a, key, fc);
+        let mut out = Vec::new();
+        for m in self.list(a, key, fc)? {
+            let mut sub = Attrs::new(&format!("{} {key}", a.tag), m, line);
+            let name = self.required(&mut sub, "name", scope, fc)?;
+            let value = self.required(&mut sub, "value", scope, fc)?;
+            self.finish(&sub, fc, &["name", "value"])?;
+            out.push((name, value));
+        }
+        Ok(out)
+    }
+
     /// Named error for attributes nothing read.
     fn finish(&self, a: &Attrs<'_>, fc: &FileCtx<'_>, known: &[&str]) -> Result<(), LaunchError> {
         if let Some(k) = a.unread().first() {
@@ -525,12 +554,7 @@ impl<'a> Describer<'a> {
                 return Err(self.err(fc, line, format!("`{tag}` must be a mapping of attributes")));
             }
         };
-        let mut a = Attrs {
-            tag: tag.to_owned(),
-            map,
-            read: BTreeSet::new(),
-            line,
-        };
+        let mut a = Attrs::new(tag, map, line);
         // Conditions first: a skipped entity is not evaluated at all, as in ROS 2.
         let if_cond = self.flag(&mut a, "if", scope, fc)?;
         let unless_cond = self.flag(&mut a, "unless", scope, fc)?;
@@ -543,12 +567,7 @@ impl<'a> Describer<'a> {
                 // `choice: [{value: …}, …]`, the standard tag's list of allowed values.
                 let mut choices = Vec::new();
                 for m in self.list(&mut a, "choice", fc)? {
-                    let mut sub = Attrs {
-                        tag: "arg choice".into(),
-                        map: m,
-                        read: BTreeSet::new(),
-                        line: self.attr_line(&a, "choice", fc),
-                    };
+                    let mut sub = Attrs::new("arg choice", m, self.attr_line(&a, "choice", fc));
                     choices.push(self.required(&mut sub, "value", scope, fc)?);
                     self.finish(&sub, fc, &["value"])?;
                 }
@@ -632,20 +651,7 @@ impl<'a> Describer<'a> {
             }
             "include" => {
                 let file = self.required(&mut a, "file", scope, fc)?;
-                let args = self.list(&mut a, "arg", fc)?;
-                let mut arg_values = Vec::new();
-                for m in args {
-                    let mut sub = Attrs {
-                        tag: "include arg".into(),
-                        map: m,
-                        read: BTreeSet::new(),
-                        line: self.attr_line(&a, "arg", fc),
-                    };
-                    let name = self.required(&mut sub, "name", scope, fc)?;
-                    let value = self.required(&mut sub, "value", scope, fc)?;
-                    self.finish(&sub, fc, &["name", "value"])?;
-                    arg_values.push((name, value));
-                }
+                let arg_values = self.name_values(&mut a, "arg", scope, fc)?;
                 self.finish(&a, fc, &["file", "arg", "if", "unless"])?;
                 if !run {
                     return Ok(());
@@ -663,20 +669,7 @@ impl<'a> Describer<'a> {
             "group" => {
                 let scoped = self.flag(&mut a, "scoped", scope, fc)?.unwrap_or(true);
                 let forwarding = self.flag(&mut a, "forwarding", scope, fc)?.unwrap_or(true);
-                let keeps = self.list(&mut a, "keep", fc)?;
-                let mut kept = Vec::new();
-                for m in keeps {
-                    let mut sub = Attrs {
-                        tag: "group keep".into(),
-                        map: m,
-                        read: BTreeSet::new(),
-                        line: self.attr_line(&a, "keep", fc),
-                    };
-                    let name = self.required(&mut sub, "name", scope, fc)?;
-                    let value = self.required(&mut sub, "value", scope, fc)?;
-                    self.finish(&sub, fc, &["name", "value"])?;
-                    kept.push((name, value));
-                }
+                let kept = self.name_values(&mut a, "keep", scope, fc)?;
                 let children = match bare_children {
                     Some(c) => c,
                     None => a.get("children").ok_or_else(|| {
@@ -792,19 +785,7 @@ impl<'a> Describer<'a> {
         };
         // Accepted for compatibility; output is always read line by line here.
         self.flag(a, "emulate_tty", scope, fc)?;
-        let mut env = Vec::new();
-        for m in self.list(a, "env", fc)? {
-            let mut sub = Attrs {
-                tag: "env".into(),
-                map: m,
-                read: BTreeSet::new(),
-                line: self.attr_line(a, "env", fc),
-            };
-            let name = self.required(&mut sub, "name", scope, fc)?;
-            let value = self.required(&mut sub, "value", scope, fc)?;
-            self.finish(&sub, fc, &["name", "value"])?;
-            env.push((name, value));
-        }
+        let env = self.name_values(a, "env", scope, fc)?;
         Ok(ProcessCommon {
             cwd,
             output,
@@ -993,12 +974,7 @@ impl<'a> Describer<'a> {
             argv.extend(["-p".into(), format!("{k}:={v}")]);
         }
         for m in params {
-            let mut p = Attrs {
-                tag: "param".into(),
-                map: m,
-                read: BTreeSet::new(),
-                line: param_line,
-            };
+            let mut p = Attrs::new("param", m, param_line);
             if let Some(from) = self.text(&mut p, "from", scope, fc)? {
                 self.finish(&p, fc, &["from"])?;
                 if !Path::new(&from).is_file() {
@@ -1018,12 +994,7 @@ impl<'a> Describer<'a> {
         }
         let mut all_remaps = scope.remaps.clone();
         for m in remaps {
-            let mut r = Attrs {
-                tag: "remap".into(),
-                map: m,
-                read: BTreeSet::new(),
-                line: remap_line,
-            };
+            let mut r = Attrs::new("remap", m, remap_line);
             let from = self.required(&mut r, "from", scope, fc)?;
             let to = self.required(&mut r, "to", scope, fc)?;
             self.finish(&r, fc, &["from", "to"])?;
@@ -1070,12 +1041,7 @@ impl<'a> Describer<'a> {
             (None, false) => {
                 let mut inner = Mapping::new();
                 for m in nested {
-                    let mut sub = Attrs {
-                        tag: "param".into(),
-                        map: m,
-                        read: BTreeSet::new(),
-                        line: p.line,
-                    };
+                    let mut sub = Attrs::new("param", m, p.line);
                     self.param_entry(&mut sub, scope, fc, &mut inner)?;
                 }
                 out.insert(Value::String(name), Value::Mapping(inner));

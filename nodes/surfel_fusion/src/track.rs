@@ -55,7 +55,7 @@ impl Default for TrackConfig {
             finest_stride: 2,
             icp_distance: 0.05,
             icp_max_angle: 20f64.to_radians(),
-            photometric_weight: 0.01,
+            photometric_weight: 10.0,
             min_gradient: vec![5.0 / 255.0, 3.0 / 255.0, 1.0 / 255.0],
             huber: 1.345,
             min_inliers: 300,

@@ -6,7 +6,8 @@
 //! True depth is the reference row. Fusion gets the arm's reported kinematics.
 //!
 //! `cargo bench -p metriscope_pipeline_tests --bench fusion_metric_depth`
-//! (SCENES=abdomen:mottled:1011,folds:fatty:1012 FRAMES=150 by default: tuning seeds).
+//! (SCENES=abdomen:mottled:1011,folds:fatty:1012 FRAMES=150 by default: tuning seeds;
+//! PHOTOMETRIC=w1,w2,… runs fusion once per photometric weight, default the node's).
 
 use std::path::PathBuf;
 
@@ -29,13 +30,24 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(150);
     let scenes = std::env::var("SCENES").unwrap_or("abdomen:mottled:1011,folds:fatty:1012".into());
+    let weights: Vec<f64> = match std::env::var("PHOTOMETRIC") {
+        Ok(list) => list
+            .split(',')
+            .map(|w| {
+                w.trim()
+                    .parse()
+                    .expect("PHOTOMETRIC: numbers, comma-separated")
+            })
+            .collect(),
+        Err(_) => vec![FusionConfig::default().track.photometric_weight],
+    };
     let load = |w: &str| DepthEstimator::load(&root().join(w), None).expect("weights");
     let student = load("weights/metric_depth_sim.safetensors");
     let relative = load("weights/mono_depth_sim.safetensors");
     println!(
-        "| scene | depth | frames fused | failures | ATE mm | cloud RMSE mm | after rigid ICP mm | median after ICP mm | stable surfels |"
+        "| scene | depth | photometric weight | frames fused | failures | ATE mm | cloud RMSE mm | after rigid ICP mm | median after ICP mm | stable surfels |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for scene in scenes.split(',') {
         let parts: Vec<&str> = scene.split(':').collect();
         let [sc, st, seed] = parts.as_slice() else {
@@ -78,8 +90,13 @@ fn main() {
         let chain = chain.finish().expect("chain");
         let mesh = sim.mesh();
         let surface = SurfaceIndex::new(&mesh.vertices, &mesh.triangles).expect("mesh");
-        for mode in ["true", "teacher", "student"] {
-            let mut fusion = Fusion::new(cam, FusionConfig::default()).expect("fusion");
+        for (mode, w) in ["true", "teacher", "student"]
+            .into_iter()
+            .flat_map(|m| weights.iter().map(move |w| (m, *w)))
+        {
+            let mut cfg = FusionConfig::default();
+            cfg.track.photometric_weight = w;
+            let mut fusion = Fusion::new(cam, cfg).expect("fusion");
             let (mut est, mut gt, mut failures) = (Vec::new(), Vec::new(), 0);
             let mut first: Option<Isometry3<f64>> = None;
             for (i, f) in rendered.iter().enumerate() {
@@ -108,7 +125,7 @@ fn main() {
                 gt.push(origin.inverse() * f.camera_pose);
             }
             let Some(origin) = first else {
-                println!("| {sc} {st} {seed} | {mode} | 0 | – | – | – | – | – | – |");
+                println!("| {sc} {st} {seed} | {mode} | {w} | 0 | – | – | – | – | – | – |");
                 continue;
             };
             let ate = evaluate(&est, &gt, Alignment::Se3).map_or(f64::NAN, |(e, _)| e.ate_rmse_m);
@@ -124,7 +141,7 @@ fn main() {
             let (_, moved) = icp(&points, &surface, 50, 1e-9).expect("icp");
             let reg = stats(&distances(&moved, &surface));
             println!(
-                "| {sc} {st} {seed} | {mode} | {} | {failures} | {:.3} | {:.3} | {:.3} | {:.3} | {} |",
+                "| {sc} {st} {seed} | {mode} | {w} | {} | {failures} | {:.3} | {:.3} | {:.3} | {:.3} | {} |",
                 est.len(),
                 ate * 1e3,
                 raw.rmse_m * 1e3,

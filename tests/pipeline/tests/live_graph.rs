@@ -15,6 +15,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+
+use common::{bin, root};
 use metriscope_bag::BagReader;
 use metriscope_eval::cloud::{SurfaceIndex, distances, stats};
 use metriscope_eval::poses::{Alignment, evaluate};
@@ -26,30 +29,6 @@ use nalgebra::{Isometry3, Vector3};
 
 /// A domain no other test uses, so this graph meets nobody else's participants.
 const DOMAIN: u16 = 71;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .expect("repository root")
-}
-
-/// The workspace's binaries, next to this test's own (`target/<profile>/`); `cargo test
-/// --workspace` builds them all before running any test.
-fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable");
-    let dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>");
-    let p = dir.join(name);
-    assert!(
-        p.is_file(),
-        "{} is not built: run the test command (scripts/test.sh), which builds every binary first",
-        p.display()
-    );
-    p
-}
 
 fn python() -> PathBuf {
     let p = std::env::var_os("METRISCOPE_PYTHON")

@@ -8,33 +8,13 @@
 //! measured on test seeds elsewhere. Fusion's error here is the student's depth's.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
+mod common;
+
+use common::{bin, root};
 use metriscope_bag::BagReader;
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .expect("repository root")
-}
-
-/// The workspace's binaries, next to this test's own (`target/<profile>/`).
-fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable");
-    let p = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>")
-        .join(name);
-    assert!(
-        p.is_file(),
-        "{} is not built: run the test command (scripts/test.sh), which builds every binary first",
-        p.display()
-    );
-    p
-}
 
 /// Runs one node offline: `inputs` (file names in `dir`, or absolute) → `dir/output`.
 fn node(dir: &Path, exe: &str, inputs: &[&Path], output: &str, params: &[&str]) {
@@ -249,8 +229,8 @@ fn the_graph_offline_meets_its_bounds_and_is_deterministic() {
         ("relative Abs Rel (median-scaled)", 0.06),
         ("tracker ATE mm (Sim3)", 0.1),
         ("metric Abs Rel (student)", 0.15),
-        ("fusion ATE mm (SE3)", 4.0),
-        ("map RMSE mm (unregistered)", 9.0),
+        ("fusion ATE mm (SE3)", 0.6),
+        ("map RMSE mm (unregistered)", 11.0),
         ("map RMSE mm (registered)", 1.5),
         ("scale error", 0.05),
     ];
