@@ -67,11 +67,6 @@ impl Clock {
         Self { follows: Some(t) }
     }
 
-    /// True unless the clock is the wall clock.
-    pub fn is_simulated(&self) -> bool {
-        self.follows.is_some()
-    }
-
     /// Nanoseconds since the epoch.
     pub fn now_ns(&self) -> u64 {
         match &self.follows {
