@@ -10,6 +10,12 @@ launch:
 - arg: {name: mono_weights, default: "$(find-pkg-share metriscope)/weights/mono_depth_sim.safetensors", description: "mono_depth's relative-depth weights"}
 - arg: {name: metric_weights, default: "$(find-pkg-share metriscope)/weights/metric_depth_sim.safetensors", description: "metric_depth's student weights"}
 - arg: {name: ply, default: "", description: "surfel_fusion writes its final map to this PLY at shutdown (empty: none)"}
+- arg: {name: rrd, default: "", description: "the viz node saves a rerun recording of every contract topic to this .rrd (empty: none)"}
+- arg: {name: viewer, default: "", description: "the viz node streams to the rerun viewer at this address (default: rerun+http://127.0.0.1:9876/proxy; empty: none)"}
+- arg: {name: spawn_viewer, default: "false", description: "the viz node starts a rerun viewer (the rerun program on PATH) and streams to it"}
+- arg: {name: rrd_image_every, default: "1", description: "the viz node logs every n-th image and depth image (recordings hold ~1 MB a frame at 320x256)"}
+- arg: {name: respawn, default: "false", description: "restart a node that dies (after respawn_delay seconds)"}
+- arg: {name: respawn_delay, default: "1.0", description: "seconds before a dead node is restarted"}
 - arg: {name: log_output, default: screen, choice: [{value: screen}, {value: log}, {value: both}], description: "where the nodes' output goes"}
 - let: {name: configs, value: "$(find-pkg-share metriscope)/launch_configs"}
 
@@ -18,6 +24,8 @@ launch:
     exec: kinematics
     name: kinematics
     output: $(var log_output)
+    respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - from: $(var configs)/kinematics.params.yaml
     - {name: use_sim_time, value: $(var use_sim_time)}
@@ -26,6 +34,8 @@ launch:
     exec: mono_depth
     name: mono_depth
     output: $(var log_output)
+    respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - from: $(var configs)/mono_depth.params.yaml
     - {name: weights, value: $(var mono_weights)}
@@ -35,6 +45,8 @@ launch:
     exec: rgbd_tracker
     name: rgbd_tracker
     output: $(var log_output)
+    respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - from: $(var configs)/rgbd_tracker.params.yaml
     - {name: use_sim_time, value: $(var use_sim_time)}
@@ -43,6 +55,8 @@ launch:
     exec: ddso_scale
     name: ddso_scale
     output: $(var log_output)
+    respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - from: $(var configs)/ddso_scale.params.yaml
     # The kinematics' latency is unknown on a real arm: estimate it.
@@ -53,6 +67,8 @@ launch:
     exec: metric_depth
     name: metric_depth
     output: $(var log_output)
+    respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - from: $(var configs)/metric_depth.params.yaml
     - {name: mode, value: $(var metric_mode)}
@@ -63,10 +79,26 @@ launch:
     exec: surfel_fusion
     name: surfel_fusion
     output: $(var log_output)
+    respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
     param:
     - from: $(var configs)/surfel_fusion.params.yaml
     # The kinematics node already gives the camera frame a parent in /tf.
     - {name: map_origin, value: kinematics}
     - {name: tf_child_frame, value: fusion_camera}
     - {name: ply_path, value: $(var ply)}
+    - {name: use_sim_time, value: $(var use_sim_time)}
+- node:
+    pkg: metriscope
+    exec: viz
+    name: viz
+    if: $(or $(not-equals '$(var rrd)' '') $(or $(not-equals '$(var viewer)' '') $(var spawn_viewer)))
+    output: $(var log_output)
+    respawn: $(var respawn)
+    respawn_delay: $(var respawn_delay)
+    param:
+    - {name: save, value: $(var rrd)}
+    - {name: connect, value: $(var viewer)}
+    - {name: spawn, value: $(var spawn_viewer)}
+    - {name: image_every, value: $(var rrd_image_every)}
     - {name: use_sim_time, value: $(var use_sim_time)}

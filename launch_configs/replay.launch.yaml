@@ -4,7 +4,7 @@
 # and every node has flushed (metriscope launch stops processes in launch order: the
 # player, the nodes upstream first, the recorder last).
 #   metriscope launch launch_configs/replay.launch.yaml bag:=bags/sim_abdomen_s11.mcap \
-#     record:=out/graph.mcap [metric_mode:=teacher] [rate:=0.5]
+#     record:=out/graph.mcap [rrd:=out/graph.rrd] [metric_mode:=teacher] [rate:=0.5]
 # Uses only standard ROS 2 launch tags.
 launch:
 - arg: {name: bag, description: "the bag to play (its /camera/image_raw, /camera/camera_info, /joint_states)"}
@@ -17,6 +17,11 @@ launch:
 - arg: {name: mono_weights, default: "$(find-pkg-share metriscope)/weights/mono_depth_sim.safetensors"}
 - arg: {name: metric_weights, default: "$(find-pkg-share metriscope)/weights/metric_depth_sim.safetensors"}
 - arg: {name: ply, default: "", description: "surfel_fusion's final map as PLY (empty: none)"}
+- arg: {name: rrd, default: "", description: "save a rerun recording (the viz node) to this .rrd (empty: none)"}
+- arg: {name: viewer, default: "", description: "stream to the rerun viewer at this address (empty: none)"}
+- arg: {name: spawn_viewer, default: "false", description: "start a rerun viewer and stream to it"}
+- arg: {name: rrd_image_every, default: "1", description: "log every n-th image and depth image to rerun"}
+- arg: {name: respawn, default: "false", description: "restart a node that dies"}
 - arg: {name: log_output, default: screen, choice: [{value: screen}, {value: log}, {value: both}]}
 
 # The source first: when it has played the bag, the launch stops the rest in order.
@@ -36,14 +41,21 @@ launch:
     - {name: mono_weights, value: $(var mono_weights)}
     - {name: metric_weights, value: $(var metric_weights)}
     - {name: ply, value: $(var ply)}
+    - {name: rrd, value: $(var rrd)}
+    - {name: viewer, value: $(var viewer)}
+    - {name: spawn_viewer, value: $(var spawn_viewer)}
+    - {name: rrd_image_every, value: $(var rrd_image_every)}
+    - {name: respawn, value: $(var respawn)}
     - {name: log_output, value: $(var log_output)}
 
-# Last, so that it is stopped last and keeps what the nodes publish as they stop.
+# Last, so that it is stopped last and keeps what the nodes publish as they stop. The
+# played /camera/camera_info is recorded too: its arrival times each frame's input, from
+# which `metriscope eval graph` measures the latency of every output.
 - executable:
     name: recorder
     if: $(not-equals '$(var record)' '')
     cmd: >-
-      metriscope bag record -o $(var record)
+      metriscope bag record -o $(var record) /camera/camera_info
       /tf /tf_static /kinematics/camera_pose /depth/relative /tracker/pose
       /tracker/pose_with_highlights /scale /metric_depth /surfel_cloud /fusion/pose
     output: $(var log_output)

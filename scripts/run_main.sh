@@ -8,12 +8,14 @@
 # and the teacher riding on the chain's online scale) on a rendered 300-frame sequence,
 # fuses that sequence's image + /metric_depth + kinematics into surfels (surfel_fusion,
 # both modes; poses and reconstruction scored), runs the whole graph live on that sequence
-# with metriscope launch (every output recorded and scored), and replays a bag over DDS
-# (localhost only) while recording it, comparing what came back. Outputs go to out/main/.
+# with metriscope launch (every output recorded and scored in one table with each node's
+# rate, latency and CPU; a rerun recording saved by the viz node), and replays a bag over
+# DDS (localhost only) while recording it, comparing what came back. Outputs go to
+# out/main/ (the graph's: graph.mcap, graph.ply, graph.rrd, graph.json).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale \
-  -p metric_depth -p surfel_fusion
+  -p metric_depth -p surfel_fusion -p viz
 bin=target/debug
 bag=bags/sim_abdomen_s11.mcap
 mkdir -p out/main
@@ -95,24 +97,21 @@ done
 
 echo "== the whole graph live over DDS: metriscope launch launch_configs/replay.launch.yaml on $seq"
 # Every node its own process, DDS on loopback only (a private network namespace), the
-# sequence played at a quarter of real time (two cores) with /clock; the contract outputs recorded, the final map
+# sequence played at a tenth of real time (2.5 frames a second, so that every node keeps up
+# on two cores; scripts/bench_graph.sh plays it faster) with /clock; the contract outputs recorded, the final map
 # written as PLY. The launch ends by itself once the bag has played and the nodes flushed.
 g=out/main/graph
-rm -rf $g.mcap $g.ply out/main/graph_log
+rm -rf $g.mcap $g.ply $g.rrd $g.json ${g}_launch.json out/main/graph_log
 ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh \
   $bin/metriscope launch launch_configs/replay.launch.yaml bag:=$seq record:=$g.mcap ply:=$g.ply \
-  rate:=0.25 --log-dir out/main/graph_log > out/main/graph_launch.log 2>&1 \
-  || { tail -40 out/main/graph_launch.log; exit 1; }
-grep -E '\[launch\]|done \(' out/main/graph_launch.log
+  rrd:=$g.rrd rrd_image_every:=5 rate:=0.1 --log-dir out/main/graph_log --report ${g}_launch.json \
+  > out/main/graph_launch.log 2>&1 || { tail -40 out/main/graph_launch.log; exit 1; }
+grep -E '\[launch\]|done \(|^\|' out/main/graph_launch.log
 $bin/metriscope bag info $g.mcap
-echo "-- graph: /depth/relative (median-scaled) and /metric_depth (metric, student) against the truth"
-$bin/metriscope eval depth $g.mcap $seq --pred-topic /depth/relative --median-scaling --json ${g}_relative.json
-$bin/metriscope eval depth $g.mcap $seq --json ${g}_metric.json
-echo "-- graph: /tracker/pose (Sim(3)) and /fusion/pose (SE(3)) against the truth"
-$bin/metriscope eval poses $g.mcap $seq --pred-topic /tracker/pose --align sim3 --json ${g}_tracker.json
-$bin/metriscope eval poses $g.mcap $seq --pred-topic /fusion/pose --align se3 --json ${g}_fusion.json
-echo "-- graph: the final /surfel_cloud against the true surface"
-$bin/metriscope eval cloud $g.mcap ${seq%.mcap}.surface.ply --json ${g}_cloud.json
+ls -l $g.rrd
+echo "-- graph: one table (each node's rate, latency and CPU; depth, scale, poses and the map against the truth)"
+$bin/metriscope eval graph $g.mcap --truth $seq --surface ${seq%.mcap}.surface.ply \
+  --launch-report ${g}_launch.json --json $g.json
 
 echo "== replay bags/samples.mcap over DDS and record it"
 ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh bash -c '

@@ -20,12 +20,15 @@ if ! ldconfig -p | grep -q 'libusb-1.0.so.0'; then
 fi
 
 # 1. Python venv with the reference implementations the interop tests compare against
-#    (rosbags, mcap + mcap-ros2-support, Cyclone DDS, pinocchio, OpenCV, Open3D), pinned.
-if ! .venv/bin/python -c 'import rosbags, mcap_ros2, cyclonedds, numpy, pinocchio, cv2, open3d' 2>/dev/null; then
+#    (rosbags, mcap + mcap-ros2-support, Cyclone DDS, pinocchio, OpenCV, Open3D, rerun-sdk),
+#    pinned.
+if ! .venv/bin/python -c 'import rosbags, mcap_ros2, cyclonedds, numpy, pinocchio, cv2, open3d, rerun' 2>/dev/null; then
   echo "== creating .venv (tests/interop/requirements.txt)"
   python3 -m venv .venv
   .venv/bin/pip install --quiet --disable-pip-version-check -r tests/interop/requirements.txt
 fi
+# rerun's pip package would report anonymous usage from its viewer and CLI: off first.
+.venv/bin/rerun analytics disable >/dev/null
 export METRISCOPE_PYTHON="$PWD/.venv/bin/python"
 
 # 2. Fetch and build with the network available (the test run below has none).

@@ -1,4 +1,4 @@
-//! `metriscope eval depth | poses | cloud`: reads bags (or PLY files), computes the
+//! `metriscope eval depth | poses | cloud` (and `graph`, in `eval_graph.rs`): reads bags (or PLY files), computes the
 //! metrics of `metriscope_eval`, prints a table, and writes JSON and a PNG plot.
 
 use std::collections::BTreeMap;
@@ -25,6 +25,9 @@ pub enum EvalCommand {
     Poses(PoseArgs),
     /// Distance of a cloud (PLY, or the last /surfel_cloud of a bag) to the true surface.
     Cloud(CloudArgs),
+    /// A launched graph's recording in one table: per-node rate, latency and CPU, and (with
+    /// --truth) depth, scale, pose and map errors.
+    Graph(crate::eval_graph::GraphArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -87,6 +90,7 @@ pub fn run(cmd: &EvalCommand) -> anyhow::Result<()> {
         EvalCommand::Depth(a) => eval_depth(a),
         EvalCommand::Poses(a) => eval_poses(a),
         EvalCommand::Cloud(a) => eval_cloud(a),
+        EvalCommand::Graph(a) => crate::eval_graph::eval_graph(a),
     }
 }
 
@@ -146,20 +150,21 @@ fn read_topic<T: metriscope_msgs::RosMessage>(
 }
 
 #[derive(Debug, Serialize)]
-struct DepthReport {
+pub(crate) struct DepthReport {
     pred_bag: String,
     gt_bag: String,
     median_scaling: bool,
-    frames: usize,
+    pub(crate) frames: usize,
     unmatched_gt: usize,
     unmatched_pred: usize,
-    mean: depth::DepthErrors,
-    ratio_mean: Option<f64>,
+    pub(crate) mean: depth::DepthErrors,
+    pub(crate) ratio_mean: Option<f64>,
     ratio_std: Option<f64>,
     per_frame: Vec<FrameResult>,
 }
 
-fn eval_depth(a: &DepthArgs) -> anyhow::Result<()> {
+/// Depth errors of `a.pred_bag` against `a.gt_bag` (no printing).
+pub(crate) fn depth_report(a: &DepthArgs) -> anyhow::Result<DepthReport> {
     // Predictions are held (by stamp); the ground truth is streamed past them.
     let pred = read_topic::<Image>(&a.pred_bag, &a.pred_topic, |m| m.header.stamp.to_nanos())?;
     let mut frames = Vec::new();
@@ -207,6 +212,23 @@ fn eval_depth(a: &DepthArgs) -> anyhow::Result<()> {
     } else {
         (None, None)
     };
+    Ok(DepthReport {
+        pred_bag: a.pred_bag.display().to_string(),
+        gt_bag: a.gt_bag.display().to_string(),
+        median_scaling: a.median_scaling,
+        frames: matched,
+        unmatched_gt: gt_count - matched,
+        unmatched_pred: pred.len().saturating_sub(matched),
+        mean,
+        ratio_mean,
+        ratio_std,
+        per_frame: frames,
+    })
+}
+
+fn eval_depth(a: &DepthArgs) -> anyhow::Result<()> {
+    let report = depth_report(a)?;
+    let (matched, mean) = (report.frames, report.mean);
     println!(
         "depth: {matched} frames ({}), GT capped to (1e-3, 150] mm, errors in mm",
         if a.median_scaling {
@@ -221,24 +243,13 @@ fn eval_depth(a: &DepthArgs) -> anyhow::Result<()> {
         "| {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
         mean.abs_rel, mean.sq_rel, mean.rmse, mean.rmse_log, mean.a1, mean.a2, mean.a3
     );
-    if let (Some(m), Some(s)) = (ratio_mean, ratio_std) {
+    if let (Some(m), Some(s)) = (report.ratio_mean, report.ratio_std) {
         println!("median-scaling ratio: mean {m:.6}, std {s:.6}");
     }
-    let report = DepthReport {
-        pred_bag: a.pred_bag.display().to_string(),
-        gt_bag: a.gt_bag.display().to_string(),
-        median_scaling: a.median_scaling,
-        frames: matched,
-        unmatched_gt: gt_count - matched,
-        unmatched_pred: pred.len().saturating_sub(matched),
-        mean,
-        ratio_mean,
-        ratio_std,
-        per_frame: frames.clone(),
-    };
     write_json(&a.out.json, &report)?;
     if let Some(p) = &a.out.plot {
-        let series: Vec<(f64, f64)> = frames
+        let series: Vec<(f64, f64)> = report
+            .per_frame
             .iter()
             .enumerate()
             .map(|(i, f)| (i as f64, f.errors.abs_rel))
@@ -256,18 +267,24 @@ fn eval_depth(a: &DepthArgs) -> anyhow::Result<()> {
 }
 
 #[derive(Debug, Serialize)]
-struct PoseReport {
+pub(crate) struct PoseReport {
     pred_bag: String,
     gt_bag: String,
     #[serde(flatten)]
-    errors: poses::PoseErrors,
-    ate_rmse_mm: f64,
+    pub(crate) errors: poses::PoseErrors,
+    pub(crate) ate_rmse_mm: f64,
     rte_mm: f64,
     rre_deg: f64,
     ate_percent_of_path: f64,
 }
 
-fn eval_poses(a: &PoseArgs) -> anyhow::Result<()> {
+type Trajectories = (Vec<nalgebra::Isometry3<f64>>, Vec<nalgebra::Isometry3<f64>>);
+
+/// Trajectory errors of `a.pred_bag` against `a.gt_bag`, with the matched estimated and
+/// true poses and the alignment (no printing).
+pub(crate) fn pose_report(
+    a: &PoseArgs,
+) -> anyhow::Result<(PoseReport, Trajectories, poses::Similarity)> {
     let alignment = match a.align.as_str() {
         "se3" => Alignment::Se3,
         "sim3" => Alignment::Sim3,
@@ -301,6 +318,12 @@ fn eval_poses(a: &PoseArgs) -> anyhow::Result<()> {
         rre_deg: errors.rre_rad.to_degrees(),
         ate_percent_of_path: 100.0 * errors.ate_rmse_m / errors.path_length_m.max(1e-12),
     };
+    Ok((report, (e, g), sim))
+}
+
+fn eval_poses(a: &PoseArgs) -> anyhow::Result<()> {
+    let (report, (e, g), sim) = pose_report(a)?;
+    let errors = report.errors;
     println!(
         "poses: {} matched, {} alignment (scale {:.6}), GT path {:.2} mm",
         errors.matched,
@@ -340,13 +363,13 @@ fn eval_poses(a: &PoseArgs) -> anyhow::Result<()> {
 }
 
 #[derive(Debug, Serialize)]
-struct CloudReport {
+pub(crate) struct CloudReport {
     cloud: String,
     gt_mesh: String,
     unregistered: cloud::CloudErrors,
     registered: cloud::CloudErrors,
-    unregistered_rmse_mm: f64,
-    registered_rmse_mm: f64,
+    pub(crate) unregistered_rmse_mm: f64,
+    pub(crate) registered_rmse_mm: f64,
     icp_rotation_deg: f64,
     icp_translation_mm: f64,
 }
@@ -376,7 +399,16 @@ fn load_cloud(path: &Path, topic: &str) -> anyhow::Result<Vec<Vector3<f64>>> {
         .collect())
 }
 
-fn eval_cloud(a: &CloudArgs) -> anyhow::Result<()> {
+/// A cloud's distances to the true surface before and after a rigid ICP.
+pub(crate) struct CloudResult {
+    pub(crate) report: CloudReport,
+    points: usize,
+    triangles: usize,
+    before: Vec<f64>,
+    after: Vec<f64>,
+}
+
+pub(crate) fn cloud_report(a: &CloudArgs) -> anyhow::Result<CloudResult> {
     let points = load_cloud(&a.cloud, &a.topic)?;
     if points.is_empty() {
         bail!("{}: the cloud has no finite points", a.cloud.display());
@@ -403,11 +435,25 @@ fn eval_cloud(a: &CloudArgs) -> anyhow::Result<()> {
         icp_rotation_deg: poses::rotation_angle(&tf.rotation).to_degrees(),
         icp_translation_mm: tf.translation.norm() * 1e3,
     };
-    println!(
-        "cloud: {} points against {} triangles",
-        points.len(),
-        mesh.triangles.len()
-    );
+    Ok(CloudResult {
+        report,
+        points: points.len(),
+        triangles: mesh.triangles.len(),
+        before,
+        after,
+    })
+}
+
+fn eval_cloud(a: &CloudArgs) -> anyhow::Result<()> {
+    let CloudResult {
+        report,
+        points,
+        triangles,
+        before,
+        after,
+    } = cloud_report(a)?;
+    let (s0, s1) = (report.unregistered, report.registered);
+    println!("cloud: {points} points against {triangles} triangles");
     println!("| | RMSE mm | mean mm | median mm |");
     println!("|---|---|---|---|");
     println!(

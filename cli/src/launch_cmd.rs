@@ -28,6 +28,45 @@ pub struct LaunchArgs {
     /// Colour the per-process prefixes: auto (on a terminal), always, never.
     #[arg(long, default_value = "auto", value_parser = ["auto", "always", "never"])]
     pub color: String,
+    /// Write what each process cost (wall and CPU seconds, exit) as JSON here when the
+    /// launch ends (it is printed as a table either way).
+    #[arg(long, value_name = "FILE.json")]
+    pub report: Option<PathBuf>,
+}
+
+/// One process's line of the launch report.
+#[derive(Debug, serde::Serialize)]
+struct ProcessCost {
+    label: String,
+    starts: usize,
+    exit: String,
+    wall_s: f64,
+    cpu_s: f64,
+    /// CPU time over wall time, in % of one core.
+    cpu_percent: f64,
+}
+
+fn costs(report: &metriscope_launch::RunReport) -> Vec<ProcessCost> {
+    report
+        .ends
+        .iter()
+        .map(|e| ProcessCost {
+            label: e.label.clone(),
+            starts: e.starts,
+            exit: match (e.code, e.signal) {
+                (Some(c), _) => format!("code {c}"),
+                (None, Some(s)) => format!("signal {s}"),
+                _ => "?".into(),
+            },
+            wall_s: e.wall_s,
+            cpu_s: e.cpu_s,
+            cpu_percent: if e.wall_s > 0.0 {
+                100.0 * e.cpu_s / e.wall_s
+            } else {
+                0.0
+            },
+        })
+        .collect()
 }
 
 fn default_log_root() -> PathBuf {
@@ -113,6 +152,20 @@ pub fn run(a: &LaunchArgs) -> anyhow::Result<()> {
     );
     let stop = StopSignals::install().context("installing signal handlers")?;
     let report = metriscope_launch::run(&plan.processes, &RunOptions { log_dir, color }, &stop)?;
+    let costs = costs(&report);
+    println!("[INFO] [launch]: what each process cost (CPU % of one core over its run)");
+    println!("| process | starts | exit | wall s | CPU s | CPU % |");
+    println!("|---|---|---|---|---|---|");
+    for c in &costs {
+        println!(
+            "| {} | {} | {} | {:.1} | {:.1} | {:.0} |",
+            c.label, c.starts, c.exit, c.wall_s, c.cpu_s, c.cpu_percent
+        );
+    }
+    if let Some(path) = &a.report {
+        std::fs::write(path, serde_json::to_string_pretty(&costs)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
     if !report.success() {
         bail!("launch failed: {}", report.failures.join("; "));
     }

@@ -4,6 +4,7 @@ mod bag_cmd;
 mod bench_dds;
 mod dyn_topics;
 mod eval_cmd;
+mod eval_graph;
 mod export_cmd;
 mod frame_names;
 mod labels_cmd;

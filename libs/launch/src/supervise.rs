@@ -12,6 +12,8 @@
 //!   `on_exit: shutdown` ends the launch when that process ends.
 //! - The launch fails (non-zero exit) when a process ends with an error that was not
 //!   respawned, or a required (`on_exit: shutdown`) process fails.
+//! - Each process's CPU time is read from `/proc/PID/stat` at every poll (Linux; elsewhere
+//!   it stays 0), so that a launch can say what each node cost.
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
@@ -35,7 +37,7 @@ pub struct RunOptions {
 }
 
 /// How one process ended (its last run, if respawned).
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ProcessEnd {
     pub label: String,
     /// Exit code, or `None` when a signal ended it.
@@ -45,6 +47,11 @@ pub struct ProcessEnd {
     pub starts: usize,
     /// Had to be sent SIGTERM or SIGKILL because it ignored SIGINT.
     pub escalated: bool,
+    /// Seconds it ran, all runs together.
+    pub wall_s: f64,
+    /// CPU seconds (user + system) it used, all runs together, as last sampled (at most
+    /// one poll, 20 ms, before it ended).
+    pub cpu_s: f64,
 }
 
 /// What a finished launch did.
@@ -108,6 +115,33 @@ struct Slot {
     starts: usize,
     last: Option<ProcessEnd>,
     escalated: bool,
+    /// When the current run started.
+    started: Instant,
+    /// Wall and CPU seconds of the finished runs.
+    wall_done: f64,
+    cpu_done: f64,
+    /// The current run's CPU seconds, as last sampled.
+    cpu_now: f64,
+}
+
+/// CPU seconds (user + system) of a running process, from `/proc/PID/stat`; `None` where
+/// that cannot be read (not Linux, or the process is gone).
+fn cpu_seconds(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name (field 2) may hold spaces and parentheses: count from the last ')'.
+    let rest = stat.get(stat.rfind(')')? + 1..)?;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // Fields 14 and 15 of proc(5) (utime, stime), 0-based 11 and 12 after field 2.
+    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
+    Some(ticks as f64 / clock_ticks_per_second())
+}
+
+fn clock_ticks_per_second() -> f64 {
+    match nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK) {
+        Ok(Some(t)) if t > 0 => t as f64,
+        // USER_HZ, which Linux fixes at 100 for /proc on every architecture it runs on.
+        _ => 100.0,
+    }
 }
 
 /// Where the sequential shutdown is.
@@ -145,6 +179,10 @@ pub fn run(
             starts: 0,
             last: None,
             escalated: false,
+            started: Instant::now(),
+            wall_done: 0.0,
+            cpu_done: 0.0,
+            cpu_now: 0.0,
         })
         .collect();
     let mut stopping: Option<Stopping> = None;
@@ -179,16 +217,24 @@ pub fn run(
             let slot = &mut slots[i];
             match &mut slot.state {
                 State::Running(child) => {
+                    if let Some(c) = cpu_seconds(child.id()) {
+                        slot.cpu_now = c;
+                    }
                     let Some(status) = child.try_wait()? else {
                         continue;
                     };
                     let pid = child.id();
+                    slot.wall_done += slot.started.elapsed().as_secs_f64();
+                    slot.cpu_done += slot.cpu_now;
+                    slot.cpu_now = 0.0;
                     let end = ProcessEnd {
                         label: slot.spec.label.clone(),
                         code: status.code(),
                         signal: exit_signal(&status),
                         starts: slot.starts,
                         escalated: slot.escalated,
+                        wall_s: slot.wall_done,
+                        cpu_s: slot.cpu_done,
                     };
                     log_exit(opts, &slot.spec, pid, &status);
                     slot.last = Some(end);
@@ -370,6 +416,8 @@ fn start(slot: &mut Slot, index: usize, opts: &RunOptions) -> std::io::Result<()
         )
     })?;
     slot.starts += 1;
+    slot.started = Instant::now();
+    slot.cpu_now = 0.0;
     launch_log(
         opts,
         "INFO",

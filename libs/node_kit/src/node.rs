@@ -80,7 +80,9 @@ impl Clock {
 }
 
 struct OfflineSink {
-    writer: BagWriter,
+    /// `None`: offline without `--output`, allowed for a node that publishes nothing (a
+    /// viewer, a recorder of its own format).
+    writer: Option<BagWriter>,
     now: Rc<Cell<u64>>,
     /// Published during setup, before any input time is known; written at the first one.
     early: Vec<(TopicId, Vec<u8>)>,
@@ -94,7 +96,9 @@ impl OfflineSink {
             return Ok(());
         }
         let t = self.now.get();
-        self.writer.write_raw(id, t, t, &data)?;
+        if let Some(w) = self.writer.as_mut() {
+            w.write_raw(id, t, t, &data)?;
+        }
         Ok(())
     }
 
@@ -104,7 +108,9 @@ impl OfflineSink {
         }
         self.started = true;
         for (id, data) in std::mem::take(&mut self.early) {
-            self.writer.write_raw(id, t, t, &data)?;
+            if let Some(w) = self.writer.as_mut() {
+                w.write_raw(id, t, t, &data)?;
+            }
         }
         Ok(())
     }
@@ -175,6 +181,8 @@ struct LiveStats {
     messages_in: Cell<u64>,
     messages_out: Cell<u64>,
     rejected: Cell<u64>,
+    /// Samples skipped because newer ones had arrived beyond the reader's keep-last depth.
+    dropped: Cell<u64>,
 }
 
 type RawHandler = Box<dyn FnMut(&[u8]) -> anyhow::Result<()>>;
@@ -319,10 +327,14 @@ impl Node {
                 PubInner::Live(p, stats.clone())
             }
             Backend::Offline { sink, .. } => {
-                let id = sink
-                    .borrow_mut()
-                    .writer
-                    .add_topic_of::<T>(&resolved, &[qos.bag])?;
+                let mut sink_ref = sink.borrow_mut();
+                let Some(writer) = sink_ref.writer.as_mut() else {
+                    bail!(
+                        "offline without --output: this node publishes {resolved}; give --output OUT.mcap"
+                    );
+                };
+                let id = writer.add_topic_of::<T>(&resolved, &[qos.bag])?;
+                drop(sink_ref);
                 PubInner::Offline {
                     sink: sink.clone(),
                     id,
@@ -374,25 +386,47 @@ impl Node {
                 let sub = node
                     .create_subscription::<T>(&t, Some(qos.profile()))
                     .map_err(|e| anyhow!("creating subscription on {resolved}: {e:?}"))?;
+                // RustDDS hands a reader every sample it has not taken yet, whatever the
+                // keep-last depth; a node slower than its input would then work through an
+                // ever longer queue (seen: 3 s behind at 7 fps). So the depth is applied
+                // here, as an rmw reader's history would: of the samples waiting, only
+                // the newest `depth` are handled.
+                let keep = match qos.bag.history {
+                    metriscope_bag::History::KeepAll => usize::MAX,
+                    _ => qos.bag.depth.max(1) as usize,
+                };
                 spawns.push(Box::new(move |ex: &smol::LocalExecutor<'static>| {
                     ex.spawn(async move {
-                        use futures::StreamExt;
+                        use futures::{FutureExt as _, StreamExt};
                         let stream = sub.async_stream();
                         futures::pin_mut!(stream);
-                        while let Some(item) = stream.next().await {
-                            match item {
-                                Ok((msg, _info)) => {
+                        let mut waiting = std::collections::VecDeque::new();
+                        while let Some(first) = stream.next().await {
+                            waiting.push_back(first);
+                            while let Some(Some(next)) = stream.next().now_or_never() {
+                                waiting.push_back(next);
+                                if waiting.len() > keep {
+                                    waiting.pop_front();
                                     if counted {
-                                        stats.messages_in.set(stats.messages_in.get() + 1);
-                                    }
-                                    if let Err(e) = callback(msg) {
-                                        stats.rejected.set(stats.rejected.get() + 1);
-                                        errors.record(&format!("{e:#}"));
+                                        stats.dropped.set(stats.dropped.get() + 1);
                                     }
                                 }
-                                Err(e) => {
-                                    stats.rejected.set(stats.rejected.get() + 1);
-                                    errors.record(&format!("cannot read message: {e}"));
+                            }
+                            while let Some(item) = waiting.pop_front() {
+                                match item {
+                                    Ok((msg, _info)) => {
+                                        if counted {
+                                            stats.messages_in.set(stats.messages_in.get() + 1);
+                                        }
+                                        if let Err(e) = callback(msg) {
+                                            stats.rejected.set(stats.rejected.get() + 1);
+                                            errors.record(&format!("{e:#}"));
+                                        }
+                                    }
+                                    Err(e) => {
+                                        stats.rejected.set(stats.rejected.get() + 1);
+                                        errors.record(&format!("cannot read message: {e}"));
+                                    }
                                 }
                             }
                         }
@@ -428,7 +462,8 @@ struct NodeCli {
     /// Offline mode: read the subscribed topics from these bags (merged by log time).
     #[arg(long = "input", value_name = "BAG")]
     inputs: Vec<PathBuf>,
-    /// Offline mode: write what the node publishes to this bag.
+    /// Offline mode: write what the node publishes to this bag (needed by every node that
+    /// publishes).
     #[arg(long, value_name = "BAG")]
     output: Option<PathBuf>,
 }
@@ -439,6 +474,8 @@ pub struct RunSummary {
     pub messages_in: u64,
     pub messages_out: u64,
     pub rejected: u64,
+    /// Live: samples skipped unread because the node was behind (keep-last QoS).
+    pub dropped: u64,
 }
 
 /// Runs a node from the process's command line and environment; returns the exit code.
@@ -451,10 +488,11 @@ where
     match run_with_args(default_name, &args, setup) {
         Ok(s) => {
             log::info!(
-                "{default_name}: done ({} messages in, {} out, {} rejected)",
+                "{default_name}: done ({} messages in, {} out, {} rejected, {} dropped behind)",
                 s.messages_in,
                 s.messages_out,
-                s.rejected
+                s.rejected,
+                s.dropped
             );
             std::process::ExitCode::SUCCESS
         }
@@ -562,10 +600,9 @@ where
             };
             run_live(name, namespace, ros, params, dds, shutdown, setup)
         }
-        (false, Some(output)) => run_offline(
+        (false, output) => run_offline(
             name, namespace, ros, params, cli.inputs, output, shutdown, setup,
         ),
-        (false, None) => bail!("offline mode needs --output OUT.mcap as well as --input"),
         (true, Some(_)) => bail!("offline mode needs at least one --input BAG"),
     }
 }
@@ -667,6 +704,7 @@ where
         messages_in: stats.messages_in.get(),
         messages_out: stats.messages_out.get(),
         rejected: stats.rejected.get(),
+        dropped: stats.dropped.get(),
     })
 }
 
@@ -688,7 +726,7 @@ fn run_offline<F>(
     ros: RosArgs,
     params: Params,
     inputs: Vec<PathBuf>,
-    output: PathBuf,
+    output: Option<PathBuf>,
     shutdown: Shutdown,
     setup: F,
 ) -> anyhow::Result<RunSummary>
@@ -697,7 +735,10 @@ where
 {
     let reader = MergedReader::open(&inputs)?;
     let now = Rc::new(Cell::new(0u64));
-    let writer = BagWriter::create(&output)?;
+    let writer = output.as_deref().map(BagWriter::create).transpose()?;
+    let output_name = output
+        .as_ref()
+        .map_or_else(|| "(no --output)".to_owned(), |p| p.display().to_string());
     let sink = Rc::new(RefCell::new(OfflineSink {
         writer,
         now: now.clone(),
@@ -738,7 +779,7 @@ where
     let mut damage = None;
     for item in reader {
         if shutdown.requested() {
-            log::warn!("{fqn}: interrupted; finalising {}", output.display());
+            log::warn!("{fqn}: interrupted; finalising {output_name}");
             break;
         }
         let msg = match item {
@@ -796,11 +837,12 @@ where
     let first = now.get();
     sink.borrow_mut().start(first)?;
     drop(subs);
-    summary.messages_out = sink.borrow_mut().writer.close()?;
+    if let Some(mut w) = sink.borrow_mut().writer.take() {
+        summary.messages_out = w.close()?;
+    }
     if let Some(e) = damage {
         return Err(anyhow::Error::new(e).context(format!(
-            "input damaged; output {} holds what was processed before it",
-            output.display()
+            "input damaged; output {output_name} holds what was processed before it"
         )));
     }
     Ok(summary)

@@ -228,3 +228,112 @@ fn use_sim_time_makes_the_clock_follow_clock_messages() {
     let wall = ask_time(45, &[], sim_ns);
     assert!(wall > 1_700_000_000_000_000_000, "{wall}");
 }
+
+/// Handles each `frames` message slowly (300 ms) and echoes it on `handled`.
+fn slow(node: &mut Node) -> anyhow::Result<()> {
+    let out = node.publisher::<RosString>("handled", Qos::RELIABLE.with_depth(100))?;
+    node.subscribe::<RosString, _>("frames", Qos::SENSOR_DATA.with_depth(1), move |m| {
+        std::thread::sleep(Duration::from_millis(300));
+        out.publish(m)
+    })
+}
+
+#[test]
+fn a_node_behind_its_input_skips_to_the_newest_sample() {
+    let dds = DdsConfig {
+        domain_id: 46,
+        range: DiscoveryRange::Localhost,
+        socket_buffer_bytes: None,
+    };
+    let shutdown = Shutdown::never();
+    let node_shutdown = shutdown.clone();
+    let node_dds = dds.clone();
+    let node_thread = std::thread::spawn(move || {
+        let args = vec!["slow".to_owned()];
+        run_with_config("slow", &args, node_shutdown, Some(node_dds), slow)
+    });
+    let context = dds.context().expect("context");
+    let mut node = context
+        .new_node(
+            NodeName::new("/", "feeder").expect("name"),
+            NodeOptions::new(),
+        )
+        .expect("node");
+    let sensor = Qos::SENSOR_DATA.profile();
+    let reliable = Qos::RELIABLE.with_depth(100).profile();
+    let frames_t = node
+        .create_topic(
+            &Name::parse("/frames").expect("name"),
+            MessageTypeName::new("std_msgs", "String"),
+            &sensor,
+        )
+        .expect("topic");
+    let handled_t = node
+        .create_topic(
+            &Name::parse("/handled").expect("name"),
+            MessageTypeName::new("std_msgs", "String"),
+            &reliable,
+        )
+        .expect("topic");
+    let frames = node
+        .create_publisher::<RosString>(&frames_t, Some(sensor))
+        .expect("publisher");
+    let handled = node
+        .create_subscription::<RosString>(&handled_t, Some(reliable))
+        .expect("subscription");
+    let executor = smol::LocalExecutor::new();
+    let spinner = node.spinner().expect("spinner");
+    executor
+        .spawn(async move {
+            let _ = spinner.spin().await;
+        })
+        .detach();
+    let burst = 40;
+    let mut heard: Vec<String> = Vec::new();
+    smol::block_on(executor.run(async {
+        // Until the node is matched and answering.
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(30) && heard.is_empty() {
+            let _ = frames.publish(RosString {
+                data: "warm-up".into(),
+            });
+            smol::Timer::after(Duration::from_millis(400)).await;
+            while let Ok(Some((m, _))) = handled.take() {
+                heard.push(m.data);
+            }
+        }
+        // Wait out the warm-ups still being handled, then a burst of 40 at 100 Hz: the
+        // node handles one in 300 ms, so it is far behind.
+        smol::Timer::after(Duration::from_millis(1500)).await;
+        while let Ok(Some(_)) = handled.take() {}
+        heard.clear();
+        for k in 0..burst {
+            let _ = frames.publish(RosString {
+                data: format!("b{k}"),
+            });
+            smol::Timer::after(Duration::from_millis(10)).await;
+        }
+        // Queued, the last would come 12 s later; skipped to, within about 0.6 s.
+        let t1 = Instant::now();
+        let last = format!("b{}", burst - 1);
+        while t1.elapsed() < Duration::from_secs(6) && !heard.contains(&last) {
+            smol::Timer::after(Duration::from_millis(50)).await;
+            while let Ok(Some((m, _))) = handled.take() {
+                heard.push(m.data);
+            }
+        }
+    }));
+    shutdown.trigger();
+    let summary = node_thread.join().expect("node thread").expect("node run");
+    eprintln!("handled {heard:?}; {summary:?}");
+    assert!(
+        heard.contains(&format!("b{}", burst - 1)),
+        "the newest sample was not handled within 6 s: {heard:?}"
+    );
+    assert!(
+        heard.len() <= 10,
+        "{} of {burst} handled: {heard:?}",
+        heard.len()
+    );
+    assert!(summary.dropped >= 20, "{summary:?}");
+}

@@ -3,7 +3,9 @@
 //! DDS on loopback (the test command runs in a network namespace with only `lo`), the
 //! contract outputs are recorded, and the launch ends by itself. A Cyclone DDS subscriber
 //! (Python `cyclonedds`, as an integrator's code would be) receives `/metric_depth` and
-//! `/surfel_cloud` at the same time and decodes them.
+//! `/surfel_cloud` at the same time and decodes them. The viz node saves a rerun
+//! recording, read back by rerun's own reader (Python `rerun-sdk`), and `metriscope eval
+//! graph` times the recording with the launch's CPU report.
 //!
 //! Checked against data the graph did not make: the same nodes run offline over the same
 //! bag (the network's depth and the kinematics must come out the same live), the bag's
@@ -146,6 +148,8 @@ fn the_replay_launch_runs_the_whole_graph_over_dds() {
     let bag = root().join("bags/sim_abdomen_s11.mcap");
     let recorded = d.join("graph.mcap");
     let ply = d.join("map.ply");
+    let rrd = d.join("graph.rrd");
+    let report = d.join("launch.json");
 
     // The integrator's subscriber first, so it sees the first frames.
     let mut cyclone = Command::new(python())
@@ -161,8 +165,9 @@ fn the_replay_launch_runs_the_whole_graph_over_dds() {
     assert!(ready.contains("ready"), "{ready}");
     let reader = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
 
-    // A quarter of real time, so that the nodes keep up on two cores and under a parallel
-    // test load; frames are still dropped where a node falls behind, as live.
+    // A tenth of real time (2.5 frames a second): the nodes keep up on two cores. Faster,
+    // a node that falls behind skips to the newest frame (scripts/bench_graph.sh measures
+    // that); here every frame should reach every node.
     let launch_log = std::fs::File::create(d.join("launch.txt")).expect("log");
     let mut launch = Command::new(bin("metriscope"))
         .arg("launch")
@@ -170,8 +175,11 @@ fn the_replay_launch_runs_the_whole_graph_over_dds() {
         .arg(format!("bag:={}", bag.display()))
         .arg(format!("record:={}", recorded.display()))
         .arg(format!("ply:={}", ply.display()))
-        .args(["rate:=0.25", "--color", "never", "--log-dir"])
+        .arg(format!("rrd:={}", rrd.display()))
+        .args(["rate:=0.1", "--color", "never", "--log-dir"])
         .arg(d.join("log"))
+        .arg("--report")
+        .arg(&report)
         .env("ROS_DOMAIN_ID", DOMAIN.to_string())
         .stdout(launch_log.try_clone().expect("log"))
         .stderr(launch_log)
@@ -190,7 +198,7 @@ fn the_replay_launch_runs_the_whole_graph_over_dds() {
         !log.contains("did not stop"),
         "a process needed SIGTERM/SIGKILL"
     );
-    assert_eq!(log.matches("process has finished cleanly").count(), 8);
+    assert_eq!(log.matches("process has finished cleanly").count(), 9);
 
     // The same nodes offline over the same bag.
     let configs = root().join("launch_configs");
@@ -438,6 +446,125 @@ fn the_replay_launch_runs_the_whole_graph_over_dds() {
     );
     let ours = world.iter().sum::<Vector3<f64>>() / world.len() as f64;
     assert!((c - ours).norm() < 1e-6, "{c} vs {ours}");
+
+    // The rerun recording, read by rerun's own reader: every stream is there, on the
+    // stamps' timeline, and its last cloud is the final map.
+    let out = Command::new(python())
+        .arg(root().join("tests/interop/rrd_summary.py"))
+        .arg(&rrd)
+        .arg("/world/surfel_cloud|Points3D:positions#len")
+        .output()
+        .expect("rrd_summary.py");
+    assert!(
+        out.status.success(),
+        "rrd_summary.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rr: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(rr["recordings"], serde_json::json!(["metriscope"]));
+    assert_eq!(rr["blueprints"], 1);
+    let rows = |p: &str| rr["entities"][p]["rows"].as_u64().unwrap_or(0) as usize;
+    for (entity, recorded_n) in [
+        ("/world/camera/image/metric_depth", met.len()),
+        ("/relative/camera/image/depth", rel.len()),
+        ("/world/camera", kin_live.len()),
+        ("/relative/camera", tracked.len()),
+        ("/world/fusion_camera", fused.len()),
+    ] {
+        // The viz node is one more subscriber; at this rate it keeps up like the recorder.
+        assert!(
+            rows(entity) * 10 >= recorded_n * 9,
+            "{entity}: {} rows for {recorded_n} recorded messages",
+            rows(entity)
+        );
+    }
+    assert!(rows("/world/camera/image/rgb") * 10 >= n_images * 9);
+    // ddso_scale's online warm-up is longer than this bag: no /scale at all here, in the
+    // recorder or in rerun (nodes/viz/tests/rrd.rs checks the scale's values).
+    let scales = live.get("/scale").map_or(0, Vec::len);
+    assert_eq!(
+        rows("/scale/raw") > 0,
+        scales > 0,
+        "{scales} /scale recorded"
+    );
+    let sizes = rr["values"]["/world/surfel_cloud|Points3D:positions#len"]
+        .as_array()
+        .expect("clouds");
+    assert_eq!(
+        sizes.last().and_then(|v| v.as_u64()),
+        Some(last.len() as u64),
+        "the recording's last cloud is the final map"
+    );
+    let first_image = input["/camera/image_raw"][0]
+        .decode::<Image>()
+        .expect("image")
+        .header
+        .stamp
+        .to_nanos();
+    let rgb = &rr["entities"]["/world/camera/image/rgb"];
+    assert!(
+        rgb["first_stamp"]
+            .as_i64()
+            .is_some_and(|t| t >= first_image)
+    );
+
+    // The graph's timing and each node's CPU in one table.
+    let timing_json = d.join("timing.json");
+    let o = Command::new(bin("metriscope"))
+        .args(["eval", "graph"])
+        .arg(&recorded)
+        .arg("--launch-report")
+        .arg(&report)
+        .arg("--json")
+        .arg(&timing_json)
+        .output()
+        .expect("eval graph");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    eprintln!("{}", String::from_utf8_lossy(&o.stdout));
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&timing_json).expect("json")).expect("json");
+    assert_eq!(t["input_frames"].as_u64(), Some(n_images as u64));
+    let topic = |name: &str| {
+        t["topics"]
+            .as_array()
+            .and_then(|a| a.iter().find(|r| r["topic"] == name))
+            .unwrap_or_else(|| panic!("{name} not in the table"))
+            .clone()
+    };
+    let md = topic("/metric_depth");
+    assert_eq!(md["messages"].as_u64(), Some(met.len() as u64));
+    assert_eq!(md["matched"].as_u64(), Some(met.len() as u64));
+    let p50 = md["latency_p50_ms"].as_f64().expect("p50");
+    let p95 = md["latency_p95_ms"].as_f64().expect("p95");
+    // An output comes after its input and well within the run.
+    assert!(
+        p50 > 0.0 && p50 <= p95 && p95 < 60_000.0,
+        "{p50} / {p95} ms"
+    );
+    // Fusion needs the metric depth first: its latency is the longer.
+    let fp50 = topic("/fusion/pose")["latency_p50_ms"]
+        .as_f64()
+        .expect("fusion p50");
+    assert!(fp50 > p50, "fusion {fp50} ms after metric depth {p50} ms");
+    // The launch measured every node's CPU; the networks are the busy ones.
+    let mono_cpu = topic("/depth/relative")["cpu_percent"]
+        .as_f64()
+        .expect("cpu");
+    let kin_cpu = topic("/kinematics/camera_pose")["cpu_percent"]
+        .as_f64()
+        .expect("cpu");
+    assert!(
+        mono_cpu > kin_cpu && mono_cpu > 1.0,
+        "mono_depth {mono_cpu} %, kinematics {kin_cpu} %"
+    );
+    let costs: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&report).expect("report")).expect("json");
+    assert_eq!(costs.len(), 9);
+    assert!(
+        costs
+            .iter()
+            .all(|c| c["wall_s"].as_f64().is_some_and(|w| w > 1.0))
+    );
 }
 
 struct FusionScores {
