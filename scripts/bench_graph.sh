@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # End-to-end speed of the whole graph (README, "End-to-end speed"): the replay launch over a
-# rendered 300-frame 320x256 sequence at several playback rates (1.0 = the sequence's 30 fps),
+# rendered 300-frame 320x256 sequence at several playback rates (1.0 = the sequence's 25 fps),
 # every node its own process over DDS on loopback, the outputs recorded; then per node the
 # frames it kept up with, its output rate, its latency from the input frame (p50/p95) and its
 # CPU, from `metriscope eval graph`. Not part of the test command (minutes, and timings need
@@ -21,7 +21,7 @@ rates=("$@")
 for rate in "${rates[@]}"; do
   r=$out/rate_$rate
   rm -rf $r.mcap ${r}_launch.json $r.json ${r}_log
-  echo "== rate $rate ($(awk "BEGIN { print 30 * $rate }") frames/s in)"
+  echo "== rate $rate ($(awk "BEGIN { print 25 * $rate }") frames/s in; the sequence is 25 fps)"
   ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-18} scripts/in_private_net.sh \
     $bin/metriscope launch launch_configs/replay.launch.yaml bag:=$seq record:=$r.mcap \
     rate:=$rate log_output:=log --log-dir ${r}_log --report ${r}_launch.json \

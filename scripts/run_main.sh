@@ -97,9 +97,10 @@ done
 
 echo "== the whole graph live over DDS: metriscope launch launch_configs/replay.launch.yaml on $seq"
 # Every node its own process, DDS on loopback only (a private network namespace), the
-# sequence played at a tenth of real time (2.5 frames a second, so that every node keeps up
-# on two cores; scripts/bench_graph.sh plays it faster) with /clock; the contract outputs recorded, the final map
-# written as PLY. The launch ends by itself once the bag has played and the nodes flushed.
+# sequence played at a tenth of real time (2.5 frames a second, so that every node keeps
+# up on two cores; scripts/bench_graph.sh plays it faster) with /clock; the contract
+# outputs recorded, the final map written as PLY, a rerun recording (every 5th image) by
+# the viz node. The launch ends by itself once the bag has played and the nodes flushed.
 g=out/main/graph
 rm -rf $g.mcap $g.ply $g.rrd $g.json ${g}_launch.json out/main/graph_log
 ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-17} scripts/in_private_net.sh \

@@ -28,7 +28,7 @@ if ! .venv/bin/python -c 'import rosbags, mcap_ros2, cyclonedds, numpy, pinocchi
   .venv/bin/pip install --quiet --disable-pip-version-check -r tests/interop/requirements.txt
 fi
 # rerun's pip package would report anonymous usage from its viewer and CLI: off first.
-.venv/bin/rerun analytics disable >/dev/null
+.venv/bin/rerun analytics disable >/dev/null 2>&1
 export METRISCOPE_PYTHON="$PWD/.venv/bin/python"
 
 # 2. Fetch and build with the network available (the test run below has none).

@@ -256,3 +256,38 @@ fn a_short_cdr_message_is_rejected_and_the_rest_processed() {
     let texts: Vec<String> = read_strings(&output).into_iter().map(|m| m.2).collect();
     assert_eq!(texts, ["hello", "A!", "B!"]);
 }
+
+#[test]
+fn a_node_that_publishes_nothing_runs_offline_without_output() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let input = dir.path().join("in.mcap");
+    input_bag(&input);
+    let args = s(&[
+        "listen",
+        "--input",
+        input.to_str().expect("utf-8"),
+        "--ros-args",
+        "-r",
+        "__ns:=/ns",
+    ]);
+    let heard = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+    let h = heard.clone();
+    let summary = run_with_shutdown("listen", &args, Shutdown::never(), move |node| {
+        node.subscribe::<RosString, _>("chatter", Qos::RELIABLE, move |m| {
+            h.borrow_mut().push(m.data);
+            Ok(())
+        })
+    })
+    .expect("a subscriber-only node needs no --output");
+    assert_eq!(*heard.borrow(), vec!["a", "", "b", "c"]);
+    assert_eq!(summary.messages_in, 4);
+    assert_eq!(summary.messages_out, 0);
+    // One that publishes is told to give --output, by topic.
+    let err = run_with_shutdown("shout", &args, Shutdown::never(), shout)
+        .expect_err("a publisher needs --output");
+    let text = format!("{err:#}");
+    assert!(
+        text.contains("--output") && text.contains("/ns/shout"),
+        "{text}"
+    );
+}

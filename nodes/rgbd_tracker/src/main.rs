@@ -28,7 +28,7 @@ use std::cell::RefCell;
 use std::rc::Rc;
 
 /// Images or depths waiting for their partner (by stamp); older ones are dropped.
-const PENDING: usize = 8;
+const PENDING: usize = 16;
 
 struct State {
     tracker: DualTracker,
@@ -151,7 +151,11 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     for topic in ["/camera/image_raw", "/depth/relative"] {
         let s = state.clone();
         let is_image = topic == "/camera/image_raw";
-        node.subscribe::<Image, _>(topic, Qos::SENSOR_DATA.with_depth(5), move |img| {
+        // An image waits for its depth, which comes a network's latency later (≈ 0.2 s,
+        // 5 frames at 25 fps): keep enough images that its partner is still there. An
+        // image is cheap to hold; the depth is what starts the work.
+        let depth = if is_image { 12 } else { 5 };
+        node.subscribe::<Image, _>(topic, Qos::SENSOR_DATA.with_depth(depth), move |img| {
             let mut st = s.borrow_mut();
             let stamp = img.header.stamp.to_nanos();
             if is_image {

@@ -37,7 +37,7 @@ use surfel_fusion::{
 };
 
 /// Images or depths waiting for their partner (by stamp).
-const PENDING_PAIRS: usize = 8;
+const PENDING_PAIRS: usize = 16;
 /// Kinematic samples kept (≈ 10 s at 100 Hz).
 const KINEMATICS_KEPT: usize = 1024;
 
@@ -374,7 +374,11 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     for topic in ["/camera/image_raw", "/metric_depth"] {
         let s = state.clone();
         let is_image = topic == "/camera/image_raw";
-        node.subscribe::<Image, _>(topic, Qos::SENSOR_DATA.with_depth(2), move |img| {
+        // An image waits for its metric depth (a network's latency later, ≈ 0.2 s at
+        // 25 fps): keep enough images for its partner to be there; of the depths, fusion
+        // behind its input takes the newest two.
+        let depth = if is_image { 12 } else { 2 };
+        node.subscribe::<Image, _>(topic, Qos::SENSOR_DATA.with_depth(depth), move |img| {
             let mut st = s.borrow_mut();
             let stamp = img.header.stamp.to_nanos();
             if is_image {

@@ -174,7 +174,7 @@ impl Default for VizOptions {
     }
 }
 
-/// How many of each kind were logged.
+/// How many of each kind were received (images and depths: before `image_every` thins them).
 #[derive(Debug, Default, Clone, PartialEq, Eq)]
 pub struct VizCounts {
     pub images: u64,
