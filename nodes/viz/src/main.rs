@@ -148,7 +148,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         };
         let c = viz.finish()?;
         log::info!(
-            "{name}: received {} images, {} metric and {} relative depths (every {image_every}. logged), {} kinematic / {} tracker / {} fusion poses, {} clouds, {} scales",
+            "{name}: received {} images, {} metric and {} relative depths (1 in {image_every} logged), {} kinematic / {} tracker / {} fusion poses, {} clouds, {} scales",
             c.images,
             c.metric_depths,
             c.relative_depths,
