@@ -6,6 +6,7 @@
 # CPU, from `metriscope eval graph`. Not part of the test command (minutes, and timings need
 # a quiet machine).
 #   scripts/bench_graph.sh [RATE ...]        (default: 1.0 0.5 0.25)
+#   ALONE=mono_depth scripts/bench_graph.sh 1.0   (that node alone: player, node, recorder)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale \
@@ -22,8 +23,39 @@ for rate in "${rates[@]}"; do
   r=$out/rate_$rate
   rm -rf $r.mcap ${r}_launch.json $r.json ${r}_log
   echo "== rate $rate ($(awk "BEGIN { print 25 * $rate }") frames/s in; the sequence is 25 fps)"
+  launch_file=launch_configs/replay.launch.yaml
+  if [ -n "${ALONE:-}" ]; then
+    # One network node between the player and the recorder: its cost without the others.
+    [ "$ALONE" = mono_depth ] || [ "$ALONE" = metric_depth ] \
+      || { echo "ALONE must be mono_depth or metric_depth" >&2; exit 2; }
+    r=$out/alone_${ALONE}_rate_$rate
+    rm -rf $r.mcap ${r}_launch.json $r.json ${r}_log
+    launch_file=$out/alone_$ALONE.launch.yaml
+    cat > $launch_file <<YAML
+launch:
+- arg: {name: bag}
+- arg: {name: record}
+- arg: {name: rate}
+- arg: {name: log_output, default: log}
+- executable:
+    name: player
+    cmd: metriscope bag play \$(var bag) --clock --rate \$(var rate) --delay 3 --linger 3 --topics /camera/image_raw /camera/camera_info /joint_states
+    on_exit: shutdown
+- node:
+    pkg: metriscope
+    exec: $ALONE
+    name: $ALONE
+    output: \$(var log_output)
+    param:
+    - from: \$(find-pkg-share metriscope)/launch_configs/$ALONE.params.yaml
+    - {name: use_sim_time, value: true}
+- executable:
+    name: recorder
+    cmd: metriscope bag record -o \$(var record) /camera/camera_info /depth/relative /metric_depth
+YAML
+  fi
   ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-18} scripts/in_private_net.sh \
-    $bin/metriscope launch launch_configs/replay.launch.yaml bag:=$seq record:=$r.mcap \
+    $bin/metriscope launch $launch_file bag:=$seq record:=$r.mcap \
     rate:=$rate log_output:=log --log-dir ${r}_log --report ${r}_launch.json \
     > ${r}_launch.txt 2>&1 || { tail -30 ${r}_launch.txt; exit 1; }
   grep -E '^\|' ${r}_launch.txt

@@ -27,9 +27,11 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+use metriscope_camera::Camera;
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::image_convert::{PayloadError, depth_mm, rgb8};
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
+use metriscope_msgs::pose_convert::isometry;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image, PointCloud2};
 use metriscope_msgs::std_msgs::Header;
 use metriscope_msgs::surfel_cloud::from_cloud;
@@ -67,8 +69,6 @@ pub mod paths {
 pub enum VizError {
     #[error(transparent)]
     Payload(#[from] PayloadError),
-    #[error("pose is not finite or its quaternion is not unit length")]
-    BadPose,
     #[error("camera_info: {0}")]
     CameraInfo(String),
     #[error("rerun: {0}")]
@@ -211,14 +211,19 @@ impl Trajectory {
         }
         self.seen += 1;
     }
+
+    /// The positions so far as one line strip, 0.3 mm thick (scene scale).
+    fn strip(&self) -> rerun::LineStrips3D {
+        rerun::LineStrips3D::new([self.points.clone()]).with_radii([0.0003])
+    }
 }
 
 /// Logs decoded metriscope messages to a rerun recording.
 pub struct Viz {
     rec: RecordingStream,
     opts: VizOptions,
-    /// The last camera_info logged (K, width, height), to log the pinhole only on change.
-    camera: Option<([f64; 9], u32, u32)>,
+    /// The last camera logged, to log the pinhole only on change.
+    camera: Option<Camera>,
     trajectories: BTreeMap<&'static str, Trajectory>,
     last_stamp: i64,
     counts: VizCounts,
@@ -234,25 +239,12 @@ fn stamp_ns(h: &Header) -> i64 {
     h.stamp.to_nanos()
 }
 
-/// A pose as rerun's translation and quaternion, checked.
+/// A pose as rerun's translation and unit quaternion, checked as every node checks poses.
 fn translation_rotation(p: &PoseStamped) -> Result<([f32; 3], [f32; 4]), VizError> {
-    let t = &p.pose.position;
-    let q = &p.pose.orientation;
-    let v = [t.x, t.y, t.z, q.x, q.y, q.z, q.w];
-    let norm = (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w).sqrt();
-    // Poses on the wire are f64; 1e-3 accepts any quaternion normalised in f32 or better.
-    if v.iter().any(|x| !x.is_finite()) || (norm - 1.0).abs() > 1e-3 {
-        return Err(VizError::BadPose);
-    }
-    Ok((
-        [t.x as f32, t.y as f32, t.z as f32],
-        [
-            (q.x / norm) as f32,
-            (q.y / norm) as f32,
-            (q.z / norm) as f32,
-            (q.w / norm) as f32,
-        ],
-    ))
+    let iso = isometry(&p.pose)?;
+    let t = iso.translation.vector.cast::<f32>();
+    let q = iso.rotation.coords.cast::<f32>();
+    Ok(([t.x, t.y, t.z], [q.x, q.y, q.z, q.w]))
 }
 
 /// Depth (REP 118, 32FC1 or 16UC1) as f32 in the image's own unit (metres, or the
@@ -317,30 +309,19 @@ impl Viz {
 
     /// The camera model of both image planes (metric and relative); logged when it changes.
     pub fn camera_info(&mut self, ci: &CameraInfo) -> Result<(), VizError> {
-        let k = ci.k;
-        if ci.width == 0 || ci.height == 0 {
-            return Err(VizError::CameraInfo(format!(
-                "image size {}x{}",
-                ci.width, ci.height
-            )));
-        }
-        let focal_ok = k[0].is_finite() && k[4].is_finite() && k[0] > 0.0 && k[4] > 0.0;
-        if !(focal_ok && k[2].is_finite() && k[5].is_finite()) {
-            return Err(VizError::CameraInfo(format!(
-                "K needs positive finite focal lengths and a finite principal point: {k:?}"
-            )));
-        }
-        if self.camera == Some((k, ci.width, ci.height)) {
+        let cam = Camera::from_camera_info(ci.width, ci.height, &ci.k, &ci.d, &ci.distortion_model)
+            .map_err(|e| VizError::CameraInfo(e.to_string()))?;
+        if self.camera == Some(cam) {
             return Ok(());
         }
-        self.camera = Some((k, ci.width, ci.height));
+        self.camera = Some(cam);
         self.counts.camera_infos += 1;
         self.at(&ci.header);
         let pinhole = rerun::Pinhole::from_focal_length_and_resolution(
-            [k[0] as f32, k[4] as f32],
-            [ci.width as f32, ci.height as f32],
+            [cam.fx as f32, cam.fy as f32],
+            [cam.width as f32, cam.height as f32],
         )
-        .with_principal_point([k[2] as f32, k[5] as f32])
+        .with_principal_point([cam.cx as f32, cam.cy as f32])
         .with_camera_xyz(rerun::components::ViewCoordinates::RDF)
         // The image plane drawn a few millimetres in front of the camera (scene scale).
         .with_image_plane_distance(0.01);
@@ -419,8 +400,7 @@ impl Viz {
         let traj = self.trajectories.entry(trajectory).or_default();
         traj.push(t);
         if traj.seen.is_multiple_of(every) {
-            let strip = rerun::LineStrips3D::new([traj.points.clone()]).with_radii([0.0003]);
-            self.rec.log(trajectory, &strip)?;
+            self.rec.log(trajectory, &traj.strip())?;
         }
         Ok(())
     }
@@ -486,10 +466,7 @@ impl Viz {
             .set_timestamp_nanos_since_epoch(TIMELINE, self.last_stamp);
         for (path, traj) in &self.trajectories {
             if !traj.points.is_empty() {
-                self.rec.log(
-                    *path,
-                    &rerun::LineStrips3D::new([traj.points.clone()]).with_radii([0.0003]),
-                )?;
+                self.rec.log(*path, &traj.strip())?;
             }
         }
         if let Err(e) = self.rec.flush_blocking() {

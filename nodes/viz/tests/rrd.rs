@@ -320,14 +320,25 @@ fn bad_messages_and_settings_are_refused_by_name() {
     short.data.truncate(10);
     let e = viz.metric_depth(&short).expect_err("short depth refused");
     assert!(e.to_string().contains("data bytes"), "{e}");
+    // Poses are checked as every node checks them (pose_convert::isometry): finite, a
+    // quaternion that can be normalised.
     let mut nan = pose(0, f64::NAN);
-    assert!(matches!(viz.kinematic_pose(&nan), Err(VizError::BadPose)));
+    let e = viz.kinematic_pose(&nan).expect_err("NaN position refused");
+    assert!(
+        matches!(e, VizError::Payload(_)) && e.to_string().contains("not finite"),
+        "{e}"
+    );
     nan.pose.position.x = 0.0;
-    nan.pose.orientation.w = 2.0;
-    assert!(matches!(viz.fusion_pose(&nan), Err(VizError::BadPose)));
+    nan.pose.orientation.w = 0.0;
+    let e = viz.fusion_pose(&nan).expect_err("zero quaternion refused");
+    assert!(e.to_string().contains("zero quaternion"), "{e}");
     let mut ci = camera_info();
     ci.k[0] = 0.0;
     assert!(matches!(viz.camera_info(&ci), Err(VizError::CameraInfo(_))));
+    let mut ci = camera_info();
+    ci.distortion_model = "fisheye".into();
+    let e = viz.camera_info(&ci).expect_err("unknown model refused");
+    assert!(e.to_string().contains("fisheye"), "{e}");
     // Nothing bad was counted as logged.
     assert_eq!(viz.counts().camera_infos, 0);
     assert_eq!(viz.counts().kinematic_poses, 0);
