@@ -14,6 +14,7 @@ launch:
 - arg: {name: viewer, default: "", description: "the viz node streams to the rerun viewer at this address (default: rerun+http://127.0.0.1:9876/proxy; empty: none)"}
 - arg: {name: spawn_viewer, default: "false", description: "the viz node starts a rerun viewer (the rerun program on PATH) and streams to it"}
 - arg: {name: rrd_image_every, default: "1", description: "the viz node logs every n-th image and depth image (recordings hold ~1 MB a frame at 320x256)"}
+- arg: {name: input_binning, default: "1", description: "rgbd_tracker and surfel_fusion work at the image's size divided by this (4 for 1280x1024 endoscope frames)"}
 - arg: {name: respawn, default: "false", description: "restart a node that dies (after respawn_delay seconds)"}
 - arg: {name: respawn_delay, default: "1.0", description: "seconds before a dead node is restarted"}
 - arg: {name: log_output, default: screen, choice: [{value: screen}, {value: log}, {value: both}], description: "where the nodes' output goes"}
@@ -49,6 +50,7 @@ launch:
     respawn_delay: $(var respawn_delay)
     param:
     - from: $(var configs)/rgbd_tracker.params.yaml
+    - {name: input_binning, value: $(var input_binning)}
     - {name: use_sim_time, value: $(var use_sim_time)}
 - node:
     pkg: metriscope
@@ -83,6 +85,7 @@ launch:
     respawn_delay: $(var respawn_delay)
     param:
     - from: $(var configs)/surfel_fusion.params.yaml
+    - {name: input_binning, value: $(var input_binning)}
     # The kinematics node already gives the camera frame a parent in /tf.
     - {name: map_origin, value: kinematics}
     - {name: tf_child_frame, value: fusion_camera}

@@ -21,6 +21,7 @@ launch:
 - arg: {name: viewer, default: "", description: "stream to the rerun viewer at this address (empty: none)"}
 - arg: {name: spawn_viewer, default: "false", description: "start a rerun viewer and stream to it"}
 - arg: {name: rrd_image_every, default: "1", description: "log every n-th image and depth image to rerun"}
+- arg: {name: input_binning, default: "1", description: "rgbd_tracker and surfel_fusion work at the image's size divided by this (4 for 1280x1024)"}
 - arg: {name: respawn, default: "false", description: "restart a node that dies"}
 - arg: {name: log_output, default: screen, choice: [{value: screen}, {value: log}, {value: both}]}
 
@@ -45,6 +46,7 @@ launch:
     - {name: viewer, value: $(var viewer)}
     - {name: spawn_viewer, value: $(var spawn_viewer)}
     - {name: rrd_image_every, value: $(var rrd_image_every)}
+    - {name: input_binning, value: $(var input_binning)}
     - {name: respawn, value: $(var respawn)}
     - {name: log_output, value: $(var log_output)}
 

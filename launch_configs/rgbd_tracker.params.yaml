@@ -2,6 +2,9 @@
 /rgbd_tracker:
   ros__parameters:
     odom_frame: tracker_odom
+    # Track at the input's resolution divided by this (image, depth and camera binned
+    # by block means; 4 takes 1280×1024 endoscope frames to 320×256).
+    input_binning: 1
     pyramid_levels: 3
     # Every n-th pixel of the finest level (n − 1 on the next): speed against accuracy.
     finest_stride: 3

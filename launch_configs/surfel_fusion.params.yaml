@@ -23,6 +23,9 @@
     time_window: 200
     # Free-space violation: the current depth lies this fraction of the depth behind.
     free_space_gate: 0.05
+    # Fuse at the input's resolution divided by this (image, metric depth and camera
+    # binned; a depth block straddling an edge is left out; 4 takes 1280×1024 to 320×256).
+    input_binning: 1
     # Tracking: ICP distance gate (fraction of the depth), photometric information weight
     # against ICP (both whitened; 10 lets the image lead where network depth is
     # inconsistent from frame to frame: README, "Surfel fusion"), finest-level pixel stride.

@@ -7,16 +7,29 @@
 # a quiet machine).
 #   scripts/bench_graph.sh [RATE ...]        (default: 1.0 0.5 0.25)
 #   ALONE=mono_depth scripts/bench_graph.sh 1.0   (that node alone: player, node, recorder)
+#   SIZE=1280x1024 scripts/bench_graph.sh 1.0     (endoscope-size frames: the networks resize
+#                                                  to their input, tracker and fusion bin by 4)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale \
   -p metric_depth -p surfel_fusion -p viz
 bin=target/debug
 out=out/bench_graph
-mkdir -p $out
-seq=out/main/sim_abdomen_s71.mcap
-mkdir -p out/main
-[ -f $seq ] || $bin/metriscope sim --scenario abdomen --seed 71 --frames 300 --out $seq > /dev/null
+mkdir -p $out out/main
+size=${SIZE:-320x256}
+width=${size%x*}
+height=${size#*x}
+binning=$(( width / 320 ))
+[ $binning -ge 1 ] || binning=1
+if [ "$size" = 320x256 ]; then
+  seq=out/main/sim_abdomen_s71.mcap
+else
+  seq=out/main/sim_abdomen_s71_$size.mcap
+  out=$out/$size
+  mkdir -p $out
+fi
+[ -f $seq ] || $bin/metriscope sim --scenario abdomen --seed 71 --frames 300 \
+  --width $width --height $height --out $seq > /dev/null
 rates=("$@")
 [ ${#rates[@]} -gt 0 ] || rates=(1.0 0.5 0.25)
 for rate in "${rates[@]}"; do
@@ -37,6 +50,7 @@ launch:
 - arg: {name: record}
 - arg: {name: rate}
 - arg: {name: log_output, default: log}
+- arg: {name: input_binning, default: "1"}
 - executable:
     name: player
     cmd: metriscope bag play \$(var bag) --clock --rate \$(var rate) --delay 3 --linger 3 --topics /camera/image_raw /camera/camera_info /joint_states
@@ -56,7 +70,7 @@ YAML
   fi
   ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-18} scripts/in_private_net.sh \
     $bin/metriscope launch $launch_file bag:=$seq record:=$r.mcap \
-    rate:=$rate log_output:=log --log-dir ${r}_log --report ${r}_launch.json \
+    rate:=$rate input_binning:=$binning log_output:=log --log-dir ${r}_log --report ${r}_launch.json \
     > ${r}_launch.txt 2>&1 || { tail -30 ${r}_launch.txt; exit 1; }
   grep -E '^\|' ${r}_launch.txt
   $bin/metriscope eval graph $r.mcap --launch-report ${r}_launch.json --json $r.json

@@ -14,6 +14,8 @@
 //! validated camera. Checked against OpenCV (`cv2.projectPoints`,
 //! `cv2.undistortPointsIter`, `cv2.initUndistortRectifyMap`) in `tests/opencv.rs`.
 
+pub mod binning;
+
 use nalgebra::Point3;
 
 /// Distortion coefficients in OpenCV's order: k1, k2, p1, p2, k3, k4, k5, k6.
@@ -46,6 +48,14 @@ pub enum CameraError {
         "undistortion does not converge at normalised ({x:.4}, {y:.4}): the distortion folds over inside the image"
     )]
     NotInvertible { x: f64, y: f64 },
+    #[error(
+        "binning {factor} leaves {width}x{height} of the camera's image (factor 1 to 16, at least 32x32 left)"
+    )]
+    Binning {
+        factor: u32,
+        width: u32,
+        height: u32,
+    },
 }
 
 /// Pinhole camera with distortion.

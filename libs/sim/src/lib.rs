@@ -45,7 +45,8 @@ pub mod seeds {
     /// adaptation, 5831–5838 the held-out chain check, 5841–5848 self-supervised
     /// adaptation with known poses, 5851–5858 (`fatty`) and 5861–5868 (`mottled`) metric
     /// depth in both modes, 5871–5879 surfel fusion (5871–5878 its tests, 5879 the Open3D
-    /// comparison), 5881–5884 surfel fusion from metric depth. Used up (run while a setting was
+    /// comparison), 5881–5884 surfel fusion from metric depth, 5891–5892 tracking and fusion of binned
+    /// 640×512 input. Used up (run while a setting was
     /// being chosen, no longer held out): 5001–5523 (the DDSO filter), 5801–5808 (a
     /// choice between two weight sets), 5821–5828 (seen while the tracker's restart went
     /// into the chain check). Retired: 5701–5723 (the DDSO sweep before the ground-truth

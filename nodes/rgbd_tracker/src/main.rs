@@ -13,6 +13,7 @@
 //! low-texture view's rotation is too weak for that). This doubles the tracking cost.
 
 use anyhow::{Context as _, bail};
+use metriscope_camera::binning::{DEPTH_AGREEMENT, bin_depth, bin_rgb8, working_camera};
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::image_convert::{depth_mm, rgb8};
 use metriscope_msgs::pose_convert::pose_stamped;
@@ -34,6 +35,8 @@ struct State {
     tracker: DualTracker,
     matcher: StampMatcher<Image, Image>,
     camera: Option<Camera>,
+    /// Track at the input's resolution divided by this (image, depth and camera binned).
+    binning: usize,
     pose_out: Publisher<PoseStamped>,
     with_highlights_out: Option<Publisher<PoseStamped>>,
     frame_id: String,
@@ -78,7 +81,14 @@ impl State {
             .iter()
             .map(|&v| (v / 1000.0) as f32)
             .collect();
-        let poses = self.tracker.track(&cam, &rgb, &d);
+        let (w, h, b) = (img.width as usize, img.height as usize, self.binning);
+        let poses = if b > 1 {
+            let rgb = bin_rgb8(&rgb, w, h, b);
+            let d = bin_depth(&d, w, h, b, DEPTH_AGREEMENT);
+            self.tracker.track(&cam.binned(b as u32), &rgb, &d)
+        } else {
+            self.tracker.track(&cam, &rgb, &d)
+        };
         let header = Header::new(stamp, self.frame_id.as_str());
         // The all-pixel pose first, so that it is out even when the main track fails.
         let with_highlights = match (&self.with_highlights_out, poses.with_highlights) {
@@ -117,6 +127,11 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         threshold: threshold.min(256) as u16,
         dilation: node.param("highlight_dilation", 2usize)?,
     };
+    // 1280×1024 endoscope frames are tracked at 320×256 with 4.
+    let binning: usize = node.param("input_binning", 1usize)?;
+    if !(1..=16).contains(&binning) {
+        bail!("input_binning must be 1 to 16, not {binning}");
+    }
     let tracker = DualTracker::new(
         Tracker::new(cfg),
         policy,
@@ -127,6 +142,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         tracker,
         matcher: StampMatcher::new(PENDING),
         camera: None,
+        binning,
         pose_out: node.publisher::<PoseStamped>("/tracker/pose", Qos::RELIABLE)?,
         with_highlights_out: if highlights.is_on() {
             Some(node.publisher::<PoseStamped>("/tracker/pose_with_highlights", Qos::RELIABLE)?)
@@ -141,6 +157,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         let cam = Camera::from_camera_info(ci.width, ci.height, &ci.k, &ci.d, &ci.distortion_model)
             .context("/camera/camera_info")?;
         let mut st = s.borrow_mut();
+        working_camera(&cam, st.binning as u32).context("input_binning")?;
         let first = st.camera.is_none();
         st.camera = Some(cam);
         if first {

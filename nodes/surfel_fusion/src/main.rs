@@ -23,6 +23,7 @@ use std::rc::Rc;
 use anyhow::{Context as _, bail};
 use ddso_scale::{PoseHistory, StampedPose};
 use metriscope_camera::Camera;
+use metriscope_camera::binning::{DEPTH_AGREEMENT, bin_depth, bin_rgb8, working_camera};
 use metriscope_msgs::geometry_msgs::{PoseStamped, TransformStamped};
 use metriscope_msgs::image_convert::{depth_mm, rgb8};
 use metriscope_msgs::pose_convert::{isometry, pose_stamped, transform};
@@ -59,6 +60,8 @@ struct State {
     cfg: FusionConfig,
     fusion: Option<Fusion>,
     camera: Option<Camera>,
+    /// Fuse at the input's resolution divided by this (image, depth and camera binned).
+    binning: usize,
     matcher: StampMatcher<Image, Image>,
     pending: VecDeque<Pending>,
     max_pending: usize,
@@ -140,6 +143,15 @@ impl State {
             .iter()
             .map(|&mm| (mm / 1000.0) as f32)
             .collect();
+        let (w, h, b) = (img.width as usize, img.height as usize, self.binning);
+        let (rgb, d) = if b > 1 {
+            (
+                bin_rgb8(&rgb, w, h, b),
+                bin_depth(&d, w, h, b, DEPTH_AGREEMENT),
+            )
+        } else {
+            (rgb, d)
+        };
         self.pending.push_back(Pending {
             stamp,
             header: img.header,
@@ -179,7 +191,7 @@ impl State {
         frame: Pending,
         kin: Option<nalgebra::Isometry3<f64>>,
     ) -> anyhow::Result<()> {
-        let Some(cam) = self.camera else {
+        let Some(cam) = self.camera.map(|c| c.binned(self.binning as u32)) else {
             return Ok(());
         };
         if self.fusion.as_ref().is_some_and(|f| *f.camera() != cam) {
@@ -335,10 +347,16 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             "off".into()
         }
     );
+    // 1280×1024 endoscope frames are fused at 320×256 with 4.
+    let binning: usize = node.param("input_binning", 1usize)?;
+    if !(1..=16).contains(&binning) {
+        bail!("input_binning must be 1 to 16, not {binning}");
+    }
     let state = Rc::new(RefCell::new(State {
         cfg,
         fusion: None,
         camera: None,
+        binning,
         matcher: StampMatcher::new(PENDING_PAIRS),
         pending: VecDeque::new(),
         max_pending: node.param("max_pending", 3usize)?,
@@ -364,6 +382,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         let cam = Camera::from_camera_info(ci.width, ci.height, &ci.k, &ci.d, &ci.distortion_model)
             .context("/camera/camera_info")?;
         let mut st = s.borrow_mut();
+        working_camera(&cam, st.binning as u32).context("input_binning")?;
         let first = st.camera.is_none();
         st.camera = Some(cam);
         if first {
