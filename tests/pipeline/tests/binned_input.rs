@@ -1,8 +1,9 @@
 //! `input_binning` in `rgbd_tracker` and `surfel_fusion`: a 640×512 rendered sequence
 //! (true depth fed as the network's) tracked and fused at 320×256. The trajectories meet
-//! the same bounds as at the native size, the map lies on the rendered surface, the first
-//! cloud holds at most one surfel per *binned* pixel (so the binning took place), and a
-//! factor out of range is refused by name.
+//! the same bounds as at the native size, the first cloud holds at most one surfel per
+//! *binned* pixel (so the binning took place) and lies on the rendered depth through the
+//! native camera (so the binned camera is consistent with it), and a factor out of range
+//! is refused by name.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -11,7 +12,10 @@ mod common;
 
 use common::{bin, root};
 use metriscope_bag::BagReader;
-use metriscope_msgs::sensor_msgs::PointCloud2;
+use metriscope_camera::Camera;
+use metriscope_msgs::image_convert::{cloud_xyz, depth_mm};
+use metriscope_msgs::sensor_msgs::{CameraInfo, Image, PointCloud2};
+use nalgebra::Point3;
 
 /// Test seeds 5891–5892 (libs/sim's list): nothing was chosen on them.
 const TRACKER_SEED: u64 = 5891;
@@ -58,6 +62,62 @@ fn eval(args: &[&str], json: &Path) -> serde_json::Value {
     );
     eprintln!("{}", String::from_utf8_lossy(&o.stdout));
     serde_json::from_str(&std::fs::read_to_string(json).expect("json")).expect("json")
+}
+
+/// The bag's first camera_info and its first rendered depth (metres, row-major).
+fn first_camera_and_depth(bag: &Path) -> (Camera, Vec<f64>) {
+    let (mut camera, mut depth) = (None, None);
+    for m in BagReader::open(bag).expect("bag") {
+        let m = m.expect("message");
+        match m.topic.name.as_str() {
+            "/camera/camera_info" if camera.is_none() => {
+                let ci: CameraInfo = m.decode().expect("camera_info");
+                camera = Some(
+                    Camera::from_camera_info(
+                        ci.width,
+                        ci.height,
+                        &ci.k,
+                        &ci.d,
+                        &ci.distortion_model,
+                    )
+                    .expect("camera"),
+                );
+            }
+            "/ground_truth/depth" if depth.is_none() => {
+                let img: Image = m.decode().expect("depth");
+                depth = Some(
+                    depth_mm(&img)
+                        .expect("depth")
+                        .iter()
+                        .map(|mm| mm / 1e3)
+                        .collect(),
+                );
+            }
+            _ => {}
+        }
+        if camera.is_some() && depth.is_some() {
+            break;
+        }
+    }
+    (camera.expect("a camera_info"), depth.expect("a depth"))
+}
+
+/// Bilinear value of a row-major image at (u, v) (pixel centres at integers), if all four
+/// neighbours are valid.
+fn bilinear(img: &[f64], width: usize, u: f64, v: f64) -> Option<f64> {
+    if !(u >= 0.0 && v >= 0.0) {
+        return None;
+    }
+    let (x, y) = (u.floor() as usize, v.floor() as usize);
+    let height = img.len() / width;
+    if x + 1 >= width || y + 1 >= height {
+        return None;
+    }
+    let (a, b) = (u - x as f64, v - y as f64);
+    let at = |x: usize, y: usize| Some(img[y * width + x]).filter(|d| d.is_finite() && *d > 0.0);
+    let top = at(x, y)? * (1.0 - a) + at(x + 1, y)? * a;
+    let bottom = at(x, y + 1)? * (1.0 - a) + at(x + 1, y + 1)? * a;
+    Some(top * (1.0 - b) + bottom * b)
 }
 
 #[test]
@@ -134,17 +194,65 @@ fn fusion_fuses_binned_input() {
         ],
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let first_cloud = BagReader::open(&out)
+    // The binning took place: with every surfel counted as stable, the cloud after the
+    // first frame holds one surfel per valid pixel of the 320x256 working image.
+    let counted = dir.path().join("first.mcap");
+    let o = run_node(
+        "surfel_fusion",
+        &[&bag],
+        &counted,
+        &[
+            "-r",
+            "/metric_depth:=/ground_truth/depth",
+            "-p",
+            "input_binning:=2",
+            "-p",
+            "use_kinematics:=false",
+            "-p",
+            "cloud_rate:=0.0",
+            "-p",
+            "confidence_threshold:=0.0",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let first_cloud = BagReader::open(&counted)
         .expect("fusion output")
         .map(|m| m.expect("message"))
         .find(|m| m.topic.name == "/surfel_cloud")
         .expect("a cloud");
     let cloud: PointCloud2 = first_cloud.decode().expect("cloud");
-    let points = (cloud.width * cloud.height) as usize;
+    let points = cloud_xyz(&cloud).expect("cloud points");
     assert!(
-        points > 320 * 256 / 2 && points <= 320 * 256,
-        "the first frame's cloud has {points} surfels: one per 320x256 pixel at most"
+        points.len() > 320 * 256 / 2 && points.len() <= 320 * 256,
+        "the first frame's cloud has {} surfels: one per 320x256 pixel at most",
+        points.len()
     );
+    // ... and the binned camera is the native one's: those surfels (in the first camera's
+    // frame, map_origin first_camera) projected through the native 640x512 camera land on
+    // the centres of their 2x2 blocks, where the bilinear rendered depth *is* the block's
+    // mean, the binned depth. So they agree to the cloud's f32 rounding (~1e-7); an error
+    // of a fraction of a pixel in the binned camera moves each point off its block's
+    // centre, by the surface's depth slope per pixel (~1e-3 here) times that fraction.
+    let (camera, truth) = first_camera_and_depth(&bag);
+    let mut rel: Vec<f64> = points
+        .iter()
+        .filter_map(|p| {
+            let p = Point3::new(p[0], p[1], p[2]);
+            let (u, v) = camera.project(&p)?;
+            let d = bilinear(&truth, camera.width as usize, u, v)?;
+            Some((p.z - d).abs() / d)
+        })
+        .collect();
+    assert!(
+        rel.len() > points.len() * 9 / 10,
+        "{} of {} projected",
+        rel.len(),
+        points.len()
+    );
+    rel.sort_by(f64::total_cmp);
+    let (median, p90) = (rel[rel.len() / 2], rel[rel.len() * 9 / 10]);
+    eprintln!("surfel depth against the render: median {median:.2e}, p90 {p90:.2e} (relative)");
+    assert!(median <= 1e-5 && p90 <= 1e-4, "median {median}, p90 {p90}");
     let bag_s = bag.display().to_string();
     let out_s = out.display().to_string();
     let e = eval(
@@ -163,11 +271,4 @@ fn fusion_fuses_binned_input() {
     let ate = e["ate_rmse_mm"].as_f64().expect("ate");
     // sim_fusion.rs's bound for true depth at the native size.
     assert!(ate <= 0.2, "fusion ATE {ate} mm");
-    let surface = bag.with_extension("surface.ply");
-    let c = eval(
-        &["cloud", &out_s, &surface.display().to_string()],
-        &dir.path().join("cloud.json"),
-    );
-    let rmse = c["registered"]["rmse_m"].as_f64().expect("rmse") * 1e3;
-    assert!(rmse <= 0.2, "map RMSE {rmse} mm");
 }
