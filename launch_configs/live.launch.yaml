@@ -15,6 +15,8 @@ launch:
 - arg: {name: spawn_viewer, default: "false", description: "the viz node starts a rerun viewer (the rerun program on PATH) and streams to it"}
 - arg: {name: rrd_image_every, default: "1", description: "the viz node logs every n-th image and depth image (recordings hold ~1 MB a frame at 320x256)"}
 - arg: {name: input_binning, default: "1", description: "rgbd_tracker and surfel_fusion work at the image's size divided by this (4 for 1280x1024 endoscope frames)"}
+- arg: {name: network_threads, default: "1", description: "threads for each network node's inference (RAYON_NUM_THREADS; 0: one per core). Two networks share the machine: on 2 cores one thread each keeps up best"}
+- arg: {name: fusion_prefix, default: "nice -n 10", description: "surfel_fusion's launch-prefix: by default it runs at a lower priority, so that when the CPU is short fusion skips frames and the depth path does not"}
 - arg: {name: respawn, default: "false", description: "restart a node that dies (after respawn_delay seconds)"}
 - arg: {name: respawn_delay, default: "1.0", description: "seconds before a dead node is restarted"}
 - arg: {name: log_output, default: screen, choice: [{value: screen}, {value: log}, {value: both}], description: "where the nodes' output goes"}
@@ -35,6 +37,8 @@ launch:
     exec: mono_depth
     name: mono_depth
     output: $(var log_output)
+    env:
+    - {name: RAYON_NUM_THREADS, value: $(var network_threads)}
     respawn: $(var respawn)
     respawn_delay: $(var respawn_delay)
     param:
@@ -69,6 +73,8 @@ launch:
     exec: metric_depth
     name: metric_depth
     output: $(var log_output)
+    env:
+    - {name: RAYON_NUM_THREADS, value: $(var network_threads)}
     respawn: $(var respawn)
     respawn_delay: $(var respawn_delay)
     param:
@@ -81,6 +87,7 @@ launch:
     exec: surfel_fusion
     name: surfel_fusion
     output: $(var log_output)
+    launch-prefix: $(var fusion_prefix)
     respawn: $(var respawn)
     respawn_delay: $(var respawn_delay)
     param:

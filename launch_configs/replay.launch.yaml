@@ -22,6 +22,8 @@ launch:
 - arg: {name: spawn_viewer, default: "false", description: "start a rerun viewer and stream to it"}
 - arg: {name: rrd_image_every, default: "1", description: "log every n-th image and depth image to rerun"}
 - arg: {name: input_binning, default: "1", description: "rgbd_tracker and surfel_fusion work at the image's size divided by this (4 for 1280x1024)"}
+- arg: {name: network_threads, default: "1", description: "inference threads of each network node (0: one per core)"}
+- arg: {name: fusion_prefix, default: "nice -n 10", description: "surfel_fusion's launch-prefix (default: a lower priority, so that fusion is the node that skips frames)"}
 - arg: {name: respawn, default: "false", description: "restart a node that dies"}
 - arg: {name: log_output, default: screen, choice: [{value: screen}, {value: log}, {value: both}]}
 
@@ -47,6 +49,8 @@ launch:
     - {name: spawn_viewer, value: $(var spawn_viewer)}
     - {name: rrd_image_every, value: $(var rrd_image_every)}
     - {name: input_binning, value: $(var input_binning)}
+    - {name: network_threads, value: $(var network_threads)}
+    - {name: fusion_prefix, value: $(var fusion_prefix)}
     - {name: respawn, value: $(var respawn)}
     - {name: log_output, value: $(var log_output)}
 

@@ -9,10 +9,16 @@
 #   ALONE=mono_depth scripts/bench_graph.sh 1.0   (that node alone: player, node, recorder)
 #   SIZE=1280x1024 scripts/bench_graph.sh 1.0     (endoscope-size frames: the networks resize
 #                                                  to their input, tracker and fusion bin by 4)
+#   METRIC_MODE=teacher scripts/bench_graph.sh 1.0 (metric_depth scales /depth/relative: one
+#                                                  network in the graph instead of two)
+#   Other launch arguments pass through LAUNCH_ARGS, e.g. LAUNCH_ARGS="network_threads:=0".
+#   (set -u and an empty array: bash ≥ 4.4.)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale \
-  -p metric_depth -p surfel_fusion -p viz
+# The test command's build (every node binary is built for its package's tests): a
+# `cargo build -p …` of the nodes alone leaves the dev-dependencies' features out, so it would
+# rebuild the crates whose features differ.
+cargo test --workspace --locked --no-run
 bin=target/debug
 out=out/bench_graph
 mkdir -p $out out/main
@@ -30,11 +36,17 @@ else
 fi
 [ -f $seq ] || $bin/metriscope sim --scenario abdomen --seed 71 --frames 300 \
   --width $width --height $height --out $seq > /dev/null
+mode=${METRIC_MODE:-student}
+# LAUNCH_ARGS is read with the shell's quoting: LAUNCH_ARGS="fusion_prefix:='nice -n 5'".
+eval "extra=(${LAUNCH_ARGS:-})"
+if [ "$mode" = teacher ]; then
+  out=$out/teacher
+  mkdir -p $out
+fi
 rates=("$@")
 [ ${#rates[@]} -gt 0 ] || rates=(1.0 0.5 0.25)
 for rate in "${rates[@]}"; do
   r=$out/rate_$rate
-  rm -rf $r.mcap ${r}_launch.json $r.json ${r}_log
   echo "== rate $rate ($(awk "BEGIN { print 25 * $rate }") frames/s in; the sequence is 25 fps)"
   launch_file=launch_configs/replay.launch.yaml
   if [ -n "${ALONE:-}" ]; then
@@ -42,7 +54,6 @@ for rate in "${rates[@]}"; do
     [ "$ALONE" = mono_depth ] || [ "$ALONE" = metric_depth ] \
       || { echo "ALONE must be mono_depth or metric_depth" >&2; exit 2; }
     r=$out/alone_${ALONE}_rate_$rate
-    rm -rf $r.mcap ${r}_launch.json $r.json ${r}_log
     launch_file=$out/alone_$ALONE.launch.yaml
     cat > $launch_file <<YAML
 launch:
@@ -51,6 +62,8 @@ launch:
 - arg: {name: rate}
 - arg: {name: log_output, default: log}
 - arg: {name: input_binning, default: "1"}
+- arg: {name: metric_mode, default: student}
+- arg: {name: network_threads, default: "1"}
 - executable:
     name: player
     cmd: metriscope bag play \$(var bag) --clock --rate \$(var rate) --delay 3 --linger 3 --topics /camera/image_raw /camera/camera_info /joint_states
@@ -60,6 +73,8 @@ launch:
     exec: $ALONE
     name: $ALONE
     output: \$(var log_output)
+    env:
+    - {name: RAYON_NUM_THREADS, value: \$(var network_threads)}
     param:
     - from: \$(find-pkg-share metriscope)/launch_configs/$ALONE.params.yaml
     - {name: use_sim_time, value: true}
@@ -68,9 +83,10 @@ launch:
     cmd: metriscope bag record -o \$(var record) /camera/camera_info /depth/relative /metric_depth
 YAML
   fi
+  rm -rf $r.mcap ${r}_launch.json $r.json ${r}_log
   ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-18} scripts/in_private_net.sh \
     $bin/metriscope launch $launch_file bag:=$seq record:=$r.mcap \
-    rate:=$rate input_binning:=$binning log_output:=log --log-dir ${r}_log --report ${r}_launch.json \
+    rate:=$rate input_binning:=$binning metric_mode:=$mode "${extra[@]}" log_output:=log --log-dir ${r}_log --report ${r}_launch.json \
     > ${r}_launch.txt 2>&1 || { tail -30 ${r}_launch.txt; exit 1; }
   grep -E '^\|' ${r}_launch.txt
   $bin/metriscope eval graph $r.mcap --launch-report ${r}_launch.json --json $r.json

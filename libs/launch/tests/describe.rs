@@ -408,6 +408,24 @@ fn the_shipped_launch_files_describe_the_whole_graph() {
             .any(|t| t.contains("use_sim_time: true")),
         "{params_files:?}"
     );
+    // The networks run one inference thread each, and fusion at a lower priority (it
+    // skips frames when the CPU is short; the depth path must not).
+    for i in [2, 5] {
+        assert_eq!(
+            plan.processes[i].env,
+            vec![("RAYON_NUM_THREADS".to_owned(), "1".to_owned())],
+            "{}",
+            plan.processes[i].label
+        );
+    }
+    let fusion = &plan.processes[6];
+    assert_eq!(fusion.program, PathBuf::from("nice"));
+    assert_eq!(fusion.args[..2], s(&["-n", "10"])[..]);
+    assert!(
+        fusion.args[2].ends_with("surfel_fusion"),
+        "{:?}",
+        fusion.args
+    );
     let recorder = plan.processes[7].args.join(" ");
     for topic in ["/metric_depth", "/surfel_cloud", "/fusion/pose", "/scale"] {
         assert!(recorder.contains(topic), "{recorder}");
@@ -420,4 +438,20 @@ fn the_shipped_launch_files_describe_the_whole_graph() {
     let plan = describe(&live, &[], &packages, &params).expect("live");
     assert_eq!(plan.processes.len(), 6);
     assert!(plan.processes.iter().all(|p| !p.shutdown_on_exit));
+    // Both are arguments: an empty prefix runs fusion itself, and a machine with more
+    // cores gives the networks more threads.
+    let args: Vec<(String, String)> = vec![
+        ("fusion_prefix".into(), String::new()),
+        ("network_threads".into(), "4".into()),
+    ];
+    let plan = describe(&live, &args, &packages, &params).expect("live");
+    assert!(
+        plan.processes[5].program.ends_with("surfel_fusion"),
+        "{:?}",
+        plan.processes[5].program
+    );
+    assert_eq!(
+        plan.processes[1].env,
+        vec![("RAYON_NUM_THREADS".to_owned(), "4".to_owned())]
+    );
 }

@@ -170,8 +170,11 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         let is_image = topic == "/camera/image_raw";
         // An image waits for its depth, which comes a network's latency later (≈ 0.2 s,
         // 5 frames at 25 fps): keep enough images that its partner is still there. An
-        // image is cheap to hold; the depth is what starts the work.
-        let depth = if is_image { 12 } else { 5 };
+        // image is cheap to hold; the depth is what starts the work, so of the depths
+        // only the newest is taken: a tracker behind its input skips to the present
+        // instead of tracking each waiting frame in turn (measured in the graph at 25 fps:
+        // keeping 5, its poses came 0.3 s after their image).
+        let depth = if is_image { 12 } else { 1 };
         node.subscribe::<Image, _>(topic, Qos::SENSOR_DATA.with_depth(depth), move |img| {
             let mut st = s.borrow_mut();
             let stamp = img.header.stamp.to_nanos();

@@ -395,8 +395,8 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         let is_image = topic == "/camera/image_raw";
         // An image waits for its metric depth (a network's latency later, ≈ 0.2 s at
         // 25 fps): keep enough images for its partner to be there; of the depths, fusion
-        // behind its input takes the newest two.
-        let depth = if is_image { 12 } else { 2 };
+        // behind its input takes only the newest (it skips frames, never queues them).
+        let depth = if is_image { 12 } else { 1 };
         node.subscribe::<Image, _>(topic, Qos::SENSOR_DATA.with_depth(depth), move |img| {
             let mut st = s.borrow_mut();
             let stamp = img.header.stamp.to_nanos();
