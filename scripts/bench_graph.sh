@@ -18,7 +18,7 @@ cd "$(dirname "$0")/.."
 # The test command's build (every node binary is built for its package's tests): a
 # `cargo build -p …` of the nodes alone leaves the dev-dependencies' features out, so it would
 # rebuild the crates whose features differ.
-cargo test --workspace --locked --no-run
+cargo test --workspace --locked --no-run 2>&1 | grep -v '^ *Executable '
 bin=target/debug
 out=out/bench_graph
 mkdir -p $out out/main

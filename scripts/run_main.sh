@@ -14,8 +14,11 @@
 # out/main/ (the graph's: graph.mcap, graph.ply, graph.rrd, graph.json).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --locked -p metriscope -p kinematics -p mono_depth -p rgbd_tracker -p ddso_scale \
-  -p metric_depth -p surfel_fusion -p viz
+# The test command's build (every node binary is built for its package's tests), so that
+# the main job and the tests share one build: a `cargo build -p …` of the nodes alone
+# leaves the dev-dependencies' features out and would rebuild the crates whose features
+# differ.
+cargo test --workspace --locked --no-run 2>&1 | grep -v '^ *Executable '
 bin=target/debug
 bag=bags/sim_abdomen_s11.mcap
 mkdir -p out/main
