@@ -30,3 +30,8 @@
     # (twice the tracking cost). 256 = off (one tracking, /tracker/pose with all pixels).
     highlight_threshold: 245
     highlight_dilation: 2
+    # Run the tracking with the highlights on a second thread beside the main one: the
+    # same poses, 1.5x faster alone (300 frames offline: 9.8 → 6.4 s, CPU +13 %), but in
+    # the graph on two cores it takes the networks' CPU (at 25 fps they handled 237 and
+    # 204 frames instead of 286 and 291). On for a machine with cores to spare.
+    parallel_trackings: false

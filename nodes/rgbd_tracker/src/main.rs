@@ -137,7 +137,10 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         policy,
         highlights,
         node.param("max_failures", 5usize)?.max(1),
-    );
+    )
+    // Off by default: on two cores shared with two networks the second thread takes
+    // their CPU (README, rgbd_tracker).
+    .parallel(node.param("parallel_trackings", false)?);
     let state = Rc::new(RefCell::new(State {
         tracker,
         matcher: StampMatcher::new(PENDING),

@@ -170,6 +170,8 @@ pub struct DualTracker {
     main: RestartingOdometry,
     with_highlights: Option<RestartingOdometry>,
     highlights: HighlightMask,
+    /// Run the two trackings on two threads.
+    parallel: bool,
 }
 
 impl DualTracker {
@@ -186,7 +188,14 @@ impl DualTracker {
             main: odometry(),
             with_highlights: highlights.is_on().then(odometry),
             highlights,
+            parallel: false,
         }
+    }
+
+    /// Run the tracking with the highlights on a second thread, beside the main one.
+    pub fn parallel(mut self, on: bool) -> Self {
+        self.parallel = on;
+        self
     }
 
     /// Tracks one image (rgb8) and its depth on both tracks. Bad input (sizes, a depth
@@ -194,24 +203,45 @@ impl DualTracker {
     /// not count towards a restart; the other track still runs.
     pub fn track(&mut self, cam: &Camera, rgb: &[u8], depth: &[f32]) -> FramePoses {
         let levels = self.main.odometry.tracker.cfg.levels;
-        let with_highlights = self.with_highlights.as_mut().map(|t| {
+        let (main, highlights) = (&mut self.main, self.highlights);
+        let mut track_main = move || {
+            let mut masked = depth.to_vec();
+            (if highlights.is_on() {
+                highlights
+                    .mask_depth(cam.width as usize, cam.height as usize, rgb, &mut masked)
+                    .map(|_| ())
+            } else {
+                Ok(())
+            })
+            .and_then(|()| Frame::new(cam, rgb, &masked, levels))
+            .map_err(|e| main.refuse(e))
+            .and_then(|frame| main.push(frame))
+        };
+        let Some(t) = self.with_highlights.as_mut() else {
+            return FramePoses {
+                main: track_main(),
+                with_highlights: None,
+            };
+        };
+        let mut track_all = move || {
             let frame = Frame::new(cam, rgb, depth, levels).map_err(|e| t.refuse(e))?;
             t.push(frame)
-        });
-        let mut masked = depth.to_vec();
-        let main = (if self.highlights.is_on() {
-            self.highlights
-                .mask_depth(cam.width as usize, cam.height as usize, rgb, &mut masked)
-                .map(|_| ())
+        };
+        // The two odometries share nothing, so they run side by side when the machine has
+        // a core to spare (each result is the same as one after the other).
+        let (main, with_highlights) = if self.parallel {
+            std::thread::scope(|s| {
+                let all = s.spawn(track_all);
+                let main = track_main();
+                let all = all.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+                (main, all)
+            })
         } else {
-            Ok(())
-        })
-        .and_then(|()| Frame::new(cam, rgb, &masked, levels))
-        .map_err(|e| self.main.refuse(e))
-        .and_then(|frame| self.main.push(frame));
+            (track_main(), track_all())
+        };
         FramePoses {
             main,
-            with_highlights,
+            with_highlights: Some(with_highlights),
         }
     }
 }

@@ -214,3 +214,23 @@ fn with_highlights_masked_both_tracks_run_and_without_only_one() {
     assert!(e.to_string().contains("depth values are valid"), "{e}");
     assert!(r.with_highlights.expect("second track").is_ok());
 }
+
+#[test]
+fn the_two_trackings_on_two_threads_give_exactly_what_they_give_in_turn() {
+    let (cam, fs) = frames(4);
+    let mask = HighlightMask {
+        threshold: 200,
+        dilation: 2,
+    };
+    let dual = || DualTracker::new(Tracker::default(), KeyframePolicy::default(), mask, 5);
+    let (mut in_turn, mut side_by_side) = (dual(), dual().parallel(true));
+    for (i, f) in fs.iter().enumerate() {
+        let d: Vec<f32> = f.depth.iter().map(|v| v * K).collect();
+        // A frame with a short depth in the middle: each track's input error, in both.
+        let d = if i == 2 { d[..10].to_vec() } else { d };
+        let a = in_turn.track(&cam, &f.rgb, &d);
+        let b = side_by_side.track(&cam, &f.rgb, &d);
+        assert!(a.with_highlights.is_some());
+        assert_eq!(a, b, "frame {i}");
+    }
+}
