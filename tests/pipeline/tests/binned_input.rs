@@ -10,7 +10,7 @@ use std::process::{Command, Output};
 
 mod common;
 
-use common::{bin, root};
+use common::{bin, eval, root};
 use metriscope_bag::BagReader;
 use metriscope_camera::Camera;
 use metriscope_msgs::image_convert::{cloud_xyz, depth_mm};
@@ -45,23 +45,6 @@ fn run_node(exe: &str, inputs: &[&Path], output: &Path, args: &[&str]) -> Output
         .arg(root().join(format!("launch_configs/{exe}.params.yaml")));
     c.args(args);
     c.env("METRISCOPE_ROOT", root()).output().expect(exe)
-}
-
-fn eval(args: &[&str], json: &Path) -> serde_json::Value {
-    let o = Command::new(bin("metriscope"))
-        .arg("eval")
-        .args(args)
-        .arg("--json")
-        .arg(json)
-        .output()
-        .expect("metriscope eval");
-    assert!(
-        o.status.success(),
-        "eval {args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    eprintln!("{}", String::from_utf8_lossy(&o.stdout));
-    serde_json::from_str(&std::fs::read_to_string(json).expect("json")).expect("json")
 }
 
 /// The bag's first camera_info and its first rendered depth (metres, row-major).
@@ -177,12 +160,8 @@ fn the_tracker_tracks_binned_input() {
 fn fusion_fuses_binned_input() {
     let dir = tempfile::tempdir().expect("tmp");
     let bag = render(dir.path(), "folds", FUSION_SEED);
-    let out = dir.path().join("fusion.mcap");
-    let o = run_node(
-        "surfel_fusion",
-        &[&bag],
-        &out,
-        &[
+    let fuse = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
             "-r",
             "/metric_depth:=/ground_truth/depth",
             "-p",
@@ -191,30 +170,17 @@ fn fusion_fuses_binned_input() {
             "use_kinematics:=false",
             "-p",
             "cloud_rate:=0.0",
-        ],
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        ];
+        args.extend_from_slice(extra);
+        let o = run_node("surfel_fusion", &[&bag], out, &args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let out = dir.path().join("fusion.mcap");
+    fuse(&out, &[]);
     // The binning took place: with every surfel counted as stable, the cloud after the
     // first frame holds one surfel per valid pixel of the 320x256 working image.
     let counted = dir.path().join("first.mcap");
-    let o = run_node(
-        "surfel_fusion",
-        &[&bag],
-        &counted,
-        &[
-            "-r",
-            "/metric_depth:=/ground_truth/depth",
-            "-p",
-            "input_binning:=2",
-            "-p",
-            "use_kinematics:=false",
-            "-p",
-            "cloud_rate:=0.0",
-            "-p",
-            "confidence_threshold:=0.0",
-        ],
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    fuse(&counted, &["-p", "confidence_threshold:=0.0"]);
     let first_cloud = BagReader::open(&counted)
         .expect("fusion output")
         .map(|m| m.expect("message"))

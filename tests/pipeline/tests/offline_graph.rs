@@ -13,7 +13,7 @@ use std::process::Command;
 
 mod common;
 
-use common::{bin, root};
+use common::{bin, eval, root};
 use metriscope_bag::BagReader;
 
 /// Runs one node offline: `inputs` (file names in `dir`, or absolute) → `dir/output`.
@@ -69,23 +69,6 @@ fn run_graph(dir: &Path, bag: &Path) {
         "fusion.mcap",
         &["map_origin:=kinematics", "tf_child_frame:=fusion_camera"],
     );
-}
-
-fn eval(args: &[&str], json: &Path) -> serde_json::Value {
-    let o = Command::new(bin("metriscope"))
-        .arg("eval")
-        .args(args)
-        .arg("--json")
-        .arg(json)
-        .output()
-        .expect("metriscope eval");
-    assert!(
-        o.status.success(),
-        "eval {args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    eprintln!("{}", String::from_utf8_lossy(&o.stdout));
-    serde_json::from_str(&std::fs::read_to_string(json).expect("json")).expect("json")
 }
 
 /// Every message of a bag: (topic, log time, bytes), in order.

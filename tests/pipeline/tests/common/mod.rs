@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
+use std::process::Command;
 
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -25,4 +26,23 @@ pub fn bin(name: &str) -> PathBuf {
         p.display()
     );
     p
+}
+
+/// `metriscope eval ARGS --json JSON`: its table on stderr (shown with --nocapture), the
+/// JSON it wrote.
+pub fn eval(args: &[&str], json: &Path) -> serde_json::Value {
+    let o = Command::new(bin("metriscope"))
+        .arg("eval")
+        .args(args)
+        .arg("--json")
+        .arg(json)
+        .output()
+        .expect("metriscope eval");
+    assert!(
+        o.status.success(),
+        "eval {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    eprintln!("{}", String::from_utf8_lossy(&o.stdout));
+    serde_json::from_str(&std::fs::read_to_string(json).expect("json")).expect("json")
 }
