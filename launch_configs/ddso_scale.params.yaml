@@ -23,6 +23,14 @@
     # periods (after max_failures failures in a row rgbd_tracker restarts from its last good
     # pose). Keep it below rgbd_tracker's max_failures + 1.
     max_gap_frames: 3.0
+    # Each pair's rotation from the kinematics, the tracked rotation's difference moved into
+    # the tracked translation at the median depth of depth_topic (the tracker's depth input):
+    # the scale then no longer follows a wrong relief of the depth, but on held-out network
+    # depth two scenes got much worse with it, so it is off (README, ADR 0014).
+    rotation_correction: false
+    depth_topic: /depth/relative
+    # The kinematic rotation is averaged over this half-width (s) against the arm's jitter.
+    rotation_mean: 0.05
     # Pairs whose norm residual exceeds this many robust sigmas are outliers.
     outlier_sigmas: 3.0
     # Kinematics-to-video offset (s, added to image stamps), or estimate it.

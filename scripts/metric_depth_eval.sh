@@ -45,7 +45,8 @@ for k in 0 1 2 3 4 5 6 7; do
     $bin/rgbd_tracker --input "$bag" --input "$p.rel.mcap" --output "$p.trk.mcap" \
       --ros-args --params-file launch_configs/rgbd_tracker.params.yaml 2> /dev/null
     $bin/kinematics --input "$bag" --output "$p.kin.mcap" 2> /dev/null
-    $bin/ddso_scale --input "$p.kin.mcap" --input "$p.trk.mcap" --output "$p.scale.mcap" \
+    $bin/ddso_scale --input "$p.kin.mcap" --input "$p.trk.mcap" --input "$p.rel.mcap" \
+      --output "$p.scale.mcap" \
       --ros-args --params-file launch_configs/ddso_scale.params.yaml \
       -p estimate_time_offset:=true 2> /dev/null
     $bin/metric_depth --input "$p.rel.mcap" --input "$p.scale.mcap" --output "$p.teacher.mcap" \

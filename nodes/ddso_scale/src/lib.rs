@@ -26,6 +26,22 @@
 //!   (`Estimator::Regression`, Σ ᴿt·ᴵt / Σ‖ᴵt‖², which no jitter biases either, did no
 //!   better on our tuning seeds: 2.1 % against 2.0 % at worst with true depth in windows
 //!   of 40, the same with network depth.)
+//! - **The rotation from the kinematics** ([`DdsoConfig::rotation_correction`], off by
+//!   default: ADR 0014). Through a narrow endoscope a sideways translation and a small
+//!   turn move the image almost alike; what tells them apart is parallax, the near pixels
+//!   moving more than the far ones. A tracker on a network's depth therefore reads its
+//!   sideways translation from the depth's *relief*: with the relief at a log-log slope s
+//!   (a network on a style it was not trained on), the tracked sideways translation comes
+//!   out 1/s too long, the tracked rotation absorbs the difference, and the scale reads
+//!   about s × the true one. On three tuning scenes with the true depth's relief set to
+//!   0.7 the scale read −15 … −18 %, set to 1.3 +20 … +31 %. The kinematics measure the
+//!   rotation directly: replacing the tracked rotation by theirs and moving the difference
+//!   δω into the translation at the lever of the frame's median depth m, ᴵt + m · (δω × ẑ)
+//!   (the translation that moves the image centre as the tracked motion does, with the
+//!   kinematic rotation), reads the translation from the image's overall motion instead:
+//!   −7.9 … +4.6 % on the same scenes and reliefs. It needs each frame's median depth
+//!   ([`DepthMedians`]). It is off because the tracker's rotation on network depth is also
+//!   wrong for other reasons, which it cannot repair (two held-out scenes much worse).
 //! - **Outliers** (tracking failures): pairs whose ‖ᴿt‖ − s‖ᴵt‖ is further than
 //!   `outlier_sigmas` robust σ from 0 are dropped and the ratio recomputed.
 //! - **Validity**: an estimate is valid with at least `min_pairs` pairs in its window and a
@@ -33,7 +49,7 @@
 //!   translation at the window's scale is at least `min_translation_m`; while the scope is
 //!   still, the last valid estimate is held.
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 
 pub mod stream;
 pub use stream::{OfflineStream, OffsetOutcome, OffsetSearch, OffsetSource, OnlineStream};
@@ -56,6 +72,82 @@ pub enum DdsoError {
     NonFinite(i64),
     #[error("{0}")]
     Config(String),
+    #[error(
+        "the depth stamped {stamp} ns has no usable median ({median}): no finite positive pixel"
+    )]
+    NoDepthMedian { stamp: i64, median: f64 },
+}
+
+/// The median of each tracked frame's depth, in the depth's own unit (the unit of the
+/// tracked translation), by image stamp: the lever of [`DdsoConfig::rotation_correction`].
+/// Bounded: the oldest are dropped beyond `capacity`.
+#[derive(Debug, Clone)]
+pub struct DepthMedians {
+    by_stamp: BTreeMap<i64, f64>,
+    capacity: usize,
+}
+
+impl Default for DepthMedians {
+    fn default() -> Self {
+        Self::new(usize::MAX)
+    }
+}
+
+impl DepthMedians {
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            by_stamp: BTreeMap::new(),
+            capacity: capacity.max(1),
+        }
+    }
+
+    /// Records a frame's median depth; it must be finite and positive.
+    pub fn push(&mut self, stamp_ns: i64, median: f64) -> Result<(), DdsoError> {
+        if !(median.is_finite() && median > 0.0) {
+            return Err(DdsoError::NoDepthMedian {
+                stamp: stamp_ns,
+                median,
+            });
+        }
+        self.by_stamp.insert(stamp_ns, median);
+        while self.by_stamp.len() > self.capacity {
+            self.by_stamp.pop_first();
+        }
+        Ok(())
+    }
+
+    /// Records the median of a depth image's finite, positive pixels.
+    pub fn push_depth(&mut self, stamp_ns: i64, depth: &[f32]) -> Result<(), DdsoError> {
+        self.push(stamp_ns, median_depth(depth).unwrap_or(f64::NAN))
+    }
+
+    /// The median depth of the frame stamped exactly `stamp_ns`.
+    pub fn at(&self, stamp_ns: i64) -> Option<f64> {
+        self.by_stamp.get(&stamp_ns).copied()
+    }
+
+    pub fn len(&self) -> usize {
+        self.by_stamp.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.by_stamp.is_empty()
+    }
+}
+
+/// The median of the finite, positive values of a depth image (None without any).
+pub fn median_depth(depth: &[f32]) -> Option<f64> {
+    let mut v: Vec<f32> = depth
+        .iter()
+        .copied()
+        .filter(|d| d.is_finite() && *d > 0.0)
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, f32::total_cmp);
+    Some(f64::from(*m))
 }
 
 /// A bounded, time-ordered pose history with SE(3) interpolation.
@@ -127,6 +219,42 @@ impl PoseHistory {
             .lerp(&b.pose.translation.vector, f);
         let r = a.pose.rotation.slerp(&b.pose.rotation, f);
         Some(Isometry3::from_parts(Translation3::from(t), r))
+    }
+
+    /// The mean rotation over `half_width_ns` either side of `stamp_ns`: the rotations
+    /// interpolated at the stamp and at whole multiples of the local sample spacing
+    /// around it (as many on each side, the window shrunk at the ends of the held span),
+    /// averaged as sign-aligned quaternions. Symmetric, so a smooth turn is not shifted;
+    /// white jitter's σ falls by about √(samples in the window).
+    pub fn mean_rotation_at(
+        &self,
+        stamp_ns: i64,
+        half_width_ns: i64,
+    ) -> Option<nalgebra::UnitQuaternion<f64>> {
+        let centre = self.at(stamp_ns)?.rotation;
+        let n = self.poses.len();
+        if n < 2 {
+            return Some(centre);
+        }
+        let i = self
+            .poses
+            .partition_point(|p| p.stamp_ns < stamp_ns)
+            .clamp(1, n - 1);
+        let spacing = (self.poses[i].stamp_ns - self.poses[i - 1].stamp_ns).max(1);
+        let (first, last) = (self.poses.front()?.stamp_ns, self.poses.back()?.stamp_ns);
+        let reach = half_width_ns
+            .min(stamp_ns - first)
+            .min(last - stamp_ns)
+            .max(0);
+        let h = reach / spacing;
+        let mut q = nalgebra::Vector4::zeros();
+        for j in -h..=h {
+            let c = self.at(stamp_ns + j * spacing)?.rotation.coords;
+            q += if c.dot(&centre.coords) < 0.0 { -c } else { c };
+        }
+        Some(nalgebra::UnitQuaternion::from_quaternion(
+            nalgebra::Quaternion::from(q),
+        ))
     }
 
     /// Motion between two stamps in the camera frame of the first (`P(t0)⁻¹ · P(t1)`).
@@ -274,6 +402,16 @@ pub struct DdsoConfig {
     /// `max_failures` + 1; a few skipped frames without a restart are harmless but
     /// also break pairs at the default.
     pub max_gap_frames: f64,
+    /// Take each pair's rotation from the kinematics and move the tracked rotation's
+    /// difference into the tracked translation at the frame's median depth (module
+    /// docs): the scale then no longer follows the depth's relief. Pairs need the median
+    /// depth of their first frame ([`DepthMedians`]); a pair without it is left out.
+    pub rotation_correction: bool,
+    /// Half-width (ns) of the window the kinematic rotation is averaged over for
+    /// `rotation_correction`: the correction carries the rotation's jitter (1–3 mrad a
+    /// sample on a real arm) at the lever of the depth, where the pair's translation
+    /// carries only the position's. 0 takes the interpolated rotation as it is.
+    pub rotation_mean_ns: i64,
 }
 
 /// The window's scale from its pairs.
@@ -336,6 +474,8 @@ impl Default for DdsoConfig {
             pairing: Pairing::Fixed,
             time_offset_ns: 0,
             max_gap_frames: 3.0,
+            rotation_correction: false,
+            rotation_mean_ns: 50_000_000,
         }
     }
 }
@@ -349,6 +489,10 @@ impl DdsoConfig {
     /// `tests/network_scale.rs`): with true depth, fixed pairs were at worst 1.2 % off and
     /// pairs by tracked motion 9 %; with network depth, fixed pairs 15.2 % and pairs by
     /// tracked motion 12.7 % (1, 2 and 5 mm were worse than 3 mm on most scenes).
+    ///
+    /// `rotation_correction` stays off: it takes a wrong relief's bias out (module docs)
+    /// but on held-out network depth it also turned two scenes' moderate errors into
+    /// large ones (ADR 0014).
     pub fn network_depth() -> Self {
         Self {
             pairing: Pairing::TrackedMotion,
@@ -375,12 +519,17 @@ impl DdsoConfig {
             && self.outlier_sigmas > 0.0
             && self.max_rel_se > 0.0
             && self.max_gap_frames.is_finite()
-            && self.max_gap_frames >= 1.0)
+            && self.max_gap_frames >= 1.0
+            && self.rotation_mean_ns >= 0)
         {
             return Err(DdsoError::Config(format!(
                 "min_translation_m {} must be ≥ 0, outlier_sigmas {} and max_rel_se {} > 0, \
-                 max_gap_frames {} ≥ 1",
-                self.min_translation_m, self.outlier_sigmas, self.max_rel_se, self.max_gap_frames
+                 max_gap_frames {} ≥ 1, rotation_mean_ns {} ≥ 0",
+                self.min_translation_m,
+                self.outlier_sigmas,
+                self.max_rel_se,
+                self.max_gap_frames,
+                self.rotation_mean_ns
             )));
         }
         Ok(())
@@ -398,7 +547,8 @@ pub struct PairMotion {
     pub kinematic: Vector3<f64>,
     /// Expected squared norm of the kinematic translation's noise, E‖n‖² (m²).
     pub kinematic_noise: f64,
-    /// Tracked translation ᴵt (depth units).
+    /// Tracked translation ᴵt (depth units); with `rotation_correction`, corrected to the
+    /// kinematic rotation.
     pub image: Vector3<f64>,
 }
 
@@ -670,6 +820,7 @@ impl OnlineFilter {
 pub fn online(
     tracked: &[StampedPose],
     kinematics: &PoseHistory,
+    depths: &DepthMedians,
     time_offset_ns: i64,
     cfg: &DdsoConfig,
 ) -> Result<Vec<Estimate>, DdsoError> {
@@ -677,7 +828,8 @@ pub fn online(
     Ok((1..tracked.len())
         .filter_map(|i| {
             let hint = filter.scale_hint();
-            pair_at(tracked, i, kinematics, time_offset_ns, cfg, hint).map(|p| filter.push(&p))
+            pair_at(tracked, i, kinematics, depths, time_offset_ns, cfg, hint)
+                .map(|p| filter.push(&p))
         })
         .collect())
 }
@@ -713,12 +865,13 @@ pub fn offline(pairs: &[PairMotion], cfg: &DdsoConfig) -> Result<Vec<Estimate>, 
 pub fn pair_motions(
     tracked: &[StampedPose],
     kinematics: &PoseHistory,
+    depths: &DepthMedians,
     time_offset_ns: i64,
     cfg: &DdsoConfig,
 ) -> Vec<PairMotion> {
     let pass = |hint: Option<f64>| -> Vec<PairMotion> {
         (1..tracked.len())
-            .filter_map(|i| pair_at(tracked, i, kinematics, time_offset_ns, cfg, hint))
+            .filter_map(|i| pair_at(tracked, i, kinematics, depths, time_offset_ns, cfg, hint))
             .collect()
     };
     let first = pass(None);
@@ -740,11 +893,13 @@ pub fn pair_motions(
 /// put six simulated tuning scenes 10–15 % off); selecting by the tracked motion, never by the kinematic one, keeps the
 /// kinematic noise out of the selection. The start is at least the first frame the
 /// kinematics cover, and no earlier than the last tracking gap ([`follows_tracking_gap`]:
-/// None for the frame right after one).
+/// None for the frame right after one). With `rotation_correction` the pair's first
+/// frame needs its median depth in `depths` (None without it).
 pub fn pair_at(
     tracked: &[StampedPose],
     i: usize,
     kinematics: &PoseHistory,
+    depths: &DepthMedians,
     time_offset_ns: i64,
     cfg: &DdsoConfig,
     scale_hint: Option<f64>,
@@ -788,6 +943,19 @@ pub fn pair_at(
     let start = &tracked[j];
     let k = k0.inverse() * k1;
     let img = start.pose.inverse() * end.pose;
+    let mut image = img.translation.vector;
+    if cfg.rotation_correction {
+        // The tracked motion moves the image centre (the point at the median depth m on
+        // the axis) by −(ω × m ẑ) − t to first order; with the kinematic rotation the same
+        // image motion takes t + m (δω × ẑ), δω the tracked rotation's difference.
+        let m = depths.at(start.stamp_ns)?;
+        let r0 =
+            kinematics.mean_rotation_at(start.stamp_ns + time_offset_ns, cfg.rotation_mean_ns)?;
+        let r1 =
+            kinematics.mean_rotation_at(end.stamp_ns + time_offset_ns, cfg.rotation_mean_ns)?;
+        let dw = (img.rotation * (r0.inverse() * r1).inverse()).scaled_axis();
+        image += m * dw.cross(&Vector3::z());
+    }
     let noise = kinematics.noise_at(start.stamp_ns + time_offset_ns)
         + kinematics.noise_at(end.stamp_ns + time_offset_ns);
     Some(PairMotion {
@@ -795,7 +963,7 @@ pub fn pair_at(
         span: i - j,
         kinematic: k.translation.vector,
         kinematic_noise: noise,
-        image: img.translation.vector,
+        image,
     })
 }
 

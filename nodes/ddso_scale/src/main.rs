@@ -9,7 +9,10 @@
 //! added to image stamps) is used. When the tracker also publishes
 //! `/tracker/pose_with_highlights` (it leaves specular highlights out of `/tracker/pose`),
 //! the offset comes from those poses: the highlights carry the rotation of a low-texture
-//! view, while the scale needs the translation without them.
+//! view, while the scale needs the translation without them. With
+//! `rotation_correction` (off in the shipped params file) it also takes the median of each
+//! depth on `depth_topic` (`/depth/relative`, the tracker's input): each pair's rotation
+//! then comes from the kinematics, so that the scale does not follow the depth's relief.
 
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -20,8 +23,10 @@ use ddso_scale::{
     DdsoConfig, Estimate, OfflineStream, OffsetOutcome, OffsetSearch, OnlineStream, StampedPose,
 };
 use metriscope_msgs::geometry_msgs::PoseStamped;
+use metriscope_msgs::image_convert::depth_mm;
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
 use metriscope_msgs::pose_convert::isometry;
+use metriscope_msgs::sensor_msgs::Image;
 use metriscope_msgs::std_msgs::Header;
 use metriscope_node_kit::{Node, Publisher, Qos};
 
@@ -71,9 +76,26 @@ struct State {
     mode: Mode,
     out: Publisher<ScaleEstimate>,
     frame_id: String,
+    /// `rotation_correction`: depth medians received, and whether their absence was told.
+    needs_depth: bool,
+    depths: usize,
+    tracked: usize,
+    told_no_depth: bool,
 }
 
 impl State {
+    /// One warning when pairs wait for depth medians that never come.
+    fn check_depth(&mut self) {
+        self.tracked += 1;
+        if self.needs_depth && self.depths == 0 && self.tracked >= 10 && !self.told_no_depth {
+            log::warn!(
+                "rotation_correction is on but no depth has arrived: every pair needs its \
+                 first frame's median depth, so there is no estimate until one does"
+            );
+            self.told_no_depth = true;
+        }
+    }
+
     fn publish(&self, o: Output) -> anyhow::Result<()> {
         if let Some(outcome) = &o.offset {
             log_offset(outcome);
@@ -118,7 +140,16 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             .map_err(anyhow::Error::msg)?,
         time_offset_ns: (offset_s * 1e9).round() as i64,
         max_gap_frames: node.param("max_gap_frames", d.max_gap_frames)?,
+        rotation_correction: node.param("rotation_correction", d.rotation_correction)?,
+        rotation_mean_ns: {
+            let s: f64 = node.param("rotation_mean", d.rotation_mean_ns as f64 / 1e9)?;
+            if !(s.is_finite() && s >= 0.0) {
+                bail!("rotation_mean must be ≥ 0 s, not {s}");
+            }
+            (s * 1e9).round() as i64
+        },
     };
+    let depth_topic: String = node.param("depth_topic", "/depth/relative".to_owned())?;
     cfg.validate()?;
     let mode: String = node.param("mode", "online".to_owned())?;
     let find_offset: bool = node.param("estimate_time_offset", false)?;
@@ -134,6 +165,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         warmup,
         max_offset_ns,
     };
+    let cfg_rotation = cfg.rotation_correction;
     let mode = match mode.as_str() {
         "online" => Mode::Online(OnlineStream::new(cfg, search)?),
         "offline" => Mode::Offline(OfflineStream::new(cfg, search)?),
@@ -143,7 +175,36 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         mode,
         out,
         frame_id: node.param("frame_id", "camera_optical_frame".to_owned())?,
+        needs_depth: cfg_rotation,
+        depths: 0,
+        tracked: 0,
+        told_no_depth: false,
     }));
+
+    if cfg_rotation {
+        let s = state.clone();
+        let topic = depth_topic.clone();
+        // The depth comes before the pose the tracker computes from it; keep-last 1 is
+        // enough, a lost median leaves out only the pairs that start at that frame.
+        node.subscribe::<Image, _>(&depth_topic, Qos::SENSOR_DATA.with_depth(1), move |img| {
+            let stamp = img.header.stamp.to_nanos();
+            // depth_mm reads 32FC1 as metres → mm; undo it so the median keeps the
+            // depth's own unit (the tracked translation's).
+            let d: Vec<f32> = depth_mm(&img)
+                .with_context(|| topic.clone())?
+                .iter()
+                .map(|&v| (v / 1000.0) as f32)
+                .collect();
+            let mut st = s.borrow_mut();
+            match &mut st.mode {
+                Mode::Online(on) => on.push_depth_median(stamp, median(&d, stamp)?),
+                Mode::Offline(off) => off.push_depth_median(stamp, median(&d, stamp)?),
+            }
+            .with_context(|| topic.clone())?;
+            st.depths += 1;
+            Ok(())
+        })?;
+    }
 
     let s = state.clone();
     node.subscribe::<PoseStamped, _>(
@@ -165,6 +226,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     node.subscribe::<PoseStamped, _>("/tracker/pose", Qos::RELIABLE.with_depth(50), move |msg| {
         let p = stamped(&msg).context("/tracker/pose")?;
         let mut st = s.borrow_mut();
+        st.check_depth();
         match &mut st.mode {
             Mode::Online(on) => {
                 let o = on.push_tracked(p).context("/tracker/pose")?;
@@ -210,6 +272,12 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         Ok(())
     });
     Ok(())
+}
+
+/// A depth image's median, or an error naming the frame.
+fn median(depth: &[f32], stamp_ns: i64) -> anyhow::Result<f64> {
+    ddso_scale::median_depth(depth)
+        .with_context(|| format!("the depth stamped {stamp_ns} ns has no finite positive pixel"))
 }
 
 fn main() -> std::process::ExitCode {

@@ -10,8 +10,8 @@
 //! warm-up frames have one), else from `/tracker/pose`.
 
 use crate::{
-    DdsoConfig, DdsoError, Estimate, OnlineFilter, PoseHistory, StampedPose, estimate_time_offset,
-    follows_tracking_gap, offline, pair_at, pair_motions,
+    DdsoConfig, DdsoError, DepthMedians, Estimate, OnlineFilter, PoseHistory, StampedPose,
+    estimate_time_offset, follows_tracking_gap, offline, pair_at, pair_motions,
 };
 
 /// Which poses the time offset was estimated from.
@@ -62,6 +62,9 @@ const OFFLINE_STEP_NS: i64 = 1_000_000;
 const MIN_WARMUP: usize = 8;
 /// Kinematic samples kept online: the offset search plus the nodes' latency.
 const ONLINE_KINEMATIC_CAPACITY: usize = 20_000;
+/// Depth medians kept online: far more frames than the longest baseline and the frames
+/// waiting for kinematics.
+const ONLINE_DEPTH_CAPACITY: usize = 2_000;
 
 /// What one input produced.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -71,7 +74,8 @@ pub struct Output {
     /// Set by the input that ended the warm-up.
     pub offset: Option<OffsetOutcome>,
     /// Stamps of tracked frames whose pair the kinematics history does not reach (it
-    /// starts later, or was trimmed): no estimate for them.
+    /// starts later, or was trimmed), or, with `rotation_correction`, whose pair's first
+    /// frame has no depth median: no estimate for them.
     pub uncovered: Vec<i64>,
     /// Stamps of tracked frames right after a tracking gap (`DdsoConfig::max_gap_frames`:
     /// the tracker may have restarted): no pair ends at them.
@@ -164,6 +168,8 @@ pub struct OnlineStream {
     with_highlights: Vec<StampedPose>,
     /// The latest processed tracked poses (enough for the longest baseline).
     history: Vec<StampedPose>,
+    /// The depths' medians (`rotation_correction`).
+    depths: DepthMedians,
 }
 
 impl OnlineStream {
@@ -181,6 +187,7 @@ impl OnlineStream {
             pending: Vec::new(),
             with_highlights: Vec::new(),
             history: Vec::new(),
+            depths: DepthMedians::new(ONLINE_DEPTH_CAPACITY),
         })
     }
 
@@ -207,6 +214,12 @@ impl OnlineStream {
         ensure_after(self.pending.last().or(self.history.last()), &p)?;
         self.pending.push(p);
         self.drain()
+    }
+
+    /// The median depth of the frame stamped `stamp_ns` (for `rotation_correction`; it
+    /// must come before the frame's tracked pose is paired).
+    pub fn push_depth_median(&mut self, stamp_ns: i64, median: f64) -> Result<(), DdsoError> {
+        self.depths.push(stamp_ns, median)
     }
 
     /// Only kept while warming up; later ones are ignored.
@@ -267,6 +280,7 @@ impl OnlineStream {
                 &self.history,
                 i,
                 &self.kinematics,
+                &self.depths,
                 self.offset_ns,
                 &cfg,
                 hint,
@@ -288,6 +302,7 @@ pub struct OfflineStream {
     kinematics: PoseHistory,
     tracked: Vec<StampedPose>,
     with_highlights: Vec<StampedPose>,
+    depths: DepthMedians,
 }
 
 /// The offline result.
@@ -310,7 +325,13 @@ impl OfflineStream {
             kinematics: PoseHistory::new(usize::MAX),
             tracked: Vec::new(),
             with_highlights: Vec::new(),
+            depths: DepthMedians::default(),
         })
+    }
+
+    /// The median depth of the frame stamped `stamp_ns` (for `rotation_correction`).
+    pub fn push_depth_median(&mut self, stamp_ns: i64, median: f64) -> Result<(), DdsoError> {
+        self.depths.push(stamp_ns, median)
     }
 
     pub fn push_kinematics(&mut self, p: StampedPose) -> Result<(), DdsoError> {
@@ -345,7 +366,13 @@ impl OfflineStream {
             offset_ns = chosen(&outcome);
             offset = Some(outcome);
         }
-        let pairs = pair_motions(&self.tracked, &self.kinematics, offset_ns, &self.cfg);
+        let pairs = pair_motions(
+            &self.tracked,
+            &self.kinematics,
+            &self.depths,
+            offset_ns,
+            &self.cfg,
+        );
         Ok(OfflineResult {
             estimates: offline(&pairs, &self.cfg)?,
             offset,

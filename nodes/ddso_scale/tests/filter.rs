@@ -264,3 +264,94 @@ fn the_offset_smoothing_keeps_motion_and_removes_jitter() {
     // 1/√11 = 0.30; 480 samples of 11-sample means: ±15 %.
     assert!((0.22..0.40).contains(&ratio), "jitter kept {ratio:.3}");
 }
+
+/// `rotation_correction`: a tracker that traded part of a sideways translation for a turn
+/// (what parallax-poor views and wrong relief make it do) has its rotation replaced by the
+/// kinematic one and the difference moved into the translation at the median depth, which
+/// gives back the true translation in depth units; without the correction the pair is off
+/// by that lever; a pair whose first frame has no median is left out.
+#[test]
+fn the_rotation_correction_moves_the_rotation_error_into_the_translation() {
+    use ddso_scale::{DepthMedians, pair_at};
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+    const SCALE: f64 = 0.4; // metres per depth unit
+    let m = 0.05 / SCALE; // the median depth (50 mm) in depth units
+    let mut kinematics = PoseHistory::new(100);
+    let k0 = Isometry3::from_parts(
+        Translation3::new(0.01, -0.02, 0.03),
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.1, 0.2, -0.1)),
+    );
+    let motion = Isometry3::from_parts(
+        Translation3::new(3e-3, -1e-3, 1.5e-3),
+        UnitQuaternion::from_scaled_axis(Vector3::new(0.02, -0.03, 0.01)),
+    );
+    for (stamp, pose) in [(0, k0), (40_000_000, k0 * motion)] {
+        kinematics
+            .push(StampedPose {
+                stamp_ns: stamp,
+                pose,
+            })
+            .expect("kinematics");
+    }
+    // The tracked motion: the rotation off by δω, the translation (depth units) off by
+    // the sideways shift that moves the image centre as δω does.
+    let dw = Vector3::new(0.004, -0.006, 0.002);
+    let rotation = UnitQuaternion::from_scaled_axis(dw) * motion.rotation;
+    let t = motion.translation.vector / SCALE - m * dw.cross(&Vector3::z());
+    let tracked = [
+        StampedPose {
+            stamp_ns: 0,
+            pose: Isometry3::identity(),
+        },
+        StampedPose {
+            stamp_ns: 40_000_000,
+            pose: Isometry3::from_parts(Translation3::from(t), rotation),
+        },
+    ];
+    let cfg = DdsoConfig {
+        baseline_frames: 1,
+        rotation_correction: true,
+        ..DdsoConfig::default()
+    };
+    let mut depths = DepthMedians::default();
+    assert!(pair_at(&tracked, 1, &kinematics, &depths, 0, &cfg, None).is_none());
+    depths.push(0, m).expect("median");
+    let p = pair_at(&tracked, 1, &kinematics, &depths, 0, &cfg, None).expect("pair");
+    let want = motion.translation.vector / SCALE;
+    // Exact up to rounding (values of order 1e-2, a few operations): 1e-12.
+    assert!((p.image - want).norm() < 1e-12, "{} vs {want}", p.image);
+    assert!((p.ratio() - SCALE).abs() < 1e-9, "{}", p.ratio());
+    let off = DdsoConfig {
+        rotation_correction: false,
+        ..cfg
+    };
+    let raw = pair_at(&tracked, 1, &kinematics, &depths, 0, &off, None).expect("pair");
+    // The lever, 0.125 depth units, × the 7.2 mrad of δω across the axis: 9e-4 units, 10 %
+    // of the 8.7e-3 units of the translation.
+    assert!(
+        (raw.image - want).norm() > 0.05 * want.norm(),
+        "{}",
+        raw.image
+    );
+}
+
+#[test]
+fn depth_medians_refuse_what_has_no_median() {
+    use ddso_scale::{DdsoError, DepthMedians, median_depth};
+    assert_eq!(
+        median_depth(&[f32::NAN, 3.0, 0.0, 1.0, 2.0, -1.0]),
+        Some(2.0)
+    );
+    assert_eq!(median_depth(&[f32::NAN, 0.0]), None);
+    let mut d = DepthMedians::new(2);
+    assert!(matches!(
+        d.push_depth(7, &[f32::NAN, -2.0]),
+        Err(DdsoError::NoDepthMedian { stamp: 7, .. })
+    ));
+    assert!(d.push(1, f64::INFINITY).is_err());
+    for s in 1..=3 {
+        d.push(s, s as f64).expect("median");
+    }
+    // Bounded: the oldest went.
+    assert_eq!((d.len(), d.at(1), d.at(3)), (2, None, Some(3.0)));
+}

@@ -1,7 +1,9 @@
 //! `ddso_scale --input BAG --output OUT` (online and offline mode) on a shipped simulated
 //! bag's stamps: kinematics = its ground-truth camera poses, tracker poses = the same
 //! poses in a depth unit k times the metre. One `/scale` per tracked frame after the
-//! first, with its stamp; every valid scale at 1/k; bad poses rejected by name.
+//! first, with its stamp; every valid scale at 1/k; bad poses rejected by name. The
+//! depth on `/depth/relative` (ground truth × k) gives the rotation correction, switched
+//! on here, its medians.
 
 use std::path::Path;
 use std::process::Command;
@@ -10,6 +12,7 @@ use metriscope_bag::{BagReader, BagWriter, OfferedQos};
 use metriscope_msgs::geometry_msgs::{PoseStamped, Quaternion};
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
 use metriscope_msgs::pose_convert::{isometry, pose_stamped};
+use metriscope_msgs::sensor_msgs::Image;
 use metriscope_msgs::std_msgs::Header;
 
 fn pose_msg(stamp: i64, p: &nalgebra::Isometry3<f64>) -> PoseStamped {
@@ -39,6 +42,18 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
             )
             .expect("write");
             truth.push(p);
+        }
+        if m.topic.name == "/ground_truth/depth" {
+            // The depth the tracker would have been given: the truth in a unit k times
+            // the metre (32FC1, little endian).
+            let mut d: Image = m.decode().expect("depth");
+            assert_eq!(d.encoding, "32FC1");
+            for c in d.data.chunks_exact_mut(4) {
+                let v = f32::from_le_bytes([c[0], c[1], c[2], c[3]]) * k;
+                c.copy_from_slice(&v.to_le_bytes());
+            }
+            w.write("/depth/relative", m.log_time, &d, OfferedQos::SENSOR_DATA)
+                .expect("write");
         }
     }
     let mut stamps = Vec::new();
@@ -95,6 +110,12 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
             ])
             .args(["-p", &format!("mode:={mode}")])
             .args(["-p", "min_pairs:=8"])
+            // These kinematics are the exact 25 Hz poses: no jitter to average, and a
+            // mean over three samples 40 ms apart would move a turning rotation by its
+            // curvature (0.13 % in the scale here).
+            .args(["-p", "rotation_mean:=0.0"])
+            // The correction is off in the shipped file; on, the node reads the depth.
+            .args(["-p", "rotation_correction:=true"])
             .output()
             .expect("run");
         let stderr = String::from_utf8_lossy(&out.stderr);

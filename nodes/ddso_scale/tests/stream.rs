@@ -2,8 +2,8 @@
 //! order, on a synthetic motion whose scale and kinematics–video offset are known.
 
 use ddso_scale::{
-    DdsoConfig, DdsoError, OfflineStream, OffsetOutcome, OffsetSearch, OffsetSource, OnlineStream,
-    PoseHistory, StampedPose, offline, online, pair_motions,
+    DdsoConfig, DdsoError, DepthMedians, OfflineStream, OffsetOutcome, OffsetSearch, OffsetSource,
+    OnlineStream, PoseHistory, StampedPose, offline, online, pair_motions,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
@@ -155,7 +155,14 @@ fn online_waits_for_the_warm_up_then_gives_what_the_batch_filter_gives() {
     // Every frame but the first has its estimate, and they are exactly the causal
     // filter's over the whole sequence at that offset.
     assert_eq!(estimates.len(), 199);
-    let batch = online(&all_tracked, &kin, offset_ns, &cfg).expect("batch");
+    let batch = online(
+        &all_tracked,
+        &kin,
+        &DepthMedians::default(),
+        offset_ns,
+        &cfg,
+    )
+    .expect("batch");
     assert_same(&estimates, &batch, 1e-6);
     let last = estimates.last().expect("estimates");
     assert!(last.valid, "{last:?}");
@@ -349,7 +356,13 @@ fn offline_gives_the_centred_filter_with_the_offset_from_any_poses_with_highligh
     assert_eq!(source, OffsetSource::WithHighlights);
     assert!((offset_ns - LATENCY_NS).abs() <= 1_000_000, "{offset_ns}");
     assert_eq!((r.covered_pairs, r.tracked_pairs), (149, 149));
-    let pairs = pair_motions(&all_tracked, &kin, offset_ns, &cfg);
+    let pairs = pair_motions(
+        &all_tracked,
+        &kin,
+        &DepthMedians::default(),
+        offset_ns,
+        &cfg,
+    );
     assert_same(&r.estimates, &offline(&pairs, &cfg).expect("offline"), 0.0);
 }
 
@@ -411,12 +424,13 @@ fn no_pair_spans_a_tracking_restart() {
             max_gap_frames: 100.0,
             ..cfg.clone()
         };
-        let pairs = pair_motions(&track, &kin, LATENCY_NS, &cfg);
+        let pairs = pair_motions(&track, &kin, &DepthMedians::default(), LATENCY_NS, &cfg);
         // One pair per tracked frame but the first and the one after the gap.
         assert_eq!(pairs.len(), track.len() - 2, "{pairing:?}");
         assert!(pairs.iter().all(|p| p.stamp_ns != 87 * FRAME_NS));
         let offline_est = offline(&pairs, &cfg).expect("offline");
-        let online_est = online(&track, &kin, LATENCY_NS, &cfg).expect("online");
+        let online_est =
+            online(&track, &kin, &DepthMedians::default(), LATENCY_NS, &cfg).expect("online");
         // Exact kinematics and poses. The only error is the jitter the energy ratio
         // subtracts, measured from the samples' second differences: on this smooth motion
         // (≤ 0.015 m/s², 10 ms samples) about 1e-6 mm², against ≥ 9 mm² per pair: ≤ 1e-6.
@@ -446,7 +460,7 @@ fn no_pair_spans_a_tracking_restart() {
             "{pairing:?} {}",
             ratio_error(&pairs)
         );
-        let across = pair_motions(&track, &kin, LATENCY_NS, &off);
+        let across = pair_motions(&track, &kin, &DepthMedians::default(), LATENCY_NS, &off);
         assert_eq!(across.len(), track.len() - 1);
         assert!(
             ratio_error(&across) > 0.3,

@@ -172,6 +172,10 @@ impl<'a> Ensemble<'a> {
             });
         }
         let relative = self.net.predict(rgb, w, h)?;
+        if let Some(m) = ddso_scale::median_depth(&relative) {
+            // The lever of DDSO's rotation correction; a frame without it starts no pair.
+            self.ddso.push_depth_median(stamp_ns, m)?;
+        }
         let poses = self.tracking.track(cam, rgb, &relative);
         if let Some(Ok(pose)) = poses.with_highlights {
             self.ddso

@@ -18,7 +18,7 @@
 use std::path::Path;
 
 use ddso_scale::{
-    DdsoConfig, PoseHistory, StampedPose, estimate_time_offset, offline, pair_motions,
+    DdsoConfig, DepthMedians, PoseHistory, StampedPose, estimate_time_offset, offline, pair_motions,
 };
 use metriscope_depthnet::inference::DepthEstimator;
 use metriscope_eval::poses::{Alignment, evaluate};
@@ -48,6 +48,10 @@ enum DepthSource {
     /// Ground-truth depth divided by each frame's true scale: the network's drifting unit
     /// with the true relief (separates the relief's errors from the drift's).
     TruthInNetworkUnits,
+    /// Ground truth with its relief changed to this log-log slope about each frame's
+    /// median (a network's compressed, < 1, or stretched relief without its other
+    /// errors), in the network's drifting unit, highlights masked as for `Network`.
+    TruthWithRelief(f64),
 }
 
 /// The pipeline's highlight mask (`rgbd_tracker` `highlight_threshold: 245`,
@@ -88,6 +92,9 @@ struct Run {
     camera_poses: Vec<nalgebra::Isometry3<f64>>,
     /// The network's depth on each frame against the truth.
     depth: Vec<DepthScore>,
+    /// The median of the depth the tracker was given, per frame (DDSO's
+    /// `rotation_correction`).
+    depths: DepthMedians,
 }
 
 /// One frame's relative depth against the truth.
@@ -132,6 +139,76 @@ impl DepthScore {
     }
 }
 
+/// One rendered sequence with the shipped network's depth on every frame: what every
+/// tracking of it shares.
+struct Scene {
+    cam: metriscope_camera::Camera,
+    frame_ns: f64,
+    /// The simulator's latency plus `DELAY_NS`.
+    true_offset_ns: i64,
+    frames: Vec<SceneFrame>,
+    /// The kinematic camera poses, `DELAY_NS` late.
+    kinematics: PoseHistory,
+}
+
+struct SceneFrame {
+    stamp_ns: i64,
+    rgb: Vec<u8>,
+    depth: Vec<f32>,
+    relative: Vec<f32>,
+    camera_pose: nalgebra::Isometry3<f64>,
+}
+
+/// Renders `FRAMES` frames, predicts their depth with the shipped network and records the
+/// kinematics `DELAY_NS` late.
+fn render_scene(scenario: Scenario, style: Style, seed: u64) -> Scene {
+    let weights =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights/mono_depth_sim.safetensors");
+    let net = DepthEstimator::load(&weights, None).expect("shipped weights");
+    let cfg = SimConfig {
+        scenario,
+        style,
+        seed,
+        frames: FRAMES,
+        ..SimConfig::default()
+    };
+    let frame_ns = 1e9 / cfg.fps;
+    let mut sim = Simulation::new(cfg).expect("sim");
+    let cam = *sim.camera();
+    let frames = (0..FRAMES)
+        .map(|i| {
+            let f = sim.render(i);
+            let relative = net
+                .predict(&f.rgb, cam.width as usize, cam.height as usize)
+                .expect("depth");
+            SceneFrame {
+                stamp_ns: f.stamp_ns,
+                rgb: f.rgb,
+                depth: f.depth,
+                relative,
+                camera_pose: f.camera_pose,
+            }
+        })
+        .collect();
+    let true_offset_ns = (sim.kinematic_error.latency_s * 1e9).round() as i64 + DELAY_NS;
+    let mut kinematics = PoseHistory::new(10_000);
+    for j in sim.joint_samples() {
+        kinematics
+            .push(StampedPose {
+                stamp_ns: j.stamp_ns + DELAY_NS,
+                pose: sim.arm.camera_pose(&j.positions),
+            })
+            .expect("kinematics");
+    }
+    Scene {
+        cam,
+        frame_ns,
+        true_offset_ns,
+        frames,
+        kinematics,
+    }
+}
+
 /// Renders `FRAMES` frames, predicts their depth with the shipped network, tracks them
 /// (on `depth`) and records the kinematics `DELAY_NS` late.
 fn run(scenario: Scenario, seed: u64, tracker: TrackerConfig, depth: DepthSource) -> Run {
@@ -146,23 +223,19 @@ fn run_styled(
     tracker: TrackerConfig,
     depth: DepthSource,
 ) -> Run {
-    let frames = FRAMES;
-    let weights =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights/mono_depth_sim.safetensors");
-    let net = DepthEstimator::load(&weights, None).expect("shipped weights");
-    let cfg = SimConfig {
-        scenario,
-        style,
-        seed,
-        frames,
-        ..SimConfig::default()
-    };
-    let frame_ns = 1e9 / cfg.fps;
-    let mut sim = Simulation::new(cfg).expect("sim");
-    let cam = *sim.camera();
+    track_scene(&render_scene(scenario, style, seed), tracker, depth)
+}
+
+/// Tracks a rendered scene as the node does, on `depth`.
+fn track_scene(scene: &Scene, tracker: TrackerConfig, depth: DepthSource) -> Run {
+    let frames = scene.frames.len();
+    let cam = scene.cam;
     // The node's tracking: with the network's depth, one track without the highlights and
     // one with all pixels (for the offset), each restarting as the node does.
-    let mask = if depth == DepthSource::Network {
+    let mask = if matches!(
+        depth,
+        DepthSource::Network | DepthSource::TruthWithRelief(_)
+    ) {
         HIGHLIGHTS
     } else {
         NO_MASK
@@ -182,20 +255,19 @@ fn run_styled(
     let mut stamps = Vec::new();
     let mut failures = 0;
     let mut scores = Vec::new();
-    for i in 0..frames {
-        let f = sim.render(i);
-        let rel = net
-            .predict(&f.rgb, cam.width as usize, cam.height as usize)
-            .expect("depth");
-        let (mut gt, mut pr): (Vec<f64>, Vec<f64>) = f
+    let mut depths = DepthMedians::default();
+    for f in &scene.frames {
+        let rel = &f.relative;
+        let (gt, mut pr): (Vec<f64>, Vec<f64>) = f
             .depth
             .iter()
-            .zip(&rel)
+            .zip(rel)
             .filter(|(d, r)| d.is_finite() && **d > 0.0 && r.is_finite() && **r > 0.0)
             .map(|(&d, &r)| (f64::from(d), f64::from(r)))
             .unzip();
+        let true_median = median(&mut gt.clone());
         scores.push(DepthScore::of(&gt, &pr));
-        let true_scale = median(&mut gt) / median(&mut pr);
+        let true_scale = true_median / median(&mut pr);
         true_scales.push(true_scale);
         stamps.push(f.stamp_ns);
         camera_poses.push(f.camera_pose);
@@ -213,11 +285,21 @@ fn run_styled(
         });
         previous_truth = Some(f.camera_pose);
         let input: Vec<f32> = match depth {
-            DepthSource::Network | DepthSource::NetworkAllPixels => rel,
+            DepthSource::Network | DepthSource::NetworkAllPixels => rel.clone(),
             DepthSource::TruthInNetworkUnits => {
                 f.depth.iter().map(|&d| d / true_scale as f32).collect()
             }
+            DepthSource::TruthWithRelief(slope) => {
+                let unit = true_median / true_scale;
+                f.depth
+                    .iter()
+                    .map(|&d| (unit * (f64::from(d) / true_median).powf(slope)) as f32)
+                    .collect()
+            }
         };
+        depths
+            .push_depth(f.stamp_ns, &input)
+            .expect("a depth with valid pixels");
         let poses = tracking.track(&cam, &f.rgb, &input);
         if let Some(Ok(pose)) = poses.with_highlights {
             offset_poses.push(StampedPose {
@@ -233,32 +315,26 @@ fn run_styled(
             Err(_) => failures += 1,
         }
     }
-    let true_offset_ns = (sim.kinematic_error.latency_s * 1e9).round() as i64 + DELAY_NS;
-    let mut kinematics = PoseHistory::new(10_000);
-    for j in sim.joint_samples() {
-        kinematics
-            .push(StampedPose {
-                stamp_ns: j.stamp_ns + DELAY_NS,
-                pose: sim.arm.camera_pose(&j.positions),
-            })
-            .expect("kinematics");
-    }
-    if depth != DepthSource::Network {
+    if !matches!(
+        depth,
+        DepthSource::Network | DepthSource::TruthWithRelief(_)
+    ) {
         offset_poses = tracked.clone();
     }
     Run {
-        frame_ns,
-        true_offset_ns,
+        frame_ns: scene.frame_ns,
+        true_offset_ns: scene.true_offset_ns,
         frames,
         failures,
         tracked,
         offset_poses,
         ideal,
-        kinematics,
+        kinematics: scene.kinematics.clone(),
         true_scales,
         stamps,
         camera_poses,
         depth: scores,
+        depths,
     }
 }
 
@@ -307,7 +383,11 @@ fn filtered_scale_with(
     offset: i64,
     dcfg: &DdsoConfig,
 ) -> Option<(f64, f64)> {
-    let est = offline(&pair_motions(tracked, &r.kinematics, offset, dcfg), dcfg).expect("ddso");
+    let est = offline(
+        &pair_motions(tracked, &r.kinematics, &r.depths, offset, dcfg),
+        dcfg,
+    )
+    .expect("ddso");
     let mut valid: Vec<f64> = est.iter().filter(|e| e.valid).map(|e| e.scale).collect();
     if valid.is_empty() {
         return None;
@@ -383,38 +463,50 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_guarded_scale() {
 
 /// Test scenes in `fatty`, a style used neither for training the shipped weights nor for
 /// tuning anything, with a real arm's kinematic error (the simulator's default): two of
-/// each scene, the face-on `wall` included. Settings were frozen before these were run.
-/// (Block 5801–5808 chose between two weight sets and is no longer held out; 5821–5828
-/// was seen while the node's restart was brought into this harness.)
-const HELD_OUT: [(Scenario, u64); 8] = [
-    (Scenario::Wall, seeds::TEST.start + 831),
-    (Scenario::Abdomen, seeds::TEST.start + 832),
-    (Scenario::Folds, seeds::TEST.start + 833),
-    (Scenario::Cavity, seeds::TEST.start + 834),
-    (Scenario::Wall, seeds::TEST.start + 835),
-    (Scenario::Abdomen, seeds::TEST.start + 836),
-    (Scenario::Folds, seeds::TEST.start + 837),
-    (Scenario::Cavity, seeds::TEST.start + 838),
-];
+/// each scene, the face-on `wall` included, from seed `first`. Settings were frozen
+/// before a block was run. Used up: 5801–5808 (chose between two weight sets), 5821–5828
+/// (seen while the node's restart was brought into this harness), 5831–5838 and
+/// 5901–5908 (they chose to leave DDSO's rotation correction off: ADR 0014,
+/// `held_out_blocks_used_up`).
+fn held_out_block(first: u64) -> [(Scenario, u64); 8] {
+    let scenes = [
+        Scenario::Wall,
+        Scenario::Abdomen,
+        Scenario::Folds,
+        Scenario::Cavity,
+    ];
+    std::array::from_fn(|i| (scenes[i % 4], first + i as u64))
+}
 
-/// What the shipped pipeline achieved on `HELD_OUT` when it was first run (README,
-/// "Held-out checks"): the protocol asks for every scene; it got the depth on five of
-/// eight, the offset on eight (one 38.5 ms off, so the guard leaves one), and a scale on
-/// six, within 22.5 %. These guards hold that level; the protocol's own verdict is
-/// printed per scene.
+/// The held-out block of the test command.
+const HELD_OUT_FIRST: u64 = seeds::TEST.start + 911;
+
+/// What the shipped pipeline achieved on the held-out block when it was first run
+/// (README, "Held-out checks"): the protocol asks for every scene; it got the depth on
+/// five of eight, the offset on eight (each within 5 ms), and a valid scale on eight, up
+/// to 39.7 % off (one within 3 %). These guards hold that level; one scene may lose its
+/// valid scale, since validity is a threshold on the window's standard error that another
+/// CPU's rounding could cross. The protocol's own verdict is printed per scene.
 const HELD_OUT_MIN_DEPTH_OK: usize = 5;
-const HELD_OUT_MIN_OFFSET_OK: usize = 7;
-const HELD_OUT_MIN_SCALES: usize = 6;
-const HELD_OUT_SCALE_GUARD: f64 = 0.25;
+const HELD_OUT_MIN_OFFSET_OK: usize = 8;
+const HELD_OUT_MIN_SCALES: usize = 7;
+const HELD_OUT_SCALE_GUARD: f64 = 0.45;
 
-/// The held-out checks of the evaluation protocol, per scene: the shipped network's depth
-/// at most 0.6 × a flat depth's Abs Rel (median-scaled, the same frames) with a median
-/// relief slope of at least 0.7; the time offset within one frame period; the filtered
-/// scale within 3 % of the true one. Printed per scene; the guards above are asserted.
-#[test]
-fn held_out_style_depth_relief_offset_and_scale() {
+/// Per-scene verdicts of a block: (depth within the protocol, offset within a frame,
+/// the scale's error where there is a valid one).
+struct BlockScore {
+    depth_ok: usize,
+    offset_ok: usize,
+    scales: Vec<f64>,
+}
+
+/// The held-out checks of the evaluation protocol, per scene of the block from `first`:
+/// the shipped network's depth at most 0.6 × a flat depth's Abs Rel (median-scaled, the
+/// same frames) with a median relief slope of at least 0.7; the time offset within one
+/// frame period; the filtered scale within 3 % of the true one. Printed per scene.
+fn score_held_out_block(first: u64) -> BlockScore {
     let (mut depth_ok, mut offset_ok, mut scales) = (0, 0, Vec::new());
-    for (scenario, seed) in HELD_OUT {
+    for (scenario, seed) in held_out_block(first) {
         let r = run_styled(
             scenario,
             Style::Fatty,
@@ -428,25 +520,35 @@ fn held_out_style_depth_relief_offset_and_scale() {
         let slope = median(&mut r.depth.iter().map(|d| d.slope).collect::<Vec<_>>());
         let offset = offset_of(&r, &r.offset_poses).map(|(o, _)| o);
         let truth = median(&mut r.true_scales.clone());
-        let scale = offset
-            .as_ref()
-            .and_then(|&o| filtered_scale_with(&r, &r.tracked, o, &DdsoConfig::network_depth()))
-            .map(|(f, _)| f / truth - 1.0);
+        let scale_with = |cfg: &DdsoConfig| {
+            offset
+                .as_ref()
+                .and_then(|&o| filtered_scale_with(&r, &r.tracked, o, cfg))
+                .map(|(f, _)| f / truth - 1.0)
+        };
+        let scale = scale_with(&DdsoConfig::network_depth());
+        let corrected = scale_with(&DdsoConfig {
+            rotation_correction: true,
+            ..DdsoConfig::network_depth()
+        });
+
         let depth_pass = abs_rel <= 0.6 * flat && slope >= 0.7;
         let offset_pass =
             offset.is_some_and(|o| ((o - r.true_offset_ns) as f64).abs() <= r.frame_ns);
         let verdict = |ok: bool| if ok { "meets" } else { "misses" };
+        let pct = |e: Option<f64>| e.map_or("none".into(), |e| format!("{:+.2} %", e * 100.0));
         eprintln!(
             "fatty {scenario:?} {seed}: depth Abs Rel {abs_rel:.4} ({:.2} × flat {flat:.4}), \
              slope {slope:.2} ({} the protocol); offset {} (true {:.0} ms; {}); filtered \
-             scale {} ({}); {} + {} tracking failures",
+             scale {} ({}; with the rotation correction {}); {} + {} tracking failures",
             abs_rel / flat,
             verdict(depth_pass),
             offset.map_or("none".into(), |o| format!("{:.1} ms", o as f64 / 1e6)),
             r.true_offset_ns as f64 / 1e6,
             verdict(offset_pass),
-            scale.map_or("none".into(), |e| format!("{:+.2} %", e * 100.0)),
+            pct(scale),
             verdict(scale.is_some_and(|e| e.abs() <= 0.03)),
+            pct(corrected),
             r.failures,
             r.frames - r.offset_poses.len(),
         );
@@ -455,27 +557,93 @@ fn held_out_style_depth_relief_offset_and_scale() {
         scales.extend(scale);
     }
     let worst = scales.iter().fold(0.0f64, |w, e| w.max(e.abs()));
+    let within = scales.iter().filter(|e| e.abs() <= 0.03).count();
     eprintln!(
         "depth within the protocol on {depth_ok}/8, offset on {offset_ok}/8, a scale on {}/8 \
-         (worst {:.2} %)",
+         (within 3 % on {within}, worst {:.2} %)",
         scales.len(),
         worst * 100.0
     );
-    assert!(depth_ok >= HELD_OUT_MIN_DEPTH_OK, "depth on {depth_ok}/8");
+    BlockScore {
+        depth_ok,
+        offset_ok,
+        scales,
+    }
+}
+
+/// The held-out checks in the test command; the guards above are asserted.
+#[test]
+fn held_out_style_depth_relief_offset_and_scale() {
+    let b = score_held_out_block(HELD_OUT_FIRST);
+    let worst = b.scales.iter().fold(0.0f64, |w, e| w.max(e.abs()));
     assert!(
-        offset_ok >= HELD_OUT_MIN_OFFSET_OK,
-        "offset on {offset_ok}/8"
+        b.depth_ok >= HELD_OUT_MIN_DEPTH_OK,
+        "depth on {}/8",
+        b.depth_ok
     );
     assert!(
-        scales.len() >= HELD_OUT_MIN_SCALES,
+        b.offset_ok >= HELD_OUT_MIN_OFFSET_OK,
+        "offset on {}/8",
+        b.offset_ok
+    );
+    assert!(
+        b.scales.len() >= HELD_OUT_MIN_SCALES,
         "a scale on {}/8",
-        scales.len()
+        b.scales.len()
     );
     assert!(
         worst <= HELD_OUT_SCALE_GUARD,
         "scale off by {:.2} %",
         worst * 100.0
     );
+}
+
+/// The two blocks that chose to leave the rotation correction off (5831–5838, 5901–5908;
+/// no longer held out), scored as the test above scores its block, for ADR 0014's table
+/// (printed; `cargo test -p metriscope_pipeline_tests --test network_scale -- --ignored
+/// --nocapture held_out_blocks_used_up`).
+#[test]
+#[ignore = "printout of used-up blocks"]
+fn held_out_blocks_used_up() {
+    for first in [seeds::TEST.start + 831, seeds::TEST.start + 901] {
+        score_held_out_block(first);
+    }
+}
+
+/// DDSO's rotation correction on the tracker's real output: on a tuning scene, the true
+/// depth with its relief compressed (log-log slope 0.7) or stretched (1.3), at the true
+/// time offset. Without the correction the scale follows the relief (−18.5 % and +30.3 %
+/// when this was written); with it, +1.5 % and +4.4 %. The bounds (≤ 7 % with, ≥ 12 %
+/// without) sit between the two, so a correction of the wrong sign or lever, or none,
+/// fails.
+#[test]
+fn the_rotation_correction_takes_a_wrong_relief_out_of_the_scale() {
+    let scene = render_scene(Scenario::Abdomen, Style::Mottled, 71);
+    for slope in [0.7, 1.3] {
+        let r = track_scene(
+            &scene,
+            TrackerConfig::network_depth(),
+            DepthSource::TruthWithRelief(slope),
+        );
+        let truth = median(&mut r.true_scales.clone());
+        let error = |rotation_correction: bool| {
+            let cfg = DdsoConfig {
+                rotation_correction,
+                ..DdsoConfig::network_depth()
+            };
+            let (f, _) = filtered_scale_with(&r, &r.tracked, r.true_offset_ns, &cfg)
+                .expect("a valid estimate");
+            f / truth - 1.0
+        };
+        let (off, on) = (error(false), error(true));
+        eprintln!(
+            "relief slope {slope}: scale {:+.2} % without the correction, {:+.2} % with it",
+            off * 100.0,
+            on * 100.0
+        );
+        assert!(off.abs() >= 0.12, "slope {slope}: {off}");
+        assert!(on.abs() <= 0.07, "slope {slope}: {on}");
+    }
 }
 
 /// Where the error comes from (printed; run with
@@ -649,6 +817,77 @@ fn tuning_of_the_pairing_on_network_depth() {
     }
     eprintln!("scale error, %, on {scenes:?}");
     for l in lines {
+        eprintln!("{l}");
+    }
+}
+
+/// How DDSO's `rotation_correction` was chosen (printed; `cargo test -p
+/// metriscope_pipeline_tests --test network_scale -- --ignored --nocapture rotation`): on
+/// the tuning scenes, the filtered scale's error at the offset found, without and with the
+/// correction, for the network's depth and for the true depth with its relief compressed
+/// (log-log slope 0.7), kept (1.0) or stretched (1.3), the way a network's relief is wrong
+/// on a style it was not trained on.
+#[test]
+#[ignore = "tuning printout (four trackings per scene)"]
+fn tuning_of_the_rotation_correction() {
+    let sources = [
+        DepthSource::Network,
+        DepthSource::TruthWithRelief(0.7),
+        DepthSource::TruthWithRelief(1.0),
+        DepthSource::TruthWithRelief(1.3),
+    ];
+    let scenes: Vec<(Scenario, Style, u64)> = SCENES
+        .iter()
+        .map(|&(sc, seed)| (sc, Style::Mottled, seed))
+        .chain(STYLED_TUNING_SCENES)
+        .collect();
+    let score = |&(scenario, style, seed): &(Scenario, Style, u64)| -> Vec<String> {
+        let scene = render_scene(scenario, style, seed);
+        let mut lines = Vec::new();
+        for source in sources {
+            let r = track_scene(&scene, TrackerConfig::network_depth(), source);
+            let truth = median(&mut r.true_scales.clone());
+            let offset = offset_of(&r, &r.offset_poses).map(|(o, _)| o);
+            let mut line = format!(
+                "{scenario:?} {style:?} {seed} {source:?}: offset {}",
+                offset.map_or("none".into(), |o| format!(
+                    "{:+.0} ms",
+                    (o - r.true_offset_ns) as f64 / 1e6
+                ))
+            );
+            for (name, rotation_correction, ms) in [
+                ("off", false, 0),
+                ("on, rotation as sampled", true, 0),
+                ("on, mean over ±25 ms", true, 25),
+                ("on, ±50 ms", true, 50),
+                ("on, ±100 ms", true, 100),
+            ] {
+                let cfg = DdsoConfig {
+                    rotation_correction,
+                    rotation_mean_ns: ms * 1_000_000,
+                    ..DdsoConfig::network_depth()
+                };
+                let scale = offset.and_then(|o| filtered_scale_with(&r, &r.tracked, o, &cfg));
+                line += &format!(
+                    "; {name}: {}",
+                    scale.map_or("none".into(), |(f, _)| format!(
+                        "{:+.2} %",
+                        (f / truth - 1.0) * 100.0
+                    ))
+                );
+            }
+            lines.push(line);
+        }
+        lines
+    };
+    let (a, b) = scenes.split_at(scenes.len() / 2);
+    let (la, lb) = std::thread::scope(|s| {
+        let ha = s.spawn(|| a.iter().map(score).collect::<Vec<_>>());
+        let lb: Vec<_> = b.iter().map(score).collect();
+        (ha.join().expect("thread"), lb)
+    });
+    eprintln!("filtered scale error at the offset found:");
+    for l in la.into_iter().chain(lb).flatten() {
         eprintln!("{l}");
     }
 }

@@ -53,7 +53,11 @@ fn run_graph(dir: &Path, bag: &Path) {
     node(
         dir,
         "ddso_scale",
-        &[&p("kinematics.mcap"), &p("tracker.mcap")],
+        &[
+            &p("kinematics.mcap"),
+            &p("tracker.mcap"),
+            &p("relative.mcap"),
+        ],
         "scale.mcap",
         &[
             "mode:=offline",

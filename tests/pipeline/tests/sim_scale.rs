@@ -9,7 +9,8 @@
 //! norms on the same pairs.
 
 use ddso_scale::{
-    DdsoConfig, Estimate, PoseHistory, StampedPose, estimate_time_offset, offline, pair_motions,
+    DdsoConfig, DepthMedians, Estimate, PoseHistory, StampedPose, estimate_time_offset, offline,
+    pair_motions,
 };
 use metriscope_sim::{KinematicErrorModel, Scenario, SimConfig, Simulation, seeds};
 use rgbd_tracker::{Frame, HighlightMask, KeyframePolicy, Odometry, Tracker};
@@ -100,7 +101,13 @@ fn sequence(scenario: Scenario, seed: u64, k: f32, model: KinematicErrorModel) -
 /// systematic error — joint drift, hand-eye — leaves, which no filter of the motion norms
 /// can remove. NaN without valid estimates.
 fn perfect_tracker_error(seq: &Sequence, offset: i64, cfg: &DdsoConfig) -> f64 {
-    let pairs = pair_motions(&seq.truth, &seq.kinematics, offset, cfg);
+    let pairs = pair_motions(
+        &seq.truth,
+        &seq.kinematics,
+        &DepthMedians::default(),
+        offset,
+        cfg,
+    );
     let est = offline(&pairs, cfg).expect("offline");
     median(valid_ratios(&est, 1.0)) - 1.0
 }
@@ -188,7 +195,13 @@ fn scale_and_offset_across_the_kinematic_error_range() {
                 DdsoConfig::default().max_gap_frames,
             )
             .expect("offset");
-            let pairs = pair_motions(&seq.tracked, &seq.kinematics, offset, &cfg);
+            let pairs = pair_motions(
+                &seq.tracked,
+                &seq.kinematics,
+                &DepthMedians::default(),
+                offset,
+                &cfg,
+            );
             if pairs.len() + 5 < FRAMES {
                 failures.push(format!(
                     "{scenario:?} {seed}: kinematics cover {} pairs",
@@ -196,8 +209,14 @@ fn scale_and_offset_across_the_kinematic_error_range() {
                 ));
             }
             let off = offline(&pairs, &cfg).expect("offline");
-            let online: Vec<Estimate> =
-                ddso_scale::online(&seq.tracked, &seq.kinematics, offset, &cfg).expect("online");
+            let online: Vec<Estimate> = ddso_scale::online(
+                &seq.tracked,
+                &seq.kinematics,
+                &DepthMedians::default(),
+                offset,
+                &cfg,
+            )
+            .expect("online");
             let (off_valid, on_valid) = (valid_ratios(&off, want), valid_ratios(&online, want));
             let offline_err = median(off_valid.clone()) - 1.0;
             let final_err = on_valid.last().copied().unwrap_or(f64::NAN) - 1.0;
@@ -384,15 +403,33 @@ fn tuning_of_the_filter_on_tuning_seeds() {
         let mut worst = 0.0f64;
         let mut at_true = String::from(" | at true offset:");
         for (seq, _) in &seqs {
-            let pairs = pair_motions(&seq.tracked, &seq.kinematics, seq.true_offset_ns, &cfg);
+            let pairs = pair_motions(
+                &seq.tracked,
+                &seq.kinematics,
+                &DepthMedians::default(),
+                seq.true_offset_ns,
+                &cfg,
+            );
             let off = offline(&pairs, &cfg).expect("offline");
             at_true += &format!(" {:+.1}", (median(valid_ratios(&off, want)) - 1.0) * 100.0);
         }
         for (seq, offset) in &seqs {
-            let pairs = pair_motions(&seq.tracked, &seq.kinematics, *offset, &cfg);
+            let pairs = pair_motions(
+                &seq.tracked,
+                &seq.kinematics,
+                &DepthMedians::default(),
+                *offset,
+                &cfg,
+            );
             let off = offline(&pairs, &cfg).expect("offline");
-            let online: Vec<Estimate> =
-                ddso_scale::online(&seq.tracked, &seq.kinematics, *offset, &cfg).expect("online");
+            let online: Vec<Estimate> = ddso_scale::online(
+                &seq.tracked,
+                &seq.kinematics,
+                &DepthMedians::default(),
+                *offset,
+                &cfg,
+            )
+            .expect("online");
             let med = median(valid_ratios(&off, want)) - 1.0;
             let fin = valid_ratios(&online, want)
                 .last()
