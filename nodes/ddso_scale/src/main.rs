@@ -197,8 +197,8 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
                 .collect();
             let mut st = s.borrow_mut();
             match &mut st.mode {
-                Mode::Online(on) => on.push_depth_median(stamp, median(&d, stamp)?),
-                Mode::Offline(off) => off.push_depth_median(stamp, median(&d, stamp)?),
+                Mode::Online(on) => on.push_depth(stamp, &d),
+                Mode::Offline(off) => off.push_depth(stamp, &d),
             }
             .with_context(|| topic.clone())?;
             st.depths += 1;
@@ -272,12 +272,6 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         Ok(())
     });
     Ok(())
-}
-
-/// A depth image's median, or an error naming the frame.
-fn median(depth: &[f32], stamp_ns: i64) -> anyhow::Result<f64> {
-    ddso_scale::median_depth(depth)
-        .with_context(|| format!("the depth stamped {stamp_ns} ns has no finite positive pixel"))
 }
 
 fn main() -> std::process::ExitCode {

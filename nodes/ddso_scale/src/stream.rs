@@ -216,10 +216,14 @@ impl OnlineStream {
         self.drain()
     }
 
-    /// The median depth of the frame stamped `stamp_ns` (for `rotation_correction`; it
-    /// must come before the frame's tracked pose is paired).
-    pub fn push_depth_median(&mut self, stamp_ns: i64, median: f64) -> Result<(), DdsoError> {
-        self.depths.push(stamp_ns, median)
+    /// The depth of the frame stamped `stamp_ns` (the tracker's input, in its unit): its
+    /// median is kept for `rotation_correction` (it must come before the frame's tracked
+    /// pose is paired); without the correction nothing is done.
+    pub fn push_depth(&mut self, stamp_ns: i64, depth: &[f32]) -> Result<(), DdsoError> {
+        if !self.filter.config().rotation_correction {
+            return Ok(());
+        }
+        self.depths.push_depth(stamp_ns, depth)
     }
 
     /// Only kept while warming up; later ones are ignored.
@@ -329,9 +333,13 @@ impl OfflineStream {
         })
     }
 
-    /// The median depth of the frame stamped `stamp_ns` (for `rotation_correction`).
-    pub fn push_depth_median(&mut self, stamp_ns: i64, median: f64) -> Result<(), DdsoError> {
-        self.depths.push(stamp_ns, median)
+    /// The depth of the frame stamped `stamp_ns`: its median is kept for
+    /// `rotation_correction`; without the correction nothing is done.
+    pub fn push_depth(&mut self, stamp_ns: i64, depth: &[f32]) -> Result<(), DdsoError> {
+        if !self.cfg.rotation_correction {
+            return Ok(());
+        }
+        self.depths.push_depth(stamp_ns, depth)
     }
 
     pub fn push_kinematics(&mut self, p: StampedPose) -> Result<(), DdsoError> {

@@ -172,10 +172,8 @@ impl<'a> Ensemble<'a> {
             });
         }
         let relative = self.net.predict(rgb, w, h)?;
-        if let Some(m) = ddso_scale::median_depth(&relative) {
-            // The lever of DDSO's rotation correction; a frame without it starts no pair.
-            self.ddso.push_depth_median(stamp_ns, m)?;
-        }
+        // The lever of DDSO's rotation correction (kept only when it is on).
+        self.ddso.push_depth(stamp_ns, &relative)?;
         let poses = self.tracking.track(cam, rgb, &relative);
         if let Some(Ok(pose)) = poses.with_highlights {
             self.ddso
