@@ -25,10 +25,12 @@
     max_gap_frames: 3.0
     # Each pair's rotation from the kinematics, the tracked rotation's difference moved into
     # the tracked translation at the median depth of depth_topic (the tracker's depth input):
-    # the scale then no longer follows a wrong relief of the depth, but on held-out network
-    # depth two scenes got much worse with it, so it is off (README, ADR 0014).
-    rotation_correction: false
+    # the scale then no longer follows a wrong relief of the depth (README, ADR 0014, 0015).
+    rotation_correction: true
     depth_topic: /depth/relative
+    # Pairs whose tracked roll (about the optical axis) disagrees with the kinematic roll by
+    # more than this (rad) come from a failed track and are left out; 0 keeps every pair.
+    max_roll_disagreement: 0.01
     # The kinematic rotation is averaged over this half-width (s) against the arm's jitter.
     rotation_mean: 0.05
     # Pairs whose norm residual exceeds this many robust sigmas are outliers.

@@ -42,7 +42,7 @@ pub mod seeds {
     pub const TUNING: Range<u64> = 1000..2000;
     /// Reported numbers; nothing is chosen on these. Blocks in use: 5601–5604 the depth
     /// table per style, 5731–5753 the DDSO sweep on true depth, 5811–5818 self-supervised
-    /// adaptation, 5911–5918 the held-out chain check, 5841–5848 self-supervised
+    /// adaptation, 5921–5928 the held-out chain check, 5841–5848 self-supervised
     /// adaptation with known poses, 5851–5858 (`fatty`) and 5861–5868 (`mottled`) metric
     /// depth in both modes, 5871–5879 surfel fusion (5871–5878 its tests, 5879 the Open3D
     /// comparison), 5881–5884 surfel fusion from metric depth, 5891–5892 tracking and fusion of binned
@@ -50,7 +50,8 @@ pub mod seeds {
     /// being chosen, no longer held out): 5001–5523 (the DDSO filter), 5801–5808 (a
     /// choice between two weight sets), 5821–5828 (seen while the tracker's restart went
     /// into the chain check), 5831–5838 and 5901–5908 (the chain check's blocks that chose
-    /// to leave DDSO's rotation correction off). Retired: 5701–5723 (the DDSO sweep before the ground-truth
+    /// to leave DDSO's rotation correction off), 5911–5918 (the chain check's block scored
+    /// with the correction off and on before its roll gate was chosen). Retired: 5701–5723 (the DDSO sweep before the ground-truth
     /// depth was made exact along each pixel's ray).
     pub const TEST: Range<u64> = 5000..6000;
 }

@@ -26,10 +26,10 @@
 //!   (`Estimator::Regression`, Σ ᴿt·ᴵt / Σ‖ᴵt‖², which no jitter biases either, did no
 //!   better on our tuning seeds: 2.1 % against 2.0 % at worst with true depth in windows
 //!   of 40, the same with network depth.)
-//! - **The rotation from the kinematics** ([`DdsoConfig::rotation_correction`], off by
-//!   default: ADR 0014). Through a narrow endoscope a sideways translation and a small
-//!   turn move the image almost alike; what tells them apart is parallax, the near pixels
-//!   moving more than the far ones. A tracker on a network's depth therefore reads its
+//! - **The rotation from the kinematics** ([`DdsoConfig::rotation_correction`], on for
+//!   network depth with the roll gate below: ADR 0014, 0015). Through a narrow endoscope
+//!   a sideways translation and a small turn move the image almost alike; what tells them
+//!   apart is parallax, the near pixels moving more than the far ones. A tracker on a network's depth therefore reads its
 //!   sideways translation from the depth's *relief*: with the relief at a log-log slope s
 //!   (a network on a style it was not trained on), the tracked sideways translation comes
 //!   out 1/s too long, the tracked rotation absorbs the difference, and the scale reads
@@ -40,8 +40,15 @@
 //!   (the translation that moves the image centre as the tracked motion does, with the
 //!   kinematic rotation), reads the translation from the image's overall motion instead:
 //!   −7.9 … +4.6 % on the same scenes and reliefs. It needs each frame's median depth
-//!   ([`DepthMedians`]). It is off because the tracker's rotation on network depth is also
-//!   wrong for other reasons, which it cannot repair (two held-out scenes much worse).
+//!   ([`DepthMedians`]). Alone it cannot repair a track whose rotation is wrong for other
+//!   reasons (a failing track: two scenes much worse, ADR 0014), hence the gate.
+//! - **The roll gate** ([`DdsoConfig::max_roll_disagreement_rad`], 10 mrad for network
+//!   depth). The tracker reads its roll, the turn about the optical axis, from the image
+//!   alone: no depth unit or relief enters it. A hand-eye error ε moves the kinematic roll
+//!   of a pair turning by ω by about ε·ω (under 1 mrad for 7 mrad and 0.1 rad). So a pair
+//!   whose tracked roll disagrees with the kinematic one by tens of mrad comes from a
+//!   failed track, and is left out of the fit; on working tracks it is mostly under
+//!   5 mrad.
 //! - **Outliers** (tracking failures): pairs whose ‖ᴿt‖ − s‖ᴵt‖ is further than
 //!   `outlier_sigmas` robust σ from 0 are dropped and the ratio recomputed.
 //! - **Validity**: an estimate is valid with at least `min_pairs` pairs in its window and a
@@ -408,10 +415,18 @@ pub struct DdsoConfig {
     /// depth of their first frame ([`DepthMedians`]); a pair without it is left out.
     pub rotation_correction: bool,
     /// Half-width (ns) of the window the kinematic rotation is averaged over for
-    /// `rotation_correction`: the correction carries the rotation's jitter (1–3 mrad a
-    /// sample on a real arm) at the lever of the depth, where the pair's translation
-    /// carries only the position's. 0 takes the interpolated rotation as it is.
+    /// `rotation_correction` and the roll gate: the correction carries the rotation's
+    /// jitter (1–3 mrad a sample on a real arm) at the lever of the depth, where the
+    /// pair's translation carries only the position's. 0 takes the interpolated rotation
+    /// as it is.
     pub rotation_mean_ns: i64,
+    /// Pairs whose tracked roll (the rotation about the optical axis) disagrees with the
+    /// kinematic one by more than this (rad) are left out of the fit; 0 keeps every pair.
+    /// Roll is the one motion a tracker reads from the image alone, whatever the depth's
+    /// unit or relief, and a hand-eye error ε perturbs the kinematic roll by only about
+    /// ε·ω (under 1 mrad here); a track that disagrees by tens of mrad has failed, and its
+    /// translation with it (ADR 0015).
+    pub max_roll_disagreement_rad: f64,
 }
 
 /// The window's scale from its pairs.
@@ -476,6 +491,7 @@ impl Default for DdsoConfig {
             max_gap_frames: 3.0,
             rotation_correction: false,
             rotation_mean_ns: 50_000_000,
+            max_roll_disagreement_rad: 0.0,
         }
     }
 }
@@ -490,13 +506,17 @@ impl DdsoConfig {
     /// pairs by tracked motion 9 %; with network depth, fixed pairs 15.2 % and pairs by
     /// tracked motion 12.7 % (1, 2 and 5 mm were worse than 3 mm on most scenes).
     ///
-    /// `rotation_correction` stays off: it takes a wrong relief's bias out (module docs)
-    /// but on held-out network depth it also turned two scenes' moderate errors into
-    /// large ones (ADR 0014).
+    /// With the rotation from the kinematics (`rotation_correction`) and the roll gate at
+    /// 10 mrad (`max_roll_disagreement_rad`), chosen together on the tuning data (ADR
+    /// 0015): without the gate the correction turned pairs of a failed track into large
+    /// errors (ADR 0014); with it, 17 of 34 tuning scenes were within 3 % (8 without
+    /// either), the median error 2.9 % (4.8 %).
     pub fn network_depth() -> Self {
         Self {
             pairing: Pairing::TrackedMotion,
             window: 40,
+            rotation_correction: true,
+            max_roll_disagreement_rad: 0.010,
             ..Self::default()
         }
     }
@@ -520,16 +540,19 @@ impl DdsoConfig {
             && self.max_rel_se > 0.0
             && self.max_gap_frames.is_finite()
             && self.max_gap_frames >= 1.0
-            && self.rotation_mean_ns >= 0)
+            && self.rotation_mean_ns >= 0
+            && finite_nonneg(self.max_roll_disagreement_rad))
         {
             return Err(DdsoError::Config(format!(
                 "min_translation_m {} must be ≥ 0, outlier_sigmas {} and max_rel_se {} > 0, \
-                 max_gap_frames {} ≥ 1, rotation_mean_ns {} ≥ 0",
+                 max_gap_frames {} ≥ 1, rotation_mean_ns {} ≥ 0, \
+                 max_roll_disagreement_rad {} finite and ≥ 0",
                 self.min_translation_m,
                 self.outlier_sigmas,
                 self.max_rel_se,
                 self.max_gap_frames,
-                self.rotation_mean_ns
+                self.rotation_mean_ns,
+                self.max_roll_disagreement_rad
             )));
         }
         Ok(())
@@ -550,6 +573,9 @@ pub struct PairMotion {
     /// Tracked translation ᴵt (depth units); with `rotation_correction`, corrected to the
     /// kinematic rotation.
     pub image: Vector3<f64>,
+    /// The tracked rotation's difference from the kinematic one about the optical axis
+    /// (rad; [`DdsoConfig::max_roll_disagreement_rad`]).
+    pub roll_disagreement: f64,
 }
 
 impl PairMotion {
@@ -569,10 +595,13 @@ impl PairMotion {
         self.image.norm() * scale >= cfg.min_translation_m
     }
 
-    fn usable(&self) -> bool {
+    /// Finite, and (with a roll gate) a tracked roll that agrees with the kinematics.
+    fn usable(&self, cfg: &DdsoConfig) -> bool {
         self.kinematic.iter().all(|v| v.is_finite())
             && self.image.iter().all(|v| v.is_finite())
             && self.kinematic_noise.is_finite()
+            && (cfg.max_roll_disagreement_rad == 0.0
+                || self.roll_disagreement.abs() <= cfg.max_roll_disagreement_rad)
     }
 }
 
@@ -650,7 +679,7 @@ pub fn paper_ratio_of_norms(pairs: &[PairMotion]) -> f64 {
 
 /// The window's scale (see the crate docs). None when nothing usable is left.
 pub fn fit(pairs: &[PairMotion], cfg: &DdsoConfig) -> Option<Fit> {
-    let usable: Vec<bool> = pairs.iter().map(PairMotion::usable).collect();
+    let usable: Vec<bool> = pairs.iter().map(|p| p.usable(cfg)).collect();
     let mut keep = usable.clone();
     let est = cfg.estimator;
     let mut s = scale_of(pairs, &keep, est)?;
@@ -944,16 +973,16 @@ pub fn pair_at(
     let k = k0.inverse() * k1;
     let img = start.pose.inverse() * end.pose;
     let mut image = img.translation.vector;
+    // The tracked rotation's difference δω from the kinematic one (mean rotations: the
+    // kinematic rotation's jitter would otherwise enter δω sample by sample).
+    let r0 = kinematics.mean_rotation_at(start.stamp_ns + time_offset_ns, cfg.rotation_mean_ns)?;
+    let r1 = kinematics.mean_rotation_at(end.stamp_ns + time_offset_ns, cfg.rotation_mean_ns)?;
+    let dw = (img.rotation * (r0.inverse() * r1).inverse()).scaled_axis();
     if cfg.rotation_correction {
         // The tracked motion moves the image centre (the point at the median depth m on
         // the axis) by −(ω × m ẑ) − t to first order; with the kinematic rotation the same
-        // image motion takes t + m (δω × ẑ), δω the tracked rotation's difference.
+        // image motion takes t + m (δω × ẑ).
         let m = depths.at(start.stamp_ns)?;
-        let r0 =
-            kinematics.mean_rotation_at(start.stamp_ns + time_offset_ns, cfg.rotation_mean_ns)?;
-        let r1 =
-            kinematics.mean_rotation_at(end.stamp_ns + time_offset_ns, cfg.rotation_mean_ns)?;
-        let dw = (img.rotation * (r0.inverse() * r1).inverse()).scaled_axis();
         image += m * dw.cross(&Vector3::z());
     }
     let noise = kinematics.noise_at(start.stamp_ns + time_offset_ns)
@@ -964,6 +993,7 @@ pub fn pair_at(
         kinematic: k.translation.vector,
         kinematic_noise: noise,
         image,
+        roll_disagreement: dw.z,
     })
 }
 

@@ -10,9 +10,11 @@
 //! `/tracker/pose_with_highlights` (it leaves specular highlights out of `/tracker/pose`),
 //! the offset comes from those poses: the highlights carry the rotation of a low-texture
 //! view, while the scale needs the translation without them. With
-//! `rotation_correction` (off in the shipped params file) it also takes the median of each
+//! `rotation_correction` (on in the shipped params file) it also takes the median of each
 //! depth on `depth_topic` (`/depth/relative`, the tracker's input): each pair's rotation
 //! then comes from the kinematics, so that the scale does not follow the depth's relief.
+//! With `max_roll_disagreement` (rad; 0.01 in the shipped params file, 0 = off) pairs
+//! whose tracked roll disagrees with the kinematic one by more are left out of the fit.
 
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -148,6 +150,8 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             }
             (s * 1e9).round() as i64
         },
+        max_roll_disagreement_rad: node
+            .param("max_roll_disagreement", d.max_roll_disagreement_rad)?,
     };
     let depth_topic: String = node.param("depth_topic", "/depth/relative".to_owned())?;
     cfg.validate()?;

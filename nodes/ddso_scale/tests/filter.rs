@@ -15,6 +15,7 @@ fn pair(stamp_ns: i64, kinematic: [f64; 3], image: [f64; 3]) -> PairMotion {
         kinematic: kinematic.into(),
         kinematic_noise: 0.0,
         image: image.into(),
+        roll_disagreement: 0.0,
     }
 }
 
@@ -321,6 +322,13 @@ fn the_rotation_correction_moves_the_rotation_error_into_the_translation() {
     // Exact up to rounding (values of order 1e-2, a few operations): 1e-12.
     assert!((p.image - want).norm() < 1e-12, "{} vs {want}", p.image);
     assert!((p.ratio() - SCALE).abs() < 1e-9, "{}", p.ratio());
+    // The roll disagreement is δω's component on the optical axis (exact: the tracked
+    // rotation is δω composed with the kinematic one).
+    assert!(
+        (p.roll_disagreement - dw.z).abs() < 1e-12,
+        "{}",
+        p.roll_disagreement
+    );
     let off = DdsoConfig {
         rotation_correction: false,
         ..cfg
@@ -333,6 +341,42 @@ fn the_rotation_correction_moves_the_rotation_error_into_the_translation() {
         "{}",
         raw.image
     );
+}
+
+/// `max_roll_disagreement_rad`: a third of the window's pairs come from a failed track,
+/// their translation 40 % long and their roll 30 mrad off the kinematic one. Too many and
+/// too mild for the outlier cut, they pull the scale; the roll gate leaves them out and
+/// the scale is the good pairs' own. A disagreement within the gate keeps its pair.
+#[test]
+fn the_roll_gate_leaves_out_pairs_whose_roll_disagrees() {
+    use ddso_scale::fit;
+    let pairs: Vec<PairMotion> = (0..30)
+        .map(|i| {
+            let a = i as f64 * 0.7;
+            let t = [4e-3 * a.cos(), 4e-3 * a.sin(), 1e-3];
+            let failed = i % 3 == 0;
+            let long = if failed { 1.4 } else { 1.0 };
+            PairMotion {
+                roll_disagreement: if failed { 0.03 } else { 0.008 },
+                ..pair(i, t, t.map(|v| v / 0.5 * long))
+            }
+        })
+        .collect();
+    let off = DdsoConfig::default();
+    let on = DdsoConfig {
+        max_roll_disagreement_rad: 0.01,
+        ..off.clone()
+    };
+    let pulled = fit(&pairs, &off).expect("fit").scale;
+    assert!(pulled < 0.47, "without the gate {pulled}");
+    let gated = fit(&pairs, &on).expect("fit");
+    assert!((gated.scale - 0.5).abs() < 1e-9, "{gated:?}");
+    assert_eq!(gated.used, 20);
+    let negative = DdsoConfig {
+        max_roll_disagreement_rad: -0.01,
+        ..off
+    };
+    assert!(negative.validate().is_err());
 }
 
 #[test]

@@ -416,7 +416,10 @@ const SCENES: [(Scenario, u64); 6] = [
 ];
 
 /// The filtered scale under a real arm's kinematic error, on these tuning scenes, was
-/// +6.1, +2.0, +0.9, −5.9, +12.7 and +3.3 % when the settings were frozen: the guard.
+/// +6.1, +2.0, +0.9, −5.9, +12.7 and +3.3 % when the pairing was frozen, and +0.9, −0.5,
+/// +0.6, −1.8, −6.2 and +2.9 % with the rotation correction and the roll gate (ADR
+/// 0015). The guard sits above both, so that either setting passes and a broken filter
+/// does not.
 const SCALE_GUARD: f64 = 0.15;
 
 /// The pipeline as shipped: the offset from the all-pixel poses within one frame, the
@@ -466,8 +469,9 @@ fn network_depth_gives_the_offset_within_one_frame_and_a_guarded_scale() {
 /// each scene, the face-on `wall` included, from seed `first`. Settings were frozen
 /// before a block was run. Used up: 5801–5808 (chose between two weight sets), 5821–5828
 /// (seen while the node's restart was brought into this harness), 5831–5838 and
-/// 5901–5908 (they chose to leave DDSO's rotation correction off: ADR 0014,
-/// `held_out_blocks_used_up`).
+/// 5901–5908 (they chose to leave DDSO's rotation correction off: ADR 0014), 5911–5918
+/// (scored with the correction off, and on for information, before the roll gate; ADR
+/// 0015). `held_out_blocks_used_up` prints the last three.
 fn held_out_block(first: u64) -> [(Scenario, u64); 8] {
     let scenes = [
         Scenario::Wall,
@@ -479,18 +483,19 @@ fn held_out_block(first: u64) -> [(Scenario, u64); 8] {
 }
 
 /// The held-out block of the test command.
-const HELD_OUT_FIRST: u64 = seeds::TEST.start + 911;
+const HELD_OUT_FIRST: u64 = seeds::TEST.start + 921;
 
-/// What the shipped pipeline achieved on the held-out block when it was first run
-/// (README, "Held-out checks"): the protocol asks for every scene; it got the depth on
-/// five of eight, the offset on eight (each within 5 ms), and a valid scale on eight, up
-/// to 39.7 % off (one within 3 %). These guards hold that level; one scene may lose its
-/// valid scale, since validity is a threshold on the window's standard error that another
-/// CPU's rounding could cross. The protocol's own verdict is printed per scene.
+/// What the shipped pipeline achieved on the held-out block (5921–5928) when it was first
+/// run (README, "Held-out checks"): the protocol asks for every scene; it got the depth on
+/// five of eight, the offset on seven (wall 5921 122 ms off, the others within 30 ms), and
+/// a valid scale on seven, up to 22.2 % off (none within 3 %). These guards hold that
+/// level; one scene may lose its valid scale, since validity is a threshold on the
+/// window's standard error that another CPU's rounding could cross. The protocol's own
+/// verdict is printed per scene.
 const HELD_OUT_MIN_DEPTH_OK: usize = 5;
-const HELD_OUT_MIN_OFFSET_OK: usize = 8;
-const HELD_OUT_MIN_SCALES: usize = 7;
-const HELD_OUT_SCALE_GUARD: f64 = 0.45;
+const HELD_OUT_MIN_OFFSET_OK: usize = 7;
+const HELD_OUT_MIN_SCALES: usize = 6;
+const HELD_OUT_SCALE_GUARD: f64 = 0.30;
 
 /// Per-scene verdicts of a block: (depth within the protocol, offset within a frame,
 /// the scale's error where there is a valid one).
@@ -527,8 +532,10 @@ fn score_held_out_block(first: u64) -> BlockScore {
                 .map(|(f, _)| f / truth - 1.0)
         };
         let scale = scale_with(&DdsoConfig::network_depth());
-        let corrected = scale_with(&DdsoConfig {
-            rotation_correction: true,
+        // The setting before ADR 0015, for information.
+        let before = scale_with(&DdsoConfig {
+            rotation_correction: false,
+            max_roll_disagreement_rad: 0.0,
             ..DdsoConfig::network_depth()
         });
 
@@ -540,7 +547,8 @@ fn score_held_out_block(first: u64) -> BlockScore {
         eprintln!(
             "fatty {scenario:?} {seed}: depth Abs Rel {abs_rel:.4} ({:.2} × flat {flat:.4}), \
              slope {slope:.2} ({} the protocol); offset {} (true {:.0} ms; {}); filtered \
-             scale {} ({}; with the rotation correction {}); {} + {} tracking failures",
+             scale {} ({}; without the rotation correction and the roll gate {}); {} + {} \
+             tracking failures",
             abs_rel / flat,
             verdict(depth_pass),
             offset.map_or("none".into(), |o| format!("{:.1} ms", o as f64 / 1e6)),
@@ -548,7 +556,7 @@ fn score_held_out_block(first: u64) -> BlockScore {
             verdict(offset_pass),
             pct(scale),
             verdict(scale.is_some_and(|e| e.abs() <= 0.03)),
-            pct(corrected),
+            pct(before),
             r.failures,
             r.frames - r.offset_poses.len(),
         );
@@ -598,14 +606,14 @@ fn held_out_style_depth_relief_offset_and_scale() {
     );
 }
 
-/// The two blocks that chose to leave the rotation correction off (5831–5838, 5901–5908;
-/// no longer held out), scored as the test above scores its block, for ADR 0014's table
-/// (printed; `cargo test -p metriscope_pipeline_tests --test network_scale -- --ignored
-/// --nocapture held_out_blocks_used_up`).
+/// The blocks that chose DDSO's settings (5831–5838, 5901–5908: ADR 0014) or were scored
+/// before the last choice (5911–5918: ADR 0015), no longer held out, scored as the test
+/// above scores its block (printed; `cargo test -p metriscope_pipeline_tests --test
+/// network_scale -- --ignored --nocapture held_out_blocks_used_up`).
 #[test]
 #[ignore = "printout of used-up blocks"]
 fn held_out_blocks_used_up() {
-    for first in [seeds::TEST.start + 831, seeds::TEST.start + 901] {
+    for first in [831, 901, 911].map(|f| seeds::TEST.start + f) {
         score_held_out_block(first);
     }
 }
@@ -889,5 +897,137 @@ fn tuning_of_the_rotation_correction() {
     eprintln!("filtered scale error at the offset found:");
     for l in la.into_iter().chain(lb).flatten() {
         eprintln!("{l}");
+    }
+}
+
+/// Tuning data for the roll gate: the tuning scenes and the used-up held-out blocks of
+/// `fatty` (5821–5828, 5831–5838, 5901–5908), none of them held out any more.
+fn roll_gate_tuning_scenes() -> Vec<(Scenario, Style, u64)> {
+    let used_up = [821, 831, 901]
+        .into_iter()
+        .flat_map(|first| held_out_block(seeds::TEST.start + first))
+        .map(|(sc, seed)| (sc, Style::Fatty, seed));
+    SCENES
+        .iter()
+        .map(|&(sc, seed)| (sc, Style::Mottled, seed))
+        .chain(STYLED_TUNING_SCENES)
+        .chain(used_up)
+        .collect()
+}
+
+/// How DDSO's roll gate (`max_roll_disagreement_rad`) was chosen (printed; `cargo test
+/// -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture roll_gate`,
+/// ADR 0015): on the tuning data, the filtered scale's error at the offset found without
+/// the gate and with 5, 10 and 20 mrad, with the rotation correction off and on, and the
+/// share of pairs each gate leaves out; then, per variant, the scenes within 3 %, the
+/// worst and the median error.
+#[test]
+#[ignore = "tuning printout (one tracking per scene, 34 scenes)"]
+fn tuning_of_the_roll_gate() {
+    let variants: Vec<(String, DdsoConfig)> = [false, true]
+        .into_iter()
+        .flat_map(|rotation_correction| {
+            [0.0, 0.005, 0.010, 0.020].map(|gate| {
+                (
+                    format!(
+                        "correction {}, gate {}",
+                        if rotation_correction { "on" } else { "off" },
+                        if gate == 0.0 {
+                            "none".to_owned()
+                        } else {
+                            format!("{:.0} mrad", gate * 1e3)
+                        }
+                    ),
+                    DdsoConfig {
+                        rotation_correction,
+                        max_roll_disagreement_rad: gate,
+                        ..DdsoConfig::network_depth()
+                    },
+                )
+            })
+        })
+        .collect();
+    let score = |&(scenario, style, seed): &(Scenario, Style, u64)| -> (String, Vec<Option<f64>>) {
+        let r = run_styled(
+            scenario,
+            style,
+            seed,
+            TrackerConfig::network_depth(),
+            DepthSource::Network,
+        );
+        let truth = median(&mut r.true_scales.clone());
+        let Some((offset, _)) = offset_of(&r, &r.offset_poses) else {
+            return (
+                format!("{scenario:?} {style:?} {seed}: no offset"),
+                vec![None; variants.len()],
+            );
+        };
+        let pairs = pair_motions(&r.tracked, &r.kinematics, &r.depths, offset, &variants[0].1);
+        let share = |gate: f64| {
+            pairs
+                .iter()
+                .filter(|p| p.roll_disagreement.abs() > gate)
+                .count() as f64
+                / pairs.len().max(1) as f64
+        };
+        let errors: Vec<Option<f64>> = variants
+            .iter()
+            .map(|(_, cfg)| {
+                filtered_scale_with(&r, &r.tracked, offset, cfg).map(|(f, _)| f / truth - 1.0)
+            })
+            .collect();
+        let line = format!(
+            "{scenario:?} {style:?} {seed} ({} failures; pairs beyond 5/10/20 mrad {:.0}/{:.0}/{:.0} %): {}",
+            r.failures,
+            share(0.005) * 100.0,
+            share(0.010) * 100.0,
+            share(0.020) * 100.0,
+            errors
+                .iter()
+                .map(|e| e.map_or("none".into(), |e| format!("{:+.1}", e * 100.0)))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+        (line, errors)
+    };
+    let scenes = roll_gate_tuning_scenes();
+    let (a, b) = scenes.split_at(scenes.len() / 2);
+    let (ra, rb) = std::thread::scope(|s| {
+        let ha = s.spawn(|| a.iter().map(score).collect::<Vec<_>>());
+        let rb: Vec<_> = b.iter().map(score).collect();
+        (ha.join().expect("thread"), rb)
+    });
+    let results: Vec<_> = ra.into_iter().chain(rb).collect();
+    eprintln!(
+        "filtered scale error (%) at the offset found, variants in the order: {}",
+        variants
+            .iter()
+            .map(|(n, _)| n.as_str())
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    for (line, _) in &results {
+        eprintln!("{line}");
+    }
+    for (k, (name, _)) in variants.iter().enumerate() {
+        let mut abs: Vec<f64> = results
+            .iter()
+            .filter_map(|(_, e)| e[k])
+            .map(f64::abs)
+            .collect();
+        let within = abs.iter().filter(|e| **e <= 0.03).count();
+        let worst = abs.iter().fold(0.0f64, |w, e| w.max(*e));
+        let valid = abs.len();
+        let med = if abs.is_empty() {
+            f64::NAN
+        } else {
+            median(&mut abs)
+        };
+        eprintln!(
+            "{name:30}: a scale on {valid}/{}, within 3 % on {within}, worst {:.1} %, median {:.1} %",
+            results.len(),
+            worst * 100.0,
+            med * 100.0
+        );
     }
 }
