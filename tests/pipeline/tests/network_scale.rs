@@ -1031,3 +1031,225 @@ fn tuning_of_the_roll_gate() {
         );
     }
 }
+
+/// Whether each frame's depth unit can be followed without the tracker (printed; `cargo
+/// test -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// kinematic_unit`, ADR 0015; `KINUNIT=seed,…` picks scenes, `KINUNIT_STEP` the chain's
+/// step, 5 frames): on the roll gate's tuning scenes at the true offset, frame t's unit
+/// against frame j = t − 5 from the kinematic motion T (metres) and the current scale c:
+/// per pixel, the point of frame t at the unit u_t moved by T lands at depth
+/// u_t·(R p).z + t_z / c, which must be u_j times the depth of frame j there, so u_t is
+/// the median of (u_j·d_j − t_z / c) / (R p).z. Printed per scene: the spread of the true
+/// per-frame scale over u_t (constant when u_t follows the network's unit), and DDSO's
+/// filtered scale as shipped against DDSO on the tracked trajectory rebuilt in that one
+/// consistent unit (each estimate multiplied back by its frame's u_t; two rounds, the
+/// first with c from the shipped fit, the second with c from the first).
+#[test]
+#[ignore = "experiment printout (one tracking per scene, 34 scenes)"]
+fn kinematic_unit_experiment() {
+    let pick: Vec<u64> = std::env::var("KINUNIT")
+        .unwrap_or_default()
+        .split(',')
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().expect("KINUNIT: seeds"))
+        .collect();
+    let scenes: Vec<_> = roll_gate_tuning_scenes()
+        .into_iter()
+        .filter(|s| pick.is_empty() || pick.contains(&s.2))
+        .collect();
+    let k: usize = std::env::var("KINUNIT_STEP")
+        .ok()
+        .map_or(5, |v| v.parse().expect("KINUNIT_STEP: frames"));
+    let one =
+        |&(scenario, style, seed): &(Scenario, Style, u64)| -> (String, Option<f64>, Option<f64>) {
+            let scene = render_scene(scenario, style, seed);
+            let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
+            let cam = scene.cam;
+            let (w, h) = (cam.width as usize, cam.height as usize);
+            let offset = r.true_offset_ns;
+            let cfg = DdsoConfig::network_depth();
+            let truth = median(&mut r.true_scales.clone());
+            let seq =
+                |est: &[ddso_scale::Estimate], unit: &dyn Fn(i64) -> f64| -> Option<(f64, f64)> {
+                    let v: Vec<(i64, f64)> = est
+                        .iter()
+                        .filter(|e| e.valid)
+                        .map(|e| (e.stamp_ns, e.scale * unit(e.stamp_ns)))
+                        .collect();
+                    if v.is_empty() {
+                        return None;
+                    }
+                    let s = median(&mut v.iter().map(|x| x.1).collect::<Vec<_>>()) / truth - 1.0;
+                    let pf = median(
+                        &mut v
+                            .iter()
+                            .map(|x| {
+                                let i = r.stamps.binary_search(&x.0).expect("an image stamp");
+                                (x.1 / r.true_scales[i] - 1.0).abs()
+                            })
+                            .collect::<Vec<_>>(),
+                    );
+                    Some((s, pf))
+                };
+            let today_est = offline(
+                &pair_motions(&r.tracked, &r.kinematics, &r.depths, offset, &cfg),
+                &cfg,
+            )
+            .expect("ddso");
+            let today = seq(&today_est, &|_| 1.0);
+            if today.is_none() {
+                return (
+                    format!("{scenario:?} {style:?} {seed}: today none"),
+                    None,
+                    None,
+                );
+            }
+            let mut c = median(
+                &mut today_est
+                    .iter()
+                    .filter(|e| e.valid)
+                    .map(|e| e.scale)
+                    .collect::<Vec<_>>(),
+            );
+            let mut result = None;
+            let mut units = vec![1.0f64; scene.frames.len()];
+            for _round in 0..2 {
+                for t in 1..scene.frames.len() {
+                    let j = t.saturating_sub(k);
+                    let (ft, fj) = (&scene.frames[t], &scene.frames[j]);
+                    let Some(m) = r
+                        .kinematics
+                        .relative(fj.stamp_ns + offset, ft.stamp_ns + offset)
+                    else {
+                        units[t] = units[t - 1];
+                        continue;
+                    };
+                    // Where the point lands depends on u_t itself; the previous frame's
+                    // unit is within a percent or two of it.
+                    let guess = units[t - 1];
+                    let mut ratios = Vec::new();
+                    for v in (2..h - 2).step_by(4) {
+                        for u in (2..w - 2).step_by(4) {
+                            let d = f64::from(ft.relative[v * w + u]);
+                            if !(d.is_finite() && d > 0.0) {
+                                continue;
+                            }
+                            let p = cam.unproject(u as f64, v as f64, d);
+                            let rp = m.rotation * p.coords;
+                            let x = rp * guess + m.translation.vector / c;
+                            let Some((pu, pv)) = cam.project(&nalgebra::Point3::from(x)) else {
+                                continue;
+                            };
+                            let (iu, iv) = (pu.round() as i64, pv.round() as i64);
+                            if iu < 0 || iv < 0 || iu >= w as i64 || iv >= h as i64 {
+                                continue;
+                            }
+                            let dj = f64::from(fj.relative[iv as usize * w + iu as usize]);
+                            if !(dj.is_finite() && dj > 0.0) || rp.z <= 0.0 {
+                                continue;
+                            }
+                            ratios.push((units[j] * dj - m.translation.vector.z / c) / rp.z);
+                        }
+                    }
+                    units[t] = if ratios.len() > 100 {
+                        median(&mut ratios)
+                    } else {
+                        units[t - 1]
+                    };
+                }
+                let unit_of =
+                    |stamp: i64| units[r.stamps.binary_search(&stamp).expect("an image stamp")];
+                // The tracked trajectory rebuilt in the consistent unit: each step (in its end
+                // frame's unit) scaled by that frame's unit.
+                let mut poses = Vec::with_capacity(r.tracked.len());
+                let mut pose = nalgebra::Isometry3::identity();
+                for (i, p) in r.tracked.iter().enumerate() {
+                    if i > 0 {
+                        let mut step = r.tracked[i - 1].pose.inverse() * p.pose;
+                        step.translation.vector *= unit_of(p.stamp_ns);
+                        pose *= step;
+                    }
+                    poses.push(StampedPose {
+                        stamp_ns: p.stamp_ns,
+                        pose,
+                    });
+                }
+                let mut meds = DepthMedians::default();
+                for f in &scene.frames {
+                    meds.push(
+                        f.stamp_ns,
+                        ddso_scale::median_depth(&f.relative).expect("a depth with valid pixels")
+                            * unit_of(f.stamp_ns),
+                    )
+                    .expect("a finite positive median");
+                }
+                let est = offline(
+                    &pair_motions(&poses, &r.kinematics, &meds, offset, &cfg),
+                    &cfg,
+                )
+                .expect("ddso");
+                let valid: Vec<f64> = est.iter().filter(|e| e.valid).map(|e| e.scale).collect();
+                if valid.is_empty() {
+                    result = None;
+                    break;
+                }
+                c = median(&mut valid.clone());
+                result = seq(&est, &unit_of);
+            }
+            let mut sorted: Vec<f64> = units
+                .iter()
+                .zip(&r.true_scales)
+                .map(|(u, s)| s / u)
+                .collect();
+            sorted.sort_by(f64::total_cmp);
+            let mid = sorted[sorted.len() / 2];
+            let f = |x: Option<(f64, f64)>| {
+                x.map_or("none".into(), |(s, p)| {
+                    format!("{:+.1} % (per frame {:.1} %)", s * 100.0, p * 100.0)
+                })
+            };
+            (
+                format!(
+                    "{scenario:?} {style:?} {seed} ({} failures): today {} | kinematic unit {} | true/unit 10–90 % {:+.1} … {:+.1} %",
+                    r.failures,
+                    f(today),
+                    f(result),
+                    (sorted[sorted.len() / 10] / mid - 1.0) * 100.0,
+                    (sorted[sorted.len() * 9 / 10] / mid - 1.0) * 100.0,
+                ),
+                today.map(|x| x.0),
+                result.map(|x| x.0),
+            )
+        };
+    let (a, b) = scenes.split_at(scenes.len() / 2);
+    let (ra, rb) = std::thread::scope(|s| {
+        let ha = s.spawn(|| a.iter().map(one).collect::<Vec<_>>());
+        let rb: Vec<_> = b.iter().map(one).collect();
+        (ha.join().expect("thread"), rb)
+    });
+    let all: Vec<_> = ra.into_iter().chain(rb).collect();
+    for (l, _, _) in &all {
+        eprintln!("{l}");
+    }
+    for (name, pick) in [("today", 0), ("kinematic unit", 1)] {
+        let mut abs: Vec<f64> = all
+            .iter()
+            .filter_map(|x| if pick == 0 { x.1 } else { x.2 })
+            .map(f64::abs)
+            .collect();
+        let within = abs.iter().filter(|e| **e <= 0.03).count();
+        let worst = abs.iter().fold(0.0f64, |w, e| w.max(*e));
+        let n = abs.len();
+        let med = if abs.is_empty() {
+            f64::NAN
+        } else {
+            median(&mut abs)
+        };
+        eprintln!(
+            "{name}: a scale on {n}/{}, within 3 % on {within}, worst {:.1} %, median {:.1} %",
+            all.len(),
+            worst * 100.0,
+            med * 100.0
+        );
+    }
+}
