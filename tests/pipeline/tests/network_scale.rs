@@ -915,6 +915,39 @@ fn roll_gate_tuning_scenes() -> Vec<(Scenario, Style, u64)> {
         .collect()
 }
 
+/// One variant's summary over scenes (errors as fractions, None without a valid
+/// estimate): how many have an estimate, how many are within 3 %, the worst and the
+/// median |error|.
+fn print_scale_summary(name: &str, errors: impl Iterator<Item = Option<f64>>) {
+    let errors: Vec<Option<f64>> = errors.collect();
+    let mut abs: Vec<f64> = errors.iter().flatten().map(|e| e.abs()).collect();
+    let within = abs.iter().filter(|e| **e <= 0.03).count();
+    let worst = abs.iter().fold(0.0f64, |w, e| w.max(*e));
+    let valid = abs.len();
+    let med = if abs.is_empty() {
+        f64::NAN
+    } else {
+        median(&mut abs)
+    };
+    eprintln!(
+        "{name:30}: a scale on {valid}/{}, within 3 % on {within}, worst {:.1} %, median {:.1} %",
+        errors.len(),
+        worst * 100.0,
+        med * 100.0
+    );
+}
+
+/// The 10th and 90th percentiles of `values` against their median, in %.
+fn spread_10_90(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let mut v: Vec<f64> = values.collect();
+    v.sort_by(f64::total_cmp);
+    let mid = v[v.len() / 2];
+    (
+        (v[v.len() / 10] / mid - 1.0) * 100.0,
+        (v[v.len() * 9 / 10] / mid - 1.0) * 100.0,
+    )
+}
+
 /// How DDSO's roll gate (`max_roll_disagreement_rad`) was chosen (printed; `cargo test
 /// -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture roll_gate`,
 /// ADR 0015): on the tuning data, the filtered scale's error at the offset found without
@@ -1010,25 +1043,7 @@ fn tuning_of_the_roll_gate() {
         eprintln!("{line}");
     }
     for (k, (name, _)) in variants.iter().enumerate() {
-        let mut abs: Vec<f64> = results
-            .iter()
-            .filter_map(|(_, e)| e[k])
-            .map(f64::abs)
-            .collect();
-        let within = abs.iter().filter(|e| **e <= 0.03).count();
-        let worst = abs.iter().fold(0.0f64, |w, e| w.max(*e));
-        let valid = abs.len();
-        let med = if abs.is_empty() {
-            f64::NAN
-        } else {
-            median(&mut abs)
-        };
-        eprintln!(
-            "{name:30}: a scale on {valid}/{}, within 3 % on {within}, worst {:.1} %, median {:.1} %",
-            results.len(),
-            worst * 100.0,
-            med * 100.0
-        );
+        print_scale_summary(name, results.iter().map(|(_, e)| e[k]));
     }
 }
 
@@ -1040,8 +1055,8 @@ fn tuning_of_the_roll_gate() {
 /// per pixel, the point of frame t at the unit u_t moved by T lands at depth
 /// u_t·(R p).z + t_z / c, which must be u_j times the depth of frame j there, so u_t is
 /// the median of (u_j·d_j − t_z / c) / (R p).z. Printed per scene: the spread of the true
-/// per-frame scale over u_t (constant when u_t follows the network's unit), and DDSO's
-/// filtered scale as shipped against DDSO on the tracked trajectory rebuilt in that one
+/// per-frame scale itself and over u_t (constant when u_t follows the network's unit),
+/// and DDSO's filtered scale as shipped against DDSO on the tracked trajectory rebuilt in that one
 /// consistent unit (each estimate multiplied back by its frame's u_t; two rounds, the
 /// first with c from the shipped fit, the second with c from the first).
 #[test]
@@ -1099,7 +1114,7 @@ fn kinematic_unit_experiment() {
             let today = seq(&today_est, &|_| 1.0);
             if today.is_none() {
                 return (
-                    format!("{scenario:?} {style:?} {seed}: today none"),
+                    format!("{scenario:?} {style:?} {seed}: shipped fit none"),
                     None,
                     None,
                 );
@@ -1196,13 +1211,8 @@ fn kinematic_unit_experiment() {
                 c = median(&mut valid.clone());
                 result = seq(&est, &unit_of);
             }
-            let mut sorted: Vec<f64> = units
-                .iter()
-                .zip(&r.true_scales)
-                .map(|(u, s)| s / u)
-                .collect();
-            sorted.sort_by(f64::total_cmp);
-            let mid = sorted[sorted.len() / 2];
+            let over_unit = spread_10_90(units.iter().zip(&r.true_scales).map(|(u, s)| s / u));
+            let raw = spread_10_90(r.true_scales.iter().copied());
             let f = |x: Option<(f64, f64)>| {
                 x.map_or("none".into(), |(s, p)| {
                     format!("{:+.1} % (per frame {:.1} %)", s * 100.0, p * 100.0)
@@ -1210,12 +1220,15 @@ fn kinematic_unit_experiment() {
             };
             (
                 format!(
-                    "{scenario:?} {style:?} {seed} ({} failures): today {} | kinematic unit {} | true/unit 10–90 % {:+.1} … {:+.1} %",
+                    "{scenario:?} {style:?} {seed} ({} failures): shipped fit {} | kinematic unit {} | \
+                     true scale 10–90 % {:+.1} … {:+.1} %, over the unit {:+.1} … {:+.1} %",
                     r.failures,
                     f(today),
                     f(result),
-                    (sorted[sorted.len() / 10] / mid - 1.0) * 100.0,
-                    (sorted[sorted.len() * 9 / 10] / mid - 1.0) * 100.0,
+                    raw.0,
+                    raw.1,
+                    over_unit.0,
+                    over_unit.1,
                 ),
                 today.map(|x| x.0),
                 result.map(|x| x.0),
@@ -1231,25 +1244,6 @@ fn kinematic_unit_experiment() {
     for (l, _, _) in &all {
         eprintln!("{l}");
     }
-    for (name, pick) in [("today", 0), ("kinematic unit", 1)] {
-        let mut abs: Vec<f64> = all
-            .iter()
-            .filter_map(|x| if pick == 0 { x.1 } else { x.2 })
-            .map(f64::abs)
-            .collect();
-        let within = abs.iter().filter(|e| **e <= 0.03).count();
-        let worst = abs.iter().fold(0.0f64, |w, e| w.max(*e));
-        let n = abs.len();
-        let med = if abs.is_empty() {
-            f64::NAN
-        } else {
-            median(&mut abs)
-        };
-        eprintln!(
-            "{name}: a scale on {n}/{}, within 3 % on {within}, worst {:.1} %, median {:.1} %",
-            all.len(),
-            worst * 100.0,
-            med * 100.0
-        );
-    }
+    print_scale_summary("shipped fit", all.iter().map(|x| x.1));
+    print_scale_summary("kinematic unit", all.iter().map(|x| x.2));
 }
