@@ -58,6 +58,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 
+pub mod kinematic_stereo;
 pub mod stream;
 pub use stream::{OfflineStream, OffsetOutcome, OffsetSearch, OffsetSource, OnlineStream};
 

@@ -1247,3 +1247,269 @@ fn kinematic_unit_experiment() {
     print_scale_summary("shipped fit", all.iter().map(|x| x.1));
     print_scale_summary("kinematic unit", all.iter().map(|x| x.2));
 }
+
+/// Kinematic stereo's reference frame: the earlier frame, at most this many back, ...
+const STEREO_LOOKBACK: usize = 45;
+/// ... at least this far away by the kinematics (m), whose motion moves the image most.
+const STEREO_BASELINE_M: f64 = 0.003;
+/// The window of the stereo scale's median filter (frames either side offline; online,
+/// the trailing 2·this + 1).
+const STEREO_HALF_WINDOW: usize = 7;
+
+/// Each frame's kinematic stereo scale (`ddso_scale::kinematic_stereo`; None where too
+/// few pixels match or no earlier frame is far enough), with the kinematics at `offset`
+/// (smoothed over ±5 samples). Frame t is matched against the earlier frame, at most
+/// `STEREO_LOOKBACK` back and at least `STEREO_BASELINE_M` away, whose motion moves the
+/// image most: its sideways translation plus a third of the axial one (the radial flow
+/// off-centre).
+fn stereo_per_frame(scene: &Scene, r: &Run, offset: i64) -> Vec<Option<f64>> {
+    use ddso_scale::kinematic_stereo::{StereoConfig, StereoImage, frame_scale};
+    let cam = scene.cam;
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let cfg = StereoConfig::default();
+    let images: Vec<StereoImage> = scene
+        .frames
+        .iter()
+        .map(|f| StereoImage::from_rgb8(&f.rgb, w, h, 245, 2).expect("an RGB8 frame"))
+        .collect();
+    let smooth = r.kinematics.smoothed(5);
+    let flow = |m: &nalgebra::Isometry3<f64>| {
+        let v = m.translation.vector;
+        v.xy().norm() + v.z.abs() / 3.0
+    };
+    let mut out = vec![None; scene.frames.len()];
+    for t in 1..scene.frames.len() {
+        let st = scene.frames[t].stamp_ns + offset;
+        let Some((j, m)) = (1..=STEREO_LOOKBACK.min(t))
+            .filter_map(|k| {
+                smooth
+                    .relative(scene.frames[t - k].stamp_ns + offset, st)
+                    .filter(|m| m.translation.vector.norm() >= STEREO_BASELINE_M)
+                    .map(|m| (t - k, m))
+            })
+            .max_by(|a, b| flow(&a.1).total_cmp(&flow(&b.1)))
+        else {
+            continue;
+        };
+        out[t] = frame_scale(
+            &cam,
+            &images[t],
+            &scene.frames[t].relative,
+            &images[j],
+            &m,
+            None,
+            &cfg,
+        )
+        .expect("kinematic stereo")
+        .map(|e| e.scale);
+    }
+    out
+}
+
+/// A per-frame scale against the truth: the sequence's error (median of the frames with
+/// a scale over the median true scale, as DDSO's filtered scale is scored), the median
+/// per-frame error |s_t / true_t − 1| over the frames with a scale, and their share.
+#[derive(Debug, Clone, Copy)]
+struct PerFrameScore {
+    sequence: f64,
+    per_frame: f64,
+    share: f64,
+}
+
+impl PerFrameScore {
+    fn of(scales: &[Option<f64>], r: &Run) -> Option<Self> {
+        let have: Vec<(usize, f64)> = scales
+            .iter()
+            .enumerate()
+            .filter_map(|(t, c)| c.map(|c| (t, c)))
+            .collect();
+        if have.is_empty() {
+            return None;
+        }
+        let truth = median(&mut r.true_scales.clone());
+        Some(Self {
+            sequence: median(&mut have.iter().map(|x| x.1).collect::<Vec<_>>()) / truth - 1.0,
+            per_frame: median(
+                &mut have
+                    .iter()
+                    .map(|&(t, c)| (c / r.true_scales[t] - 1.0).abs())
+                    .collect::<Vec<_>>(),
+            ),
+            share: have.len() as f64 / scales.len() as f64,
+        })
+    }
+
+    fn show(s: Option<Self>) -> String {
+        s.map_or("none".into(), |s| {
+            format!(
+                "{:+.1} % (per frame {:.1} %, {:.0} % of frames)",
+                s.sequence * 100.0,
+                s.per_frame * 100.0,
+                s.share * 100.0
+            )
+        })
+    }
+}
+
+/// The stereo scales filtered as the node would: per frame, the median of the scales
+/// within ±`STEREO_HALF_WINDOW` frames (offline) or the trailing 2·that + 1 (online); a
+/// frame with none in its window takes the nearest filtered frame's (offline) or the
+/// last one (online).
+fn filtered_stereo(raw: &[Option<f64>], online: bool) -> Vec<Option<f64>> {
+    let n = raw.len();
+    let k = STEREO_HALF_WINDOW;
+    let filtered: Vec<Option<f64>> = (0..n)
+        .map(|t| {
+            let (lo, hi) = if online {
+                (t.saturating_sub(2 * k), t)
+            } else {
+                (t.saturating_sub(k), (t + k).min(n - 1))
+            };
+            let mut v: Vec<f64> = raw[lo..=hi].iter().flatten().copied().collect();
+            (!v.is_empty()).then(|| median(&mut v))
+        })
+        .collect();
+    let have: Vec<usize> = (0..n).filter(|&t| filtered[t].is_some()).collect();
+    (0..n)
+        .map(|t| {
+            if online {
+                have.iter()
+                    .rev()
+                    .find(|&&u| u <= t)
+                    .and_then(|&u| filtered[u])
+            } else {
+                have.iter()
+                    .min_by_key(|&&u| u.abs_diff(t))
+                    .and_then(|&u| filtered[u])
+            }
+        })
+        .collect()
+}
+
+/// DDSO's filtered scale as shipped, per frame (None where not valid).
+fn ddso_per_frame(r: &Run, offset: i64) -> Vec<Option<f64>> {
+    let cfg = DdsoConfig::network_depth();
+    let est = offline(
+        &pair_motions(&r.tracked, &r.kinematics, &r.depths, offset, &cfg),
+        &cfg,
+    )
+    .expect("ddso");
+    let mut out = vec![None; r.stamps.len()];
+    for e in est.iter().filter(|e| e.valid) {
+        let i = r
+            .stamps
+            .binary_search(&e.stamp_ns)
+            .expect("estimate at an image stamp");
+        out[i] = Some(e.scale);
+    }
+    out
+}
+
+/// One scene's scales at the offset found: DDSO as shipped; kinematic stereo per frame,
+/// filtered offline and online.
+fn stereo_against_ddso(
+    scenario: Scenario,
+    style: Style,
+    seed: u64,
+) -> (String, [Option<PerFrameScore>; 4]) {
+    let scene = render_scene(scenario, style, seed);
+    let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
+    let Some((offset, _)) = offset_of(&r, &r.offset_poses) else {
+        return (
+            format!("{scenario:?} {style:?} {seed}: no offset"),
+            [None; 4],
+        );
+    };
+    let started = std::time::Instant::now();
+    let raw = stereo_per_frame(&scene, &r, offset);
+    let ms_per_frame = started.elapsed().as_secs_f64() * 1e3 / raw.len() as f64;
+    let scores = [
+        PerFrameScore::of(&ddso_per_frame(&r, offset), &r),
+        PerFrameScore::of(&raw, &r),
+        PerFrameScore::of(&filtered_stereo(&raw, false), &r),
+        PerFrameScore::of(&filtered_stereo(&raw, true), &r),
+    ];
+    (
+        format!(
+            "{scenario:?} {style:?} {seed} ({} failures, offset {:+.0} ms off, stereo {ms_per_frame:.0} ms a frame): DDSO {} | stereo {} | offline {} | online {}",
+            r.failures,
+            (offset - r.true_offset_ns) as f64 / 1e6,
+            PerFrameScore::show(scores[0]),
+            PerFrameScore::show(scores[1]),
+            PerFrameScore::show(scores[2]),
+            PerFrameScore::show(scores[3]),
+        ),
+        scores,
+    )
+}
+
+/// The scenes' lines, then per variant the summary of the sequence errors and of the
+/// per-frame errors. Two threads.
+fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
+    let one = |&(scenario, style, seed): &(Scenario, Style, u64)| {
+        stereo_against_ddso(scenario, style, seed)
+    };
+    let (a, b) = scenes.split_at(scenes.len() / 2);
+    let (ra, rb) = std::thread::scope(|s| {
+        let ha = s.spawn(|| a.iter().map(one).collect::<Vec<_>>());
+        let rb: Vec<_> = b.iter().map(one).collect();
+        (ha.join().expect("thread"), rb)
+    });
+    let all: Vec<_> = ra.into_iter().chain(rb).collect();
+    for (l, _) in &all {
+        eprintln!("{l}");
+    }
+    for (k, name) in [
+        "DDSO as shipped",
+        "stereo, raw",
+        "stereo, offline",
+        "stereo, online",
+    ]
+    .iter()
+    .enumerate()
+    {
+        print_scale_summary(
+            &format!("{name}: sequence"),
+            all.iter().map(|x| x.1[k].map(|s| s.sequence)),
+        );
+        print_scale_summary(
+            &format!("{name}: per frame"),
+            all.iter().map(|x| x.1[k].map(|s| s.per_frame)),
+        );
+    }
+}
+
+/// Kinematic stereo's scale against DDSO's on the roll gate's tuning scenes (printed;
+/// `cargo test -p metriscope_pipeline_tests --test network_scale -- --ignored
+/// --nocapture kinematic_stereo_on_tuning`; `STEREO=seed,…` picks scenes; about 17
+/// minutes): per scene, at the offset found, DDSO's filtered scale as shipped, the stereo
+/// scale per frame, and filtered offline and online, each scored over the sequence and
+/// per frame (ADR 0016).
+#[test]
+#[ignore = "experiment printout (one tracking per scene, 34 scenes)"]
+fn kinematic_stereo_on_tuning_scenes() {
+    let pick: Vec<u64> = std::env::var("STEREO")
+        .unwrap_or_default()
+        .split(',')
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().expect("STEREO: seeds"))
+        .collect();
+    let scenes: Vec<_> = roll_gate_tuning_scenes()
+        .into_iter()
+        .filter(|s| pick.is_empty() || pick.contains(&s.2))
+        .collect();
+    print_stereo_against_ddso(&scenes);
+}
+
+/// The same on the held-out block of the test command, 5921–5928 (printed; `cargo test
+/// -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// kinematic_stereo_on_the_held_out`; ADR 0016), with the stereo settings frozen.
+#[test]
+#[ignore = "printout (one tracking per scene, 8 scenes)"]
+fn kinematic_stereo_on_the_held_out_block() {
+    let scenes: Vec<_> = held_out_block(HELD_OUT_FIRST)
+        .into_iter()
+        .map(|(sc, seed)| (sc, Style::Fatty, seed))
+        .collect();
+    print_stereo_against_ddso(&scenes);
+}

@@ -1,0 +1,467 @@
+//! Kinematic stereo: a frame's depth scale from the robot's motion and two images, without
+//! the tracker.
+//!
+//! DDSO compares the kinematic translation with the *tracked* one, so every bias of the
+//! tracked translation against the depth's unit (a wrong relief, a partly failed track)
+//! lands in the scale. Here the tracker is not used at all. The kinematics give the
+//! camera's motion from frame t to an earlier frame j in metres, rotation and
+//! translation. A pixel p of frame t with relative depth d, at scale c, is the point
+//! c·d·ray(p); moved by that motion it lands at a pixel of frame j that depends on c
+//! alone, along p's epipolar line. For each textured pixel the scale whose landing patch
+//! in frame j best matches p's patch in frame t (zero-mean normalised cross-correlation,
+//! so that the tip light's change in brightness between the frames does not matter) is
+//! that pixel's c = Z/d.
+//!
+//! The frame's scale is defined as median metric depth / median relative depth. Where the
+//! relative depth's relief is right every pixel has that c. Where it is off by a power
+//! law (Z ∝ dˢ, a network on an unfamiliar style) the pixels' c grow or shrink with d,
+//! and the frame's scale is exactly their c *at the median d*. So the scale is read there,
+//! from a robust line through log c against log d, and not as the matched pixels' own
+//! median: the pixels that match are the textured, well-resolved ones, often nearer or
+//! further than the frame's median.
+//!
+//! This is plane-sweep stereo with the kinematics as the baseline. What it cannot
+//! escape: an error of the kinematic translation along the parallax enters the scale in
+//! proportion (zero-mean jitter to first order only, so a median over frames averages
+//! it), and the time offset must be known (DDSO's offset search gives it). Measured
+//! against DDSO in ADR 0016; not yet used by the node.
+
+use metriscope_camera::Camera;
+use nalgebra::{Isometry3, Point3, Vector3};
+
+use crate::DdsoError;
+
+/// A frame prepared for matching: grey levels and the specular highlights to leave out.
+#[derive(Debug, Clone)]
+pub struct StereoImage {
+    width: usize,
+    height: usize,
+    grey: Vec<f32>,
+    glare: Vec<bool>,
+}
+
+impl StereoImage {
+    /// From an RGB8 image (row-major, 3 bytes a pixel). A pixel is glare when any channel
+    /// is at or above `highlight_threshold`, and so is every pixel within `dilation` of it
+    /// (a highlight's rim is saturated too, and it moves with the light, not the tissue).
+    pub fn from_rgb8(
+        rgb: &[u8],
+        width: usize,
+        height: usize,
+        highlight_threshold: u16,
+        dilation: usize,
+    ) -> Result<Self, DdsoError> {
+        if width < 8 || height < 8 || rgb.len() != width * height * 3 {
+            return Err(DdsoError::Config(format!(
+                "kinematic stereo: an RGB8 image of {width}×{height} needs {} bytes, got {}",
+                width * height * 3,
+                rgb.len()
+            )));
+        }
+        let mut grey = Vec::with_capacity(width * height);
+        let mut bright = vec![false; width * height];
+        for (i, px) in rgb.chunks_exact(3).enumerate() {
+            grey.push(
+                0.299 * f32::from(px[0]) + 0.587 * f32::from(px[1]) + 0.114 * f32::from(px[2]),
+            );
+            bright[i] = px.iter().any(|&c| u16::from(c) >= highlight_threshold);
+        }
+        let mut glare = bright.clone();
+        if dilation > 0 {
+            for v in 0..height {
+                for u in 0..width {
+                    if !bright[v * width + u] {
+                        continue;
+                    }
+                    for y in v.saturating_sub(dilation)..(v + dilation + 1).min(height) {
+                        for x in u.saturating_sub(dilation)..(u + dilation + 1).min(width) {
+                            glare[y * width + x] = true;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(Self {
+            width,
+            height,
+            grey,
+            glare,
+        })
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Bilinear grey level at (x, y); the caller keeps (x, y) inside [0, w − 1) × [0, h − 1).
+    #[inline]
+    fn sample(&self, x: f64, y: f64) -> f32 {
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
+        let i = y0 as usize * self.width + x0 as usize;
+        let g = &self.grey;
+        let top = g[i] + fx * (g[i + 1] - g[i]);
+        let bottom = g[i + self.width] + fx * (g[i + self.width + 1] - g[i + self.width]);
+        top + fy * (bottom - top)
+    }
+}
+
+/// Kinematic stereo settings. The defaults were set on frames of tuning scene 71 (patch
+/// size and correlation floor from true motion and true depth) and are the ones ADR 0016
+/// measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StereoConfig {
+    /// Every `stride`-th pixel in each direction is matched.
+    pub stride: usize,
+    /// The patch is (2r + 1)² pixels.
+    pub patch_radius: usize,
+    /// Least standard deviation of the patch's grey levels (0–255): flat patches match
+    /// anywhere.
+    pub min_texture: f64,
+    /// Least correlation of the best match.
+    pub min_zncc: f64,
+    /// The best match must beat every hypothesis landing more than `guard_px` from it
+    /// by this much (repeated texture matches in several places).
+    pub min_margin: f64,
+    pub guard_px: f64,
+    /// The search: scales spaced by this ratio, over a factor `search_range` either side
+    /// of the coarse estimate.
+    pub step: f64,
+    pub search_range: f64,
+    /// The coarse pass, without a prior: the frame's median depth anywhere in this range
+    /// (m), scales spaced by `coarse_step`, every `coarse_stride`-th pixel.
+    pub depth_range_m: (f64, f64),
+    pub coarse_step: f64,
+    pub coarse_stride: usize,
+    /// A pixel is used only where the scale is well constrained: its landing pixel moves
+    /// at least this far (px) between 0.9 and 1.1 × its scale.
+    pub min_parallax_px: f64,
+    /// Least matched pixels for a frame's scale.
+    pub min_pixels: usize,
+}
+
+impl Default for StereoConfig {
+    fn default() -> Self {
+        Self {
+            stride: 6,
+            patch_radius: 5,
+            min_texture: 2.0,
+            min_zncc: 0.8,
+            min_margin: 0.05,
+            guard_px: 3.0,
+            step: 1.01,
+            search_range: 1.6,
+            depth_range_m: (0.005, 0.5),
+            coarse_step: 1.05,
+            coarse_stride: 12,
+            min_parallax_px: 2.0,
+            min_pixels: 100,
+        }
+    }
+}
+
+/// One frame's kinematic stereo scale.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StereoScale {
+    /// The scale at the frame's median relative depth: metric depth / relative depth
+    /// there, from a robust line through the matched pixels' log scale against their log
+    /// relative depth (see [`frame_scale`]).
+    pub scale: f64,
+    /// The median over the matched pixels of their scale.
+    pub median_ratio: f64,
+    /// The line's slope: 0 where the relative depth's relief is right (every pixel has
+    /// the same scale), 1 − s for a relief at log-log slope s.
+    pub relief_slope: f64,
+    /// Matched pixels.
+    pub pixels: usize,
+    /// Their scales' spread: (75th − 25th percentile) / median.
+    pub spread: f64,
+}
+
+/// One frame pair to sweep.
+struct Sweep<'a> {
+    cam: &'a Camera,
+    target: &'a StereoImage,
+    depth: &'a [f32],
+    reference: &'a StereoImage,
+    /// Frame t's optical frame → frame j's.
+    motion: &'a Isometry3<f64>,
+    cfg: &'a StereoConfig,
+}
+
+/// Buffers reused from pixel to pixel.
+#[derive(Default)]
+struct Scratch {
+    scores: Vec<f64>,
+    patch: Vec<f32>,
+}
+
+impl Sweep<'_> {
+    /// One pixel's match: its scale (refined between grid steps).
+    fn match_pixel(
+        &self,
+        (u, v): (usize, usize),
+        d: f64,
+        grid: &[f64],
+        scratch: &mut Scratch,
+    ) -> Option<f64> {
+        let Self {
+            cam,
+            target,
+            reference,
+            motion,
+            cfg,
+            ..
+        } = *self;
+        let Scratch { scores, patch } = scratch;
+        let r = cfg.patch_radius as isize;
+        let w = target.width;
+        patch.clear();
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let i = (v as isize + dy) as usize * w + (u as isize + dx) as usize;
+                if target.glare[i] {
+                    return None;
+                }
+                patch.push(target.grey[i]);
+            }
+        }
+        let n = patch.len() as f32;
+        let mean = patch.iter().sum::<f32>() / n;
+        let mut norm = 0.0f32;
+        for p in patch.iter_mut() {
+            *p -= mean;
+            norm += *p * *p;
+        }
+        if f64::from((norm / n).sqrt()) < cfg.min_texture {
+            return None;
+        }
+        let norm = norm.sqrt();
+        // The point at scale c lands at c·a + t in frame j.
+        let a: Vector3<f64> = motion.rotation * cam.unproject(u as f64, v as f64, d).coords;
+        let t = motion.translation.vector;
+        let land = |c: f64| cam.project(&Point3::from(a * c + t));
+        let (wmax, hmax) = (
+            (reference.width - 1) as f64 - r as f64,
+            (reference.height - 1) as f64 - r as f64,
+        );
+        scores.clear();
+        for &c in grid {
+            let score = match land(c) {
+                Some((x, y)) if x >= r as f64 && y >= r as f64 && x < wmax && y < hmax => {
+                    let (mut s, mut ss, mut sp) = (0.0f32, 0.0f32, 0.0f32);
+                    let mut k = 0;
+                    for dy in -r..=r {
+                        for dx in -r..=r {
+                            let g = reference.sample(x + dx as f64, y + dy as f64);
+                            s += g;
+                            ss += g * g;
+                            sp += g * patch[k];
+                            k += 1;
+                        }
+                    }
+                    // Σ p̂·(g − ḡ) = Σ p̂·g, the patch being zero-mean.
+                    let var = ss - s * s / n;
+                    if var <= 1e-6 {
+                        -1.0
+                    } else {
+                        f64::from(sp / (norm * var.sqrt()))
+                    }
+                }
+                _ => -1.0,
+            };
+            scores.push(score);
+        }
+        let (best, &top) = scores
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))?;
+        if top < cfg.min_zncc || best == 0 || best + 1 == grid.len() {
+            return None;
+        }
+        let at = land(grid[best])?;
+        let rival = grid
+            .iter()
+            .zip(scores.iter())
+            .filter(|(c, _)| {
+                land(**c).is_none_or(|p| (p.0 - at.0).hypot(p.1 - at.1) > cfg.guard_px)
+            })
+            .map(|(_, s)| *s)
+            .fold(-1.0f64, f64::max);
+        if top - rival < cfg.min_margin {
+            return None;
+        }
+        let c = grid[best];
+        let (p0, p1) = (land(c / 1.1)?, land(c * 1.1)?);
+        if ((p1.0 - p0.0).powi(2) + (p1.1 - p0.1).powi(2)).sqrt() < cfg.min_parallax_px {
+            return None;
+        }
+        // A parabola through the three scores about the best, in log scale.
+        let (sm, sp) = (scores[best - 1], scores[best + 1]);
+        let curvature = sm - 2.0 * top + sp;
+        let shift = if curvature < 0.0 {
+            (0.5 * (sm - sp) / curvature).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        Some(c * (grid[best + 1] / c).powf(shift))
+    }
+
+    /// The matched pixels' (relative depth, scale) on a grid of pixels and scales.
+    fn run(&self, grid: &[f64], stride: usize) -> Vec<(f64, f64)> {
+        let r = self.cfg.patch_radius;
+        let (w, h) = (self.target.width, self.target.height);
+        let mut scratch = Scratch::default();
+        let mut out = Vec::new();
+        for v in (r..h - r).step_by(stride.max(1)) {
+            for u in (r..w - r).step_by(stride.max(1)) {
+                let d = f64::from(self.depth[v * w + u]);
+                if !(d.is_finite() && d > 0.0) {
+                    continue;
+                }
+                if let Some(c) = self.match_pixel((u, v), d, grid, &mut scratch) {
+                    out.push((d, c));
+                }
+            }
+        }
+        out
+    }
+}
+
+/// The scales `lo · step^k` up to `hi`.
+fn log_grid(lo: f64, hi: f64, step: f64) -> Vec<f64> {
+    let n = ((hi / lo).ln() / step.ln()).ceil().max(1.0) as usize;
+    (0..=n).map(|k| lo * step.powi(k as i32)).collect()
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// The scale of frame t's relative `depth` (its own unit) from the kinematic motion
+/// `t_to_j` (metres; a point in frame t's optical frame → the same point in frame j's)
+/// and the two images. `prior`, a scale near the answer, skips the coarse pass. None
+/// where too few pixels match (a still scope, a textureless or blurred frame).
+pub fn frame_scale(
+    cam: &Camera,
+    target: &StereoImage,
+    depth: &[f32],
+    reference: &StereoImage,
+    t_to_j: &Isometry3<f64>,
+    prior: Option<f64>,
+    cfg: &StereoConfig,
+) -> Result<Option<StereoScale>, DdsoError> {
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    for (what, img) in [("image", target), ("reference image", reference)] {
+        if img.width != w || img.height != h {
+            return Err(DdsoError::Config(format!(
+                "kinematic stereo: the {what} is {}×{}, the camera {w}×{h}",
+                img.width, img.height
+            )));
+        }
+    }
+    if depth.len() != w * h {
+        return Err(DdsoError::Config(format!(
+            "kinematic stereo: the depth has {} pixels, the camera {w}×{h}",
+            depth.len()
+        )));
+    }
+    if !(cfg.step > 1.0 && cfg.coarse_step > 1.0 && cfg.search_range > 1.0) {
+        return Err(DdsoError::Config(
+            "kinematic stereo: step, coarse_step and search_range must be above 1".into(),
+        ));
+    }
+    let sweep = Sweep {
+        cam,
+        target,
+        depth,
+        reference,
+        motion: t_to_j,
+        cfg,
+    };
+    let Some(m) = crate::median_depth(depth) else {
+        return Ok(None);
+    };
+    let centre = match prior {
+        Some(c) if c.is_finite() && c > 0.0 => c,
+        _ => {
+            let (lo, hi) = cfg.depth_range_m;
+            let grid = log_grid(lo / m, hi / m, cfg.coarse_step);
+            let mut coarse: Vec<f64> = sweep
+                .run(&grid, cfg.coarse_stride)
+                .into_iter()
+                .map(|(_, c)| c)
+                .collect();
+            if coarse.len() < 10 {
+                return Ok(None);
+            }
+            coarse.sort_by(f64::total_cmp);
+            quantile(&coarse, 0.5)
+        }
+    };
+    let grid = log_grid(
+        centre / cfg.search_range,
+        centre * cfg.search_range,
+        cfg.step,
+    );
+    let matched = sweep.run(&grid, cfg.stride);
+    if matched.len() < cfg.min_pixels {
+        return Ok(None);
+    }
+    let mut scales: Vec<f64> = matched.iter().map(|x| x.1).collect();
+    scales.sort_by(f64::total_cmp);
+    let median = quantile(&scales, 0.5);
+    let (at_median, slope) = scale_at(&matched, m);
+    Ok(Some(StereoScale {
+        scale: at_median,
+        median_ratio: median,
+        relief_slope: slope,
+        pixels: scales.len(),
+        spread: (quantile(&scales, 0.75) - quantile(&scales, 0.25)) / median,
+    }))
+}
+
+/// Ridge on the slope of [`scale_at`]'s line, in (log units)² per pixel: it halves the
+/// slope only where the matched pixels' log relative depths spread by 0.1 % or less (a
+/// slope the depths cannot determine then falls to 0, and the line's level is their mean
+/// scale). Not more: the matched pixels may cover a narrow band of depths (the texture
+/// resolves less further away), and a slope shrunk there misplaces the level at the
+/// median.
+const SLOPE_RIDGE: f64 = 1e-6;
+
+/// The scale at relative depth `m`, and the slope: the line log c = α + β·log(d / m)
+/// through the matched pixels (d, c), fitted by least squares twice, the second time
+/// without the pixels whose residual is beyond 3 robust σ of the first (false matches).
+/// Why at the median: the frame's scale is defined as median metric depth / median
+/// relative depth, and for a relief that is off by a power law (metric ∝ dˢ) that is
+/// exactly the pixels' scale at the median relative depth, wherever the matched
+/// (textured) pixels happen to lie; their own median scale is not, when they lie nearer
+/// or further than the frame's median.
+fn scale_at(matched: &[(f64, f64)], m: f64) -> (f64, f64) {
+    let pts: Vec<(f64, f64)> = matched
+        .iter()
+        .map(|&(d, c)| ((d / m).ln(), c.ln()))
+        .collect();
+    let fit = |keep: &dyn Fn(&(f64, f64)) -> bool| -> (f64, f64) {
+        let kept: Vec<&(f64, f64)> = pts.iter().filter(|p| keep(p)).collect();
+        let n = kept.len() as f64;
+        let (mx, my) = (
+            kept.iter().map(|p| p.0).sum::<f64>() / n,
+            kept.iter().map(|p| p.1).sum::<f64>() / n,
+        );
+        let sxy: f64 = kept.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+        let sxx: f64 = kept.iter().map(|p| (p.0 - mx).powi(2)).sum();
+        let beta = sxy / (sxx + SLOPE_RIDGE * n);
+        (my - beta * mx, beta)
+    };
+    let (a, b) = fit(&|_| true);
+    let mut res: Vec<f64> = pts.iter().map(|p| (p.1 - a - b * p.0).abs()).collect();
+    res.sort_by(f64::total_cmp);
+    let limit = 3.0 * 1.4826 * quantile(&res, 0.5);
+    let (a, b) = fit(&|p| (p.1 - a - b * p.0).abs() <= limit);
+    (a.exp(), b)
+}

@@ -1,0 +1,245 @@
+//! Kinematic stereo on a rendered textured plane: the scale comes back from a known
+//! motion, follows the motion's length (it is read from the kinematics, not assumed),
+//! and there is none without parallax.
+
+use ddso_scale::kinematic_stereo::{StereoConfig, StereoImage, frame_scale};
+use metriscope_camera::Camera;
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+const W: usize = 160;
+const H: usize = 128;
+
+fn camera() -> Camera {
+    Camera::pinhole(W as u32, H as u32, 150.0, 150.0, 79.5, 63.5)
+}
+
+/// The tissue: the plane z = 0.05 + 0.5·x (m, depths ±25 % across the view) with a smooth random texture of
+/// wavelengths 2–6 mm (6–18 px at 50 mm).
+struct Plane {
+    waves: Vec<(f64, f64, f64, f64)>,
+}
+
+impl Plane {
+    fn new() -> Self {
+        // A fixed LCG: the texture is the same on every machine.
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let waves = (0..24)
+            .map(|_| {
+                let angle = next() * std::f64::consts::TAU;
+                let wavelength = 0.002 + 0.004 * next();
+                let k = std::f64::consts::TAU / wavelength;
+                (
+                    k * angle.cos(),
+                    k * angle.sin(),
+                    next() * std::f64::consts::TAU,
+                    0.5 + next(),
+                )
+            })
+            .collect();
+        Self { waves }
+    }
+
+    fn texture(&self, x: f64, y: f64) -> f64 {
+        let n = self.waves.len() as f64;
+        self.waves
+            .iter()
+            .map(|(kx, ky, phase, a)| a * (kx * x + ky * y + phase).sin())
+            .sum::<f64>()
+            / n.sqrt()
+    }
+
+    /// Where the ray from `origin` along `dir` meets the plane (ray parameter).
+    fn hit(&self, origin: &Vector3<f64>, dir: &Vector3<f64>) -> f64 {
+        (0.05 - origin.z + 0.5 * origin.x) / (dir.z - 0.5 * dir.x)
+    }
+
+    /// The image of a camera at `pose` (camera → world), and its z-depth.
+    fn render(&self, cam: &Camera, pose: &Isometry3<f64>) -> (Vec<u8>, Vec<f32>) {
+        let mut rgb = Vec::with_capacity(W * H * 3);
+        let mut depth = Vec::with_capacity(W * H);
+        let origin = pose.translation.vector;
+        for v in 0..H {
+            for u in 0..W {
+                let ray = cam.unproject(u as f64, v as f64, 1.0).coords;
+                let dir = pose.rotation * ray;
+                let s = self.hit(&origin, &dir);
+                let p = origin + dir * s;
+                let g = (128.0 + 50.0 * self.texture(p.x, p.y)).clamp(0.0, 240.0) as u8;
+                rgb.extend([g, g, g]);
+                depth.push(s as f32);
+            }
+        }
+        (rgb, depth)
+    }
+}
+
+/// Frame t at the origin and frame j moved by `offset` (m) and turned by 20 mrad:
+/// frame t's image and true depth, frame j's image, and the motion t → j.
+fn pair(offset: Vector3<f64>) -> (StereoImage, Vec<f32>, StereoImage, Isometry3<f64>) {
+    let (cam, plane) = (camera(), Plane::new());
+    let (rgb_t, depth) = plane.render(&cam, &Isometry3::identity());
+    let turn = UnitQuaternion::from_rotation_matrix(&Rotation3::from_euler_angles(0.0, 0.02, 0.0));
+    let pose_j = Isometry3::from_parts(Translation3::from(offset), turn);
+    let (rgb_j, _) = plane.render(&cam, &pose_j);
+    let image = |rgb: &[u8]| StereoImage::from_rgb8(rgb, W, H, 245, 2).expect("an RGB8 image");
+    (image(&rgb_t), depth, image(&rgb_j), pose_j.inverse())
+}
+
+/// Relative depth in a unit of 1/40 m: the scale to recover is 1/40.
+const UNIT: f64 = 1.0 / 40.0;
+
+fn relative(depth: &[f32]) -> Vec<f32> {
+    depth
+        .iter()
+        .map(|&z| (f64::from(z) / UNIT) as f32)
+        .collect()
+}
+
+#[test]
+fn the_scale_comes_back_from_a_known_motion() {
+    let cam = camera();
+    let (t, depth, j, motion) = pair(Vector3::new(0.003, 0.001, 0.001));
+    let cfg = StereoConfig::default();
+    let est = frame_scale(&cam, &t, &relative(&depth), &j, &motion, None, &cfg)
+        .expect("valid input")
+        .expect("a scale");
+    // The search's 1 % grid is refined by a parabola, and each pixel's match is a
+    // median over hundreds: well under 1 %.
+    assert!(
+        (est.scale / UNIT - 1.0).abs() < 0.01,
+        "scale {} for {UNIT} ({} pixels)",
+        est.scale,
+        est.pixels
+    );
+    assert!(est.pixels >= cfg.min_pixels);
+    // With a prior 20 % off the coarse pass is skipped, and the answer is the same.
+    let with_prior = frame_scale(
+        &cam,
+        &t,
+        &relative(&depth),
+        &j,
+        &motion,
+        Some(UNIT * 1.2),
+        &cfg,
+    )
+    .expect("valid input")
+    .expect("a scale");
+    assert!((with_prior.scale / UNIT - 1.0).abs() < 0.01);
+}
+
+#[test]
+fn the_scale_follows_the_kinematic_translation() {
+    // The kinematics say the scope moved 10 % less than it did: the point at scale c
+    // must then lie 10 % nearer to land where it is seen, so c reads 10 % low.
+    let cam = camera();
+    let (t, depth, j, motion) = pair(Vector3::new(0.003, 0.001, 0.001));
+    let short = Isometry3::from_parts(
+        Translation3::from(motion.translation.vector * 0.9),
+        motion.rotation,
+    );
+    let est = frame_scale(
+        &cam,
+        &t,
+        &relative(&depth),
+        &j,
+        &short,
+        None,
+        &StereoConfig::default(),
+    )
+    .expect("valid input")
+    .expect("a scale");
+    assert!(
+        (est.scale / (0.9 * UNIT) - 1.0).abs() < 0.02,
+        "scale {} for {}",
+        est.scale,
+        0.9 * UNIT
+    );
+}
+
+#[test]
+fn no_parallax_gives_no_scale_and_bad_input_is_named() {
+    let cam = camera();
+    // A pure turn moves every pixel alike whatever its depth.
+    let (t, depth, j, motion) = pair(Vector3::zeros());
+    let est = frame_scale(
+        &cam,
+        &t,
+        &relative(&depth),
+        &j,
+        &motion,
+        None,
+        &StereoConfig::default(),
+    )
+    .expect("valid input");
+    assert!(est.is_none(), "a scale without parallax: {est:?}");
+
+    let err = StereoImage::from_rgb8(&[0; 10], W, H, 245, 2).expect_err("a short image");
+    assert!(err.to_string().contains("160×128"), "{err}");
+    let err = frame_scale(
+        &cam,
+        &t,
+        &relative(&depth)[..100],
+        &j,
+        &motion,
+        None,
+        &StereoConfig::default(),
+    )
+    .expect_err("a short depth");
+    assert!(err.to_string().contains("depth has 100 pixels"), "{err}");
+}
+
+#[test]
+fn a_wrong_relief_gives_the_scale_at_the_median_depth() {
+    // The relative depth with its relief halved (∝ √Z): each pixel's own scale Z/d
+    // then grows with depth, and the frame's scale, median Z / median d, is the one at
+    // the median relative depth. Within 1 %: the pixels' scales scatter by under 1 %
+    // about the line when the relief is right (the test above).
+    let cam = camera();
+    let (t, depth, j, motion) = pair(Vector3::new(-0.003, 0.001, 0.001));
+    let squashed: Vec<f32> = depth.iter().map(|&z| z.sqrt()).collect();
+    let median = |v: &[f32]| {
+        let mut v = v.to_vec();
+        v.sort_by(f32::total_cmp);
+        f64::from(v[v.len() / 2])
+    };
+    let truth = median(&depth) / median(&squashed);
+    let est = frame_scale(
+        &cam,
+        &t,
+        &squashed,
+        &j,
+        &motion,
+        None,
+        &StereoConfig {
+            stride: 3,
+            ..StereoConfig::default()
+        },
+    )
+    .expect("valid input")
+    .expect("a scale");
+    assert!(
+        (est.scale / truth - 1.0).abs() < 0.01,
+        "scale {} for {truth}: {est:?}",
+        est.scale
+    );
+    // Here the matched pixels lie mostly on the nearer part of the plane, so their own
+    // median scale is low (by 8 % when this was written): the line is what carries it
+    // to the median.
+    assert!(
+        est.median_ratio / truth < 0.96,
+        "median ratio {} for {truth}",
+        est.median_ratio
+    );
+    // c = Z/√Z = √Z = d: on log d the slope is 1 (1 − the relief's 0.5, over its 0.5).
+    assert!(
+        est.relief_slope > 0.7 && est.relief_slope < 1.3,
+        "slope {}",
+        est.relief_slope
+    );
+}
