@@ -1386,6 +1386,66 @@ fn filtered_stereo(raw: &[Option<f64>], online: bool) -> Vec<Option<f64>> {
         .collect()
 }
 
+/// Frames between stereo scales chained causally: a frame without a stereo scale takes
+/// its scale from frame j = t − `STEREO_CHAIN_STEP` (which has one, stereo or chained)
+/// through the kinematic motion and the two relative depths, as in
+/// `kinematic_unit_experiment`: per pixel, the point of t at scale s_t moved by T lands
+/// at depth s_t·(R p).z + t_z, which must be s_j times frame j's relative depth there,
+/// so s_t is the median of (s_j·d_j − t_z) / (R p).z (where it lands is taken at the
+/// previous frame's scale).
+fn chained_stereo(scene: &Scene, r: &Run, offset: i64, raw: &[Option<f64>]) -> Vec<Option<f64>> {
+    let cam = scene.cam;
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let smooth = r.kinematics.smoothed(5);
+    let mut out: Vec<Option<f64>> = vec![None; raw.len()];
+    for t in 0..raw.len() {
+        if raw[t].is_some() {
+            out[t] = raw[t];
+            continue;
+        }
+        let Some(j) = t.checked_sub(STEREO_CHAIN_STEP) else {
+            continue;
+        };
+        let Some(sj) = out[j] else {
+            continue;
+        };
+        let (ft, fj) = (&scene.frames[t], &scene.frames[j]);
+        let Some(m) = smooth.relative(fj.stamp_ns + offset, ft.stamp_ns + offset) else {
+            continue;
+        };
+        let guess = out[t - 1].unwrap_or(sj);
+        let mut ratios = Vec::new();
+        for v in (2..h - 2).step_by(4) {
+            for u in (2..w - 2).step_by(4) {
+                let d = f64::from(ft.relative[v * w + u]);
+                if !(d.is_finite() && d > 0.0) {
+                    continue;
+                }
+                let rp = m.rotation * cam.unproject(u as f64, v as f64, d).coords;
+                let x = rp * guess + m.translation.vector;
+                let Some((pu, pv)) = cam.project(&nalgebra::Point3::from(x)) else {
+                    continue;
+                };
+                let (iu, iv) = (pu.round() as i64, pv.round() as i64);
+                if iu < 0 || iv < 0 || iu >= w as i64 || iv >= h as i64 || rp.z <= 0.0 {
+                    continue;
+                }
+                let dj = f64::from(fj.relative[iv as usize * w + iu as usize]);
+                if dj.is_finite() && dj > 0.0 {
+                    ratios.push((sj * dj - m.translation.vector.z) / rp.z);
+                }
+            }
+        }
+        if ratios.len() > 100 {
+            out[t] = Some(median(&mut ratios));
+        }
+    }
+    out
+}
+
+/// The chain's step (frames).
+const STEREO_CHAIN_STEP: usize = 5;
+
 /// DDSO's filtered scale as shipped, per frame (None where not valid).
 fn ddso_per_frame(r: &Run, offset: i64) -> Vec<Option<f64>> {
     let cfg = DdsoConfig::network_depth();
@@ -1411,13 +1471,13 @@ fn stereo_against_ddso(
     scenario: Scenario,
     style: Style,
     seed: u64,
-) -> (String, [Option<PerFrameScore>; 4]) {
+) -> (String, [Option<PerFrameScore>; 5]) {
     let scene = render_scene(scenario, style, seed);
     let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
     let Some((offset, _)) = offset_of(&r, &r.offset_poses) else {
         return (
             format!("{scenario:?} {style:?} {seed}: no offset"),
-            [None; 4],
+            [None; 5],
         );
     };
     let started = std::time::Instant::now();
@@ -1428,16 +1488,18 @@ fn stereo_against_ddso(
         PerFrameScore::of(&raw, &r),
         PerFrameScore::of(&filtered_stereo(&raw, false), &r),
         PerFrameScore::of(&filtered_stereo(&raw, true), &r),
+        PerFrameScore::of(&chained_stereo(&scene, &r, offset, &raw), &r),
     ];
     (
         format!(
-            "{scenario:?} {style:?} {seed} ({} failures, offset {:+.0} ms off, stereo {ms_per_frame:.0} ms a frame): DDSO {} | stereo {} | offline {} | online {}",
+            "{scenario:?} {style:?} {seed} ({} failures, offset {:+.0} ms off, stereo {ms_per_frame:.0} ms a frame): DDSO {} | stereo {} | offline {} | online {} | chained {}",
             r.failures,
             (offset - r.true_offset_ns) as f64 / 1e6,
             PerFrameScore::show(scores[0]),
             PerFrameScore::show(scores[1]),
             PerFrameScore::show(scores[2]),
             PerFrameScore::show(scores[3]),
+            PerFrameScore::show(scores[4]),
         ),
         scores,
     )
@@ -1464,6 +1526,7 @@ fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
         "stereo, raw",
         "stereo, offline",
         "stereo, online",
+        "stereo, chained between",
     ]
     .iter()
     .enumerate()
@@ -1481,9 +1544,9 @@ fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
 
 /// Kinematic stereo's scale against DDSO's on the roll gate's tuning scenes (printed;
 /// `cargo test -p metriscope_pipeline_tests --test network_scale -- --ignored
-/// --nocapture kinematic_stereo_on_tuning`; `STEREO=seed,…` picks scenes; about 17
+/// --nocapture kinematic_stereo_on_tuning`; `STEREO=seed,…` picks scenes; about 12
 /// minutes): per scene, at the offset found, DDSO's filtered scale as shipped, the stereo
-/// scale per frame, and filtered offline and online, each scored over the sequence and
+/// scale per frame, filtered offline and online and chained between (causal), each scored over the sequence and
 /// per frame (ADR 0016).
 #[test]
 #[ignore = "experiment printout (one tracking per scene, 34 scenes)"]
@@ -1508,6 +1571,20 @@ fn kinematic_stereo_on_tuning_scenes() {
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn kinematic_stereo_on_the_held_out_block() {
     let scenes: Vec<_> = held_out_block(HELD_OUT_FIRST)
+        .into_iter()
+        .map(|(sc, seed)| (sc, Style::Fatty, seed))
+        .collect();
+    print_stereo_against_ddso(&scenes);
+}
+
+/// The same on a block never run before, 5931–5938, scored once when the stereo scale
+/// and its chain were frozen (printed; `cargo test -p metriscope_pipeline_tests --test
+/// network_scale -- --ignored --nocapture kinematic_stereo_on_a_fresh`; ADR 0016): the
+/// block above had been seen by the stereo scale before the chain was added.
+#[test]
+#[ignore = "printout (one tracking per scene, 8 scenes)"]
+fn kinematic_stereo_on_a_fresh_block() {
+    let scenes: Vec<_> = held_out_block(seeds::TEST.start + 931)
         .into_iter()
         .map(|(sc, seed)| (sc, Style::Fatty, seed))
         .collect();
