@@ -375,6 +375,13 @@ pub fn frame_scale(
             "kinematic stereo: step, coarse_step and search_range must be above 1".into(),
         ));
     }
+    if cfg.stride == 0 || cfg.coarse_stride == 0 || 2 * cfg.patch_radius + 2 > w.min(h) {
+        return Err(DdsoError::Config(format!(
+            "kinematic stereo: strides must be at least 1 and a patch of radius {} must fit \
+             a {w}×{h} image",
+            cfg.patch_radius
+        )));
+    }
     let sweep = Sweep {
         cam,
         target,

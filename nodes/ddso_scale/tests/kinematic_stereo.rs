@@ -192,6 +192,20 @@ fn no_parallax_gives_no_scale_and_bad_input_is_named() {
     )
     .expect_err("a short depth");
     assert!(err.to_string().contains("depth has 100 pixels"), "{err}");
+    let err = frame_scale(
+        &cam,
+        &t,
+        &relative(&depth),
+        &j,
+        &motion,
+        None,
+        &StereoConfig {
+            patch_radius: 64,
+            ..StereoConfig::default()
+        },
+    )
+    .expect_err("a patch larger than the image");
+    assert!(err.to_string().contains("radius 64"), "{err}");
 }
 
 #[test]
