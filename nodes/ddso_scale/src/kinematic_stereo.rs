@@ -17,8 +17,8 @@
 //! law (Z ∝ dˢ, a network on an unfamiliar style) the pixels' c grow or shrink with d,
 //! and the frame's scale is exactly their c *at the median d*. So the scale is read there,
 //! from a robust line through log c against log d, and not as the matched pixels' own
-//! median: the pixels that match are the textured, well-resolved ones, often nearer or
-//! further than the frame's median.
+//! median: the pixels that match are the textured, well-resolved ones, which need not
+//! lie at the frame's median depth.
 //!
 //! This is plane-sweep stereo with the kinematics as the baseline. What it cannot
 //! escape: an error of the kinematic translation along the parallax enters the scale in
@@ -111,7 +111,7 @@ impl StereoImage {
 }
 
 /// Kinematic stereo settings. The defaults were set on frames of tuning scene 71 (patch
-/// size and correlation floor from true motion and true depth) and are the ones ADR 0016
+/// size and correlation floor, with true motion and true depth) and are the ones ADR 0016
 /// measured.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StereoConfig {
