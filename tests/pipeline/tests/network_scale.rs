@@ -915,6 +915,21 @@ fn roll_gate_tuning_scenes() -> Vec<(Scenario, Style, u64)> {
         .collect()
 }
 
+/// The roll gate's tuning scenes, or those whose seeds the environment variable `var`
+/// lists (comma-separated).
+fn picked_tuning_scenes(var: &str) -> Vec<(Scenario, Style, u64)> {
+    let pick: Vec<u64> = std::env::var(var)
+        .unwrap_or_default()
+        .split(',')
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap_or_else(|_| panic!("{var}: seeds")))
+        .collect();
+    roll_gate_tuning_scenes()
+        .into_iter()
+        .filter(|s| pick.is_empty() || pick.contains(&s.2))
+        .collect()
+}
+
 /// One variant's summary over scenes (errors as fractions, None without a valid
 /// estimate): how many have an estimate, how many are within 3 %, the worst and the
 /// median |error|.
@@ -1062,16 +1077,7 @@ fn tuning_of_the_roll_gate() {
 #[test]
 #[ignore = "experiment printout (one tracking per scene, 34 scenes)"]
 fn kinematic_unit_experiment() {
-    let pick: Vec<u64> = std::env::var("KINUNIT")
-        .unwrap_or_default()
-        .split(',')
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().expect("KINUNIT: seeds"))
-        .collect();
-    let scenes: Vec<_> = roll_gate_tuning_scenes()
-        .into_iter()
-        .filter(|s| pick.is_empty() || pick.contains(&s.2))
-        .collect();
+    let scenes = picked_tuning_scenes("KINUNIT");
     let k: usize = std::env::var("KINUNIT_STEP")
         .ok()
         .map_or(5, |v| v.parse().expect("KINUNIT_STEP: frames"));
@@ -1551,17 +1557,7 @@ fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
 #[test]
 #[ignore = "experiment printout (one tracking per scene, 34 scenes)"]
 fn kinematic_stereo_on_tuning_scenes() {
-    let pick: Vec<u64> = std::env::var("STEREO")
-        .unwrap_or_default()
-        .split(',')
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().expect("STEREO: seeds"))
-        .collect();
-    let scenes: Vec<_> = roll_gate_tuning_scenes()
-        .into_iter()
-        .filter(|s| pick.is_empty() || pick.contains(&s.2))
-        .collect();
-    print_stereo_against_ddso(&scenes);
+    print_stereo_against_ddso(&picked_tuning_scenes("STEREO"));
 }
 
 /// The same on the held-out block of the test command, 5921–5928 (printed; `cargo test
