@@ -3,6 +3,11 @@
   ros__parameters:
     # online: causal estimate per frame; offline: centred window, published at the end.
     mode: online
+    # What /scale carries. ddso: the tracked translations against the kinematic ones (the
+    # settings below). kinematic_stereo: each frame's own scale from /camera/image_raw and
+    # depth_topic matched along the kinematic motion (stereo_* and chain_step below); the
+    # tracked poses then serve only the time offset (README, ADR 0017).
+    scale_source: ddso
     # Frame pairs in the sliding window (N), the fewest for a valid estimate, and the largest
     # relative standard error of a valid estimate.
     window: 40
@@ -41,3 +46,23 @@
     max_time_offset: 0.2
     offset_warmup: 60
     frame_id: camera_optical_frame
+    # kinematic_stereo: stereo is tried on every stereo_every-th frame against the earlier
+    # frame, at most stereo_lookback back and stereo_min_baseline (m) away by the
+    # kinematics averaged over ±kinematic_smoothing samples, that moves the image most;
+    # the other frames (and stereo frames without parallax) take the scale of an earlier
+    # frame carried through the motion and the two depths: with chain_link fixed_step the
+    # frame chain_step back (keep stereo_every and chain_step without a common factor),
+    # with latest_stereo the latest stereo frame within chain_step. Specular highlights
+    # (any channel ≥ highlight_threshold, dilated by highlight_dilation px) are not
+    # matched. input_binning: 1280×1024 frames are matched at 320×256 with 4. Frames wait
+    # for the time offset at most max_waiting_frames (300 online, 2000 offline when not
+    # set; 0.75 MB a frame at 320×256). Chosen on tuning scenes: ADR 0017.
+    stereo_every: 3
+    stereo_lookback: 45
+    stereo_min_baseline: 0.003
+    kinematic_smoothing: 5
+    chain_step: 5
+    chain_link: fixed_step
+    highlight_threshold: 245
+    highlight_dilation: 2
+    input_binning: 1

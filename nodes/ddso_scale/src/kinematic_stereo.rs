@@ -24,7 +24,8 @@
 //! escape: an error of the kinematic translation along the parallax enters the scale in
 //! proportion (zero-mean jitter to first order only, so a median over frames averages
 //! it), and the time offset must be known (DDSO's offset search gives it). Measured
-//! against DDSO in ADR 0016; not yet used by the node.
+//! against DDSO in ADR 0016; the node runs it through [`crate::stereo_chain`]
+//! (`scale_source: kinematic_stereo`, ADR 0017).
 
 use metriscope_camera::Camera;
 use nalgebra::{Isometry3, Point3, Vector3};

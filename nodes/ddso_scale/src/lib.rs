@@ -59,6 +59,7 @@
 use std::collections::{BTreeMap, VecDeque};
 
 pub mod kinematic_stereo;
+pub mod stereo_chain;
 pub mod stream;
 pub use stream::{OfflineStream, OffsetOutcome, OffsetSearch, OffsetSource, OnlineStream};
 
@@ -158,6 +159,19 @@ pub fn median_depth(depth: &[f32]) -> Option<f64> {
     Some(f64::from(*m))
 }
 
+/// The pose at `stamp_ns` between samples `a` and `b` (a ≤ stamp ≤ b): translation
+/// interpolated linearly, rotation by slerp.
+fn interpolate(a: &StampedPose, b: &StampedPose, stamp_ns: i64) -> Isometry3<f64> {
+    let f = (stamp_ns - a.stamp_ns) as f64 / (b.stamp_ns - a.stamp_ns) as f64;
+    let t = a
+        .pose
+        .translation
+        .vector
+        .lerp(&b.pose.translation.vector, f);
+    let r = a.pose.rotation.slerp(&b.pose.rotation, f);
+    Isometry3::from_parts(Translation3::from(t), r)
+}
+
 /// A bounded, time-ordered pose history with SE(3) interpolation.
 #[derive(Debug, Clone)]
 pub struct PoseHistory {
@@ -219,14 +233,7 @@ impl PoseHistory {
             return Some(b.pose);
         }
         let a = self.poses.get(i.checked_sub(1)?)?;
-        let f = (stamp_ns - a.stamp_ns) as f64 / (b.stamp_ns - a.stamp_ns) as f64;
-        let t = a
-            .pose
-            .translation
-            .vector
-            .lerp(&b.pose.translation.vector, f);
-        let r = a.pose.rotation.slerp(&b.pose.rotation, f);
-        Some(Isometry3::from_parts(Translation3::from(t), r))
+        Some(interpolate(a, b, stamp_ns))
     }
 
     /// The mean rotation over `half_width_ns` either side of `stamp_ns`: the rotations
@@ -297,29 +304,61 @@ impl PoseHistory {
     /// A symmetric window does not shift a motion in time; it divides white jitter's σ by
     /// about √(2·half_width + 1).
     pub fn smoothed(&self, half_width: usize) -> PoseHistory {
-        let n = self.poses.len();
         let mut out = PoseHistory::new(self.capacity);
-        for i in 0..n {
-            let (lo, hi) = (i.saturating_sub(half_width), (i + half_width).min(n - 1));
-            // Symmetric at the ends too: as many samples on each side.
-            let h = (i - lo).min(hi - i);
-            let (lo, hi) = (i - h, i + h);
-            let q0 = self.poses[i].pose.rotation.coords;
-            let (mut t, mut q) = (Vector3::zeros(), nalgebra::Vector4::zeros());
-            for p in self.poses.range(lo..=hi) {
-                t += p.pose.translation.vector;
-                let c = p.pose.rotation.coords;
-                q += if c.dot(&q0) < 0.0 { -c } else { c };
-            }
-            let k = (hi - lo + 1) as f64;
-            let rotation =
-                nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(q / k));
-            out.poses.push_back(StampedPose {
-                stamp_ns: self.poses[i].stamp_ns,
-                pose: Isometry3::from_parts(Translation3::from(t / k), rotation),
-            });
-        }
+        out.poses = (0..self.poses.len())
+            .map(|i| self.smoothed_sample(i, half_width))
+            .collect();
         out
+    }
+
+    /// Sample `i` as [`PoseHistory::smoothed`] gives it.
+    fn smoothed_sample(&self, i: usize, half_width: usize) -> StampedPose {
+        let n = self.poses.len();
+        let (lo, hi) = (i.saturating_sub(half_width), (i + half_width).min(n - 1));
+        // Symmetric at the ends too: as many samples on each side.
+        let h = (i - lo).min(hi - i);
+        let (lo, hi) = (i - h, i + h);
+        let q0 = self.poses[i].pose.rotation.coords;
+        let (mut t, mut q) = (Vector3::zeros(), nalgebra::Vector4::zeros());
+        for p in self.poses.range(lo..=hi) {
+            t += p.pose.translation.vector;
+            let c = p.pose.rotation.coords;
+            q += if c.dot(&q0) < 0.0 { -c } else { c };
+        }
+        let k = (hi - lo + 1) as f64;
+        let rotation = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::from(q / k));
+        StampedPose {
+            stamp_ns: self.poses[i].stamp_ns,
+            pose: Isometry3::from_parts(Translation3::from(t / k), rotation),
+        }
+    }
+
+    /// `self.smoothed(half_width).at(stamp_ns)` without smoothing the whole history: the
+    /// two smoothed samples around the stamp, interpolated (what a stream needs per frame).
+    pub fn smoothed_at(&self, stamp_ns: i64, half_width: usize) -> Option<Isometry3<f64>> {
+        let i = self.poses.partition_point(|p| p.stamp_ns < stamp_ns);
+        let b = self.poses.get(i)?;
+        if b.stamp_ns == stamp_ns {
+            return Some(self.smoothed_sample(i, half_width).pose);
+        }
+        let i0 = i.checked_sub(1)?;
+        let (a, b) = (
+            self.smoothed_sample(i0, half_width),
+            self.smoothed_sample(i, half_width),
+        );
+        Some(interpolate(&a, &b, stamp_ns))
+    }
+
+    /// Motion between two stamps of the smoothed history ([`PoseHistory::smoothed_at`]),
+    /// in the camera frame of the first.
+    pub fn smoothed_relative(&self, t0: i64, t1: i64, half_width: usize) -> Option<Isometry3<f64>> {
+        Some(self.smoothed_at(t0, half_width)?.inverse() * self.smoothed_at(t1, half_width)?)
+    }
+
+    /// Samples held after `stamp_ns` (a stream waits for `half_width` of them before it
+    /// reads the smoothed pose there, so that its window is whole).
+    pub fn samples_after(&self, stamp_ns: i64) -> usize {
+        self.poses.len() - self.poses.partition_point(|p| p.stamp_ns <= stamp_ns)
     }
 
     /// The white jitter of the held positions, E‖n‖² of one sample (m²): from the

@@ -15,22 +15,37 @@
 //! then comes from the kinematics, so that the scale does not follow the depth's relief.
 //! With `max_roll_disagreement` (rad; 0.01 in the shipped params file, 0 = off) pairs
 //! whose tracked roll disagrees with the kinematic one by more are left out of the fit.
+//!
+//! `scale_source: kinematic_stereo` publishes another scale on `/scale`: each frame's own,
+//! from `/camera/image_raw` and `depth_topic` (matched by stamp), `/camera/camera_info`
+//! and the kinematics, without the tracked translations (`ddso_scale::stereo_chain`,
+//! ADR 0017). Stereo is tried on every `stereo_every`-th frame and the frames between are
+//! chained. The tracked poses then serve only the time offset (with
+//! `estimate_time_offset`; frames wait for it, at most `max_waiting_frames`). Its
+//! estimates come out as frames are processed, in both modes.
 
 use std::cell::RefCell;
 use std::rc::Rc;
 
 use anyhow::{Context as _, bail};
+use ddso_scale::kinematic_stereo::StereoConfig;
+use ddso_scale::stereo_chain::{
+    FrameScale, ScaleSource, StereoChainConfig, StereoFrame, StereoStream,
+};
 use ddso_scale::stream::Output;
 use ddso_scale::{
     DdsoConfig, Estimate, OfflineStream, OffsetOutcome, OffsetSearch, OnlineStream, StampedPose,
 };
+use metriscope_camera::Camera;
+use metriscope_camera::binning::{DEPTH_AGREEMENT, bin_depth, bin_rgb8, working_camera};
 use metriscope_msgs::geometry_msgs::PoseStamped;
-use metriscope_msgs::image_convert::depth_mm;
+use metriscope_msgs::image_convert::{depth_mm, rgb8};
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
 use metriscope_msgs::pose_convert::isometry;
-use metriscope_msgs::sensor_msgs::Image;
+use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
 use metriscope_msgs::std_msgs::Header;
 use metriscope_node_kit::{Node, Publisher, Qos};
+use rgbd_tracker::StampMatcher;
 
 fn stamped(msg: &PoseStamped) -> anyhow::Result<StampedPose> {
     let pose = isometry(&msg.pose)?;
@@ -48,6 +63,28 @@ fn message(e: &Estimate, frame_id: &str) -> ScaleEstimate {
         window: e.window,
         confidence: e.confidence,
         valid: e.valid,
+    }
+}
+
+/// A stereo chain frame as `/scale` carries it: `raw_ratio` its own stereo scale (NaN
+/// when chained), `window` the frames since the last stereo scale, `confidence`
+/// 1 / (1 + that): each link adds the depth's frame-to-frame error.
+fn stereo_message(f: &FrameScale, frame_id: &str) -> ScaleEstimate {
+    let raw_ratio = match f.source {
+        Some(ScaleSource::Stereo { stereo, .. }) => stereo.scale,
+        _ => f64::NAN,
+    };
+    ScaleEstimate {
+        header: Header::new(f.stamp_ns, frame_id),
+        raw_ratio,
+        scale: f.scale.unwrap_or(f64::NAN),
+        window: if f.scale.is_some() { f.links } else { 0 },
+        confidence: if f.scale.is_some() {
+            1.0 / (1.0 + f64::from(f.links))
+        } else {
+            0.0
+        },
+        valid: f.scale.is_some(),
     }
 }
 
@@ -74,8 +111,24 @@ enum Mode {
     Offline(OfflineStream),
 }
 
+/// `scale_source: kinematic_stereo`: the frames matched by stamp, and the chain.
+struct Stereo {
+    stream: StereoStream,
+    matcher: StampMatcher<Image, Image>,
+    /// From camera_info; the chain works at its resolution divided by `binning`.
+    camera: Option<Camera>,
+    binning: usize,
+    depth_topic: String,
+    /// Dropped frames already warned about.
+    told_dropped: usize,
+}
+
+/// Images or depths waiting for their partner (by stamp); older ones are dropped.
+const STEREO_MATCHER_CAPACITY: usize = 16;
+
 struct State {
     mode: Mode,
+    stereo: Option<Stereo>,
     out: Publisher<ScaleEstimate>,
     frame_id: String,
     /// `rotation_correction`: depth medians received, and whether their absence was told.
@@ -98,9 +151,17 @@ impl State {
         }
     }
 
-    fn publish(&self, o: Output) -> anyhow::Result<()> {
+    fn publish(&mut self, o: Output) -> anyhow::Result<()> {
         if let Some(outcome) = &o.offset {
             log_offset(outcome);
+        }
+        if self.stereo.is_some() {
+            // The DDSO stream serves the offset only; its estimates are not published.
+            if let (Some(outcome), Mode::Online(_)) = (&o.offset, &self.mode) {
+                let offset = outcome.offset_ns();
+                self.stereo_offset(offset)?;
+            }
+            return Ok(());
         }
         for stamp in &o.after_gap {
             log::info!(
@@ -116,6 +177,150 @@ impl State {
         }
         Ok(())
     }
+
+    fn publish_stereo(&mut self, frames: Vec<FrameScale>) -> anyhow::Result<()> {
+        for f in &frames {
+            match f.source {
+                Some(ScaleSource::Stereo {
+                    reference_ns,
+                    stereo,
+                }) => log::debug!(
+                    "frame {}: stereo scale {:.5} against {reference_ns} ({} pixels, spread \
+                     {:.3}, relief slope {:+.3})",
+                    f.stamp_ns,
+                    stereo.scale,
+                    stereo.pixels,
+                    stereo.spread,
+                    stereo.relief_slope
+                ),
+                Some(ScaleSource::Chained { from_ns }) => log::debug!(
+                    "frame {}: scale {:.5} chained from {from_ns}",
+                    f.stamp_ns,
+                    f.scale.unwrap_or(f64::NAN)
+                ),
+                None => log::debug!("frame {}: no scale", f.stamp_ns),
+            }
+            self.out.publish(stereo_message(f, &self.frame_id))?;
+        }
+        if let Some(st) = &mut self.stereo {
+            let dropped = st.stream.dropped();
+            if dropped > st.told_dropped {
+                log::warn!(
+                    "{dropped} frames dropped unprocessed: more than max_waiting_frames waited \
+                     for the time offset or the kinematics"
+                );
+                st.told_dropped = dropped;
+            }
+        }
+        Ok(())
+    }
+
+    fn stereo_offset(&mut self, offset_ns: i64) -> anyhow::Result<()> {
+        let Some(st) = &mut self.stereo else {
+            return Ok(());
+        };
+        let frames = st.stream.set_offset(offset_ns)?;
+        self.publish_stereo(frames)
+    }
+
+    fn stereo_kinematics(&mut self, p: StampedPose) -> anyhow::Result<()> {
+        let Some(st) = &mut self.stereo else {
+            return Ok(());
+        };
+        let frames = st.stream.push_kinematics(p)?;
+        self.publish_stereo(frames)
+    }
+
+    fn stereo_camera(&mut self, ci: &CameraInfo) -> anyhow::Result<()> {
+        let Some(st) = &mut self.stereo else {
+            return Ok(());
+        };
+        let cam = Camera::from_camera_info(ci.width, ci.height, &ci.k, &ci.d, &ci.distortion_model)
+            .context("/camera/camera_info")?;
+        let small = working_camera(&cam, st.binning as u32).context("input_binning")?;
+        st.stream.set_camera(small).context("/camera/camera_info")?;
+        if st.camera.is_none() {
+            st.camera = Some(cam);
+        }
+        self.stereo_pair()
+    }
+
+    /// Takes the newest image–depth pair, if any, into the chain.
+    fn stereo_pair(&mut self) -> anyhow::Result<()> {
+        let Some(st) = &mut self.stereo else {
+            return Ok(());
+        };
+        // Frames wait (bounded) for the first camera_info rather than being lost.
+        let Some(cam) = st.camera else {
+            return Ok(());
+        };
+        let Some(matched) = st.matcher.take() else {
+            return Ok(());
+        };
+        let (stamp, img, depth) = matched?;
+        if (img.width, img.height) != (cam.width, cam.height)
+            || (depth.width, depth.height) != (img.width, img.height)
+        {
+            bail!(
+                "sizes disagree: camera_info {}x{}, image {}x{}, depth {}x{}",
+                cam.width,
+                cam.height,
+                img.width,
+                img.height,
+                depth.width,
+                depth.height
+            );
+        }
+        let rgb = rgb8(&img).context("/camera/image_raw")?;
+        // depth_mm reads 32FC1 as metres → mm; undo it so the scale is metres per the
+        // depth's own unit.
+        let d: Vec<f32> = depth_mm(&depth)
+            .with_context(|| st.depth_topic.clone())?
+            .iter()
+            .map(|&v| (v / 1000.0) as f32)
+            .collect();
+        let (w, h, b) = (img.width as usize, img.height as usize, st.binning);
+        let (rgb, d, w, h) = if b > 1 {
+            (
+                bin_rgb8(&rgb, w, h, b),
+                bin_depth(&d, w, h, b, DEPTH_AGREEMENT),
+                w / b,
+                h / b,
+            )
+        } else {
+            (rgb, d, w, h)
+        };
+        let frame = StereoFrame::new(stamp, &rgb, d, w, h, st.stream.config())?;
+        let frames = st.stream.push_frame(frame)?;
+        self.publish_stereo(frames)
+    }
+}
+
+/// The `scale_source: kinematic_stereo` settings (defaults: ADR 0016's).
+fn stereo_config(node: &Node) -> anyhow::Result<StereoChainConfig> {
+    let d = StereoChainConfig::default();
+    let threshold: usize = node.param("highlight_threshold", 245usize)?;
+    let cfg = StereoChainConfig {
+        stereo: StereoConfig {
+            stride: node.param("stereo_stride", d.stereo.stride)?,
+            min_zncc: node.param("stereo_min_correlation", d.stereo.min_zncc)?,
+            ..d.stereo
+        },
+        stereo_every: node.param("stereo_every", d.stereo_every)?,
+        lookback: node.param("stereo_lookback", d.lookback)?,
+        min_baseline_m: node.param("stereo_min_baseline", d.min_baseline_m)?,
+        smoothing_samples: node.param("kinematic_smoothing", d.smoothing_samples)?,
+        chain_step: node.param("chain_step", d.chain_step)?,
+        link: match node.param_opt::<String>("chain_link")? {
+            Some(v) => v.parse().map_err(anyhow::Error::msg)?,
+            None => d.link,
+        },
+        highlight_threshold: threshold.min(257) as u16,
+        highlight_dilation: node.param("highlight_dilation", d.highlight_dilation)?,
+        ..d
+    };
+    cfg.validate()?;
+    Ok(cfg)
 }
 
 fn setup(node: &mut Node) -> anyhow::Result<()> {
@@ -156,6 +361,33 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     let depth_topic: String = node.param("depth_topic", "/depth/relative".to_owned())?;
     cfg.validate()?;
     let mode: String = node.param("mode", "online".to_owned())?;
+    let offline = mode == "offline";
+    let source: String = node.param("scale_source", "ddso".to_owned())?;
+    // Read (and checked) whatever the source, so that the shipped params file's stereo
+    // settings are not reported as unused.
+    let stereo_cfg = stereo_config(node)?;
+    let binning: usize = node.param("input_binning", 1usize)?;
+    if !(1..=16).contains(&binning) {
+        bail!("input_binning must be 1 to 16, not {binning}");
+    }
+    // Offline every message is handled, so frames wait only for the offset (about 0.75 MB
+    // a frame at 320×256); online also for the kinematics' latency.
+    let waiting: usize = node.param("max_waiting_frames", if offline { 2000 } else { 300 })?;
+    let stereo = match source.as_str() {
+        "ddso" => None,
+        "kinematic_stereo" => {
+            let kinematic_capacity = if offline { usize::MAX } else { 20_000 };
+            Some(Stereo {
+                stream: StereoStream::new(stereo_cfg, waiting, kinematic_capacity)?,
+                matcher: StampMatcher::new(STEREO_MATCHER_CAPACITY),
+                camera: None,
+                binning,
+                depth_topic: depth_topic.clone(),
+                told_dropped: 0,
+            })
+        }
+        other => bail!("scale_source must be ddso or kinematic_stereo, not {other:?}"),
+    };
     let find_offset: bool = node.param("estimate_time_offset", false)?;
     let max_offset_s: f64 = node.param("max_time_offset", 0.2)?;
     if !(max_offset_s.is_finite() && max_offset_s >= 0.0) {
@@ -170,13 +402,16 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         max_offset_ns,
     };
     let cfg_rotation = cfg.rotation_correction;
+    let time_offset_ns = cfg.time_offset_ns;
     let mode = match mode.as_str() {
         "online" => Mode::Online(OnlineStream::new(cfg, search)?),
         "offline" => Mode::Offline(OfflineStream::new(cfg, search)?),
         other => bail!("mode must be online or offline, not {other:?}"),
     };
+    let fixed_offset = (!find_offset).then_some(time_offset_ns);
     let state = Rc::new(RefCell::new(State {
         mode,
+        stereo,
         out,
         frame_id: node.param("frame_id", "camera_optical_frame".to_owned())?,
         needs_depth: cfg_rotation,
@@ -185,28 +420,58 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         told_no_depth: false,
     }));
 
-    if cfg_rotation {
+    let with_stereo = state.borrow().stereo.is_some();
+    if let Some(offset) = fixed_offset {
+        state.borrow_mut().stereo_offset(offset)?;
+    }
+    if cfg_rotation || with_stereo {
         let s = state.clone();
         let topic = depth_topic.clone();
         // The depth comes before the pose the tracker computes from it; keep-last 1 is
-        // enough, a lost median leaves out only the pairs that start at that frame.
+        // enough for the medians, a lost one leaves out only the pairs that start at that
+        // frame. The stereo chain pairs it with its image, which comes a network's
+        // latency earlier: the image queue holds those.
         node.subscribe::<Image, _>(&depth_topic, Qos::SENSOR_DATA.with_depth(1), move |img| {
             let stamp = img.header.stamp.to_nanos();
-            // depth_mm reads 32FC1 as metres → mm; undo it so the median keeps the
-            // depth's own unit (the tracked translation's).
-            let d: Vec<f32> = depth_mm(&img)
-                .with_context(|| topic.clone())?
-                .iter()
-                .map(|&v| (v / 1000.0) as f32)
-                .collect();
             let mut st = s.borrow_mut();
-            match &mut st.mode {
-                Mode::Online(on) => on.push_depth(stamp, &d),
-                Mode::Offline(off) => off.push_depth(stamp, &d),
+            if cfg_rotation {
+                // depth_mm reads 32FC1 as metres → mm; undo it so the median keeps the
+                // depth's own unit (the tracked translation's).
+                let d: Vec<f32> = depth_mm(&img)
+                    .with_context(|| topic.clone())?
+                    .iter()
+                    .map(|&v| (v / 1000.0) as f32)
+                    .collect();
+                match &mut st.mode {
+                    Mode::Online(on) => on.push_depth(stamp, &d),
+                    Mode::Offline(off) => off.push_depth(stamp, &d),
+                }
+                .with_context(|| topic.clone())?;
+                st.depths += 1;
             }
-            .with_context(|| topic.clone())?;
-            st.depths += 1;
+            if let Some(stereo) = &mut st.stereo {
+                stereo.matcher.push_depth(stamp, img);
+                st.stereo_pair()?;
+            }
             Ok(())
+        })?;
+    }
+    if with_stereo {
+        let s = state.clone();
+        node.subscribe::<Image, _>(
+            "/camera/image_raw",
+            Qos::SENSOR_DATA.with_depth(12),
+            move |img| {
+                let mut st = s.borrow_mut();
+                if let Some(stereo) = &mut st.stereo {
+                    stereo.matcher.push_image(img.header.stamp.to_nanos(), img);
+                }
+                st.stereo_pair()
+            },
+        )?;
+        let s = state.clone();
+        node.subscribe::<CameraInfo, _>("/camera/camera_info", Qos::SENSOR_DATA, move |ci| {
+            s.borrow_mut().stereo_camera(&ci)
         })?;
     }
 
@@ -220,10 +485,11 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             match &mut st.mode {
                 Mode::Online(on) => {
                     let o = on.push_kinematics(p)?;
-                    st.publish(o)
+                    st.publish(o)?;
                 }
-                Mode::Offline(off) => Ok(off.push_kinematics(p)?),
+                Mode::Offline(off) => off.push_kinematics(p)?,
             }
+            st.stereo_kinematics(p).context("/kinematics/camera_pose")
         },
     )?;
     let s = state.clone();
@@ -255,13 +521,27 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     )?;
     let s = state;
     node.on_finish(move || {
-        let st = s.borrow();
+        let mut st = s.borrow_mut();
         let Mode::Offline(off) = &st.mode else {
+            // Online, the frames still waiting for kinematics past their stamp are
+            // processed with what has come (the smoothing window shrinks at the end).
+            if let Some(stereo) = &mut st.stereo {
+                let offset = stereo.stream.offset_ns().unwrap_or(time_offset_ns);
+                let frames = stereo.stream.finish(offset)?;
+                return st.publish_stereo(frames);
+            }
             return Ok(());
         };
         let r = off.finish()?;
         if let Some(outcome) = &r.offset {
             log_offset(outcome);
+        }
+        if let Some(stereo) = &mut st.stereo {
+            // The offset found over the whole sequence (or the configured one, which the
+            // frames already use).
+            let offset = r.offset.map_or(time_offset_ns, |o| o.offset_ns());
+            let frames = stereo.stream.finish(offset)?;
+            return st.publish_stereo(frames);
         }
         if r.covered_pairs < r.tracked_pairs {
             log::warn!(

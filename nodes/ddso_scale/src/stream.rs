@@ -44,6 +44,16 @@ pub enum OffsetOutcome {
     NotEnoughMotion { frames: usize, used_ns: i64 },
 }
 
+impl OffsetOutcome {
+    /// The offset in use after the search (ns, added to image stamps).
+    pub fn offset_ns(&self) -> i64 {
+        match *self {
+            Self::Found { offset_ns, .. } => offset_ns,
+            Self::NotEnoughMotion { used_ns, .. } => used_ns,
+        }
+    }
+}
+
 /// The time-offset search settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OffsetSearch {
@@ -147,10 +157,7 @@ fn search(
 }
 
 fn chosen(outcome: &OffsetOutcome) -> i64 {
-    match *outcome {
-        OffsetOutcome::Found { offset_ns, .. } => offset_ns,
-        OffsetOutcome::NotEnoughMotion { used_ns, .. } => used_ns,
-    }
+    outcome.offset_ns()
 }
 
 /// `mode: online`.

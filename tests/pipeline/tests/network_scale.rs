@@ -496,6 +496,13 @@ const HELD_OUT_MIN_DEPTH_OK: usize = 5;
 const HELD_OUT_MIN_OFFSET_OK: usize = 7;
 const HELD_OUT_MIN_SCALES: usize = 6;
 const HELD_OUT_SCALE_GUARD: f64 = 0.30;
+/// `scale_source: kinematic_stereo` as shipped on the same block (ADR 0017; the block had
+/// been seen by its earlier form, ADR 0016) gave a scale on all eight, within 3 % on five
+/// (the nearest to 3 % at 1.9 and 2.2 %), wall 5921 −32.8 % at its offset 122 ms off.
+/// The guards hold that level with one scene to spare for another CPU's rounding of the
+/// network's depth.
+const HELD_OUT_MIN_STEREO_SCALES: usize = 8;
+const HELD_OUT_MIN_STEREO_WITHIN: usize = 4;
 
 /// Per-scene verdicts of a block: (depth within the protocol, offset within a frame,
 /// the scale's error where there is a valid one).
@@ -503,6 +510,9 @@ struct BlockScore {
     depth_ok: usize,
     offset_ok: usize,
     scales: Vec<f64>,
+    /// `scale_source: kinematic_stereo` as shipped, at the offset found: the error of its
+    /// scale over the sequence (the median of the frames' scales), where there is one.
+    stereo: Vec<f64>,
 }
 
 /// The held-out checks of the evaluation protocol, per scene of the block from `first`:
@@ -510,15 +520,10 @@ struct BlockScore {
 /// same frames) with a median relief slope of at least 0.7; the time offset within one
 /// frame period; the filtered scale within 3 % of the true one. Printed per scene.
 fn score_held_out_block(first: u64) -> BlockScore {
-    let (mut depth_ok, mut offset_ok, mut scales) = (0, 0, Vec::new());
+    let (mut depth_ok, mut offset_ok, mut scales, mut stereo) = (0, 0, Vec::new(), Vec::new());
     for (scenario, seed) in held_out_block(first) {
-        let r = run_styled(
-            scenario,
-            Style::Fatty,
-            seed,
-            TrackerConfig::network_depth(),
-            DepthSource::Network,
-        );
+        let scene = render_scene(scenario, Style::Fatty, seed);
+        let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
         let n = r.depth.len() as f64;
         let abs_rel = r.depth.iter().map(|d| d.abs_rel).sum::<f64>() / n;
         let flat = r.depth.iter().map(|d| d.flat_abs_rel).sum::<f64>() / n;
@@ -532,6 +537,11 @@ fn score_held_out_block(first: u64) -> BlockScore {
                 .map(|(f, _)| f / truth - 1.0)
         };
         let scale = scale_with(&DdsoConfig::network_depth());
+        let stereo_scale = offset.and_then(|o| {
+            let shipped = ddso_scale::stereo_chain::StereoChainConfig::default().stereo_every;
+            PerFrameScore::of(&stereo_chain_scales(&scene, &r, o, shipped).0, &r)
+                .map(|s| s.sequence)
+        });
         // The setting before ADR 0015, for information.
         let before = scale_with(&DdsoConfig {
             rotation_correction: false,
@@ -547,8 +557,8 @@ fn score_held_out_block(first: u64) -> BlockScore {
         eprintln!(
             "fatty {scenario:?} {seed}: depth Abs Rel {abs_rel:.4} ({:.2} × flat {flat:.4}), \
              slope {slope:.2} ({} the protocol); offset {} (true {:.0} ms; {}); filtered \
-             scale {} ({}; without the rotation correction and the roll gate {}); {} + {} \
-             tracking failures",
+             scale {} ({}; without the rotation correction and the roll gate {}); \
+             kinematic stereo {} ({}); {} + {} tracking failures",
             abs_rel / flat,
             verdict(depth_pass),
             offset.map_or("none".into(), |o| format!("{:.1} ms", o as f64 / 1e6)),
@@ -557,33 +567,51 @@ fn score_held_out_block(first: u64) -> BlockScore {
             pct(scale),
             verdict(scale.is_some_and(|e| e.abs() <= 0.03)),
             pct(before),
+            pct(stereo_scale),
+            verdict(stereo_scale.is_some_and(|e| e.abs() <= 0.03)),
             r.failures,
             r.frames - r.offset_poses.len(),
         );
         depth_ok += usize::from(depth_pass);
         offset_ok += usize::from(offset_pass);
         scales.extend(scale);
+        stereo.extend(stereo_scale);
     }
-    let worst = scales.iter().fold(0.0f64, |w, e| w.max(e.abs()));
-    let within = scales.iter().filter(|e| e.abs() <= 0.03).count();
+    let summary = |v: &[f64]| {
+        format!(
+            "a scale on {}/8 (within 3 % on {}, worst {:.2} %)",
+            v.len(),
+            within_3_percent(v),
+            worst_error(v) * 100.0
+        )
+    };
     eprintln!(
-        "depth within the protocol on {depth_ok}/8, offset on {offset_ok}/8, a scale on {}/8 \
-         (within 3 % on {within}, worst {:.2} %)",
-        scales.len(),
-        worst * 100.0
+        "depth within the protocol on {depth_ok}/8, offset on {offset_ok}/8; DDSO: {}; \
+         kinematic stereo: {}",
+        summary(&scales),
+        summary(&stereo)
     );
     BlockScore {
         depth_ok,
         offset_ok,
         scales,
+        stereo,
     }
+}
+
+fn worst_error(errors: &[f64]) -> f64 {
+    errors.iter().fold(0.0f64, |w, e| w.max(e.abs()))
+}
+
+fn within_3_percent(errors: &[f64]) -> usize {
+    errors.iter().filter(|e| e.abs() <= 0.03).count()
 }
 
 /// The held-out checks in the test command; the guards above are asserted.
 #[test]
 fn held_out_style_depth_relief_offset_and_scale() {
     let b = score_held_out_block(HELD_OUT_FIRST);
-    let worst = b.scales.iter().fold(0.0f64, |w, e| w.max(e.abs()));
+    let worst = worst_error(&b.scales);
     assert!(
         b.depth_ok >= HELD_OUT_MIN_DEPTH_OK,
         "depth on {}/8",
@@ -603,6 +631,16 @@ fn held_out_style_depth_relief_offset_and_scale() {
         worst <= HELD_OUT_SCALE_GUARD,
         "scale off by {:.2} %",
         worst * 100.0
+    );
+    assert!(
+        b.stereo.len() >= HELD_OUT_MIN_STEREO_SCALES,
+        "a kinematic stereo scale on {}/8",
+        b.stereo.len()
+    );
+    assert!(
+        within_3_percent(&b.stereo) >= HELD_OUT_MIN_STEREO_WITHIN,
+        "kinematic stereo within 3 % on {}/8",
+        within_3_percent(&b.stereo)
     );
 }
 
@@ -1086,7 +1124,6 @@ fn kinematic_unit_experiment() {
             let scene = render_scene(scenario, style, seed);
             let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
             let cam = scene.cam;
-            let (w, h) = (cam.width as usize, cam.height as usize);
             let offset = r.true_offset_ns;
             let cfg = DdsoConfig::network_depth();
             let truth = median(&mut r.true_scales.clone());
@@ -1145,38 +1182,23 @@ fn kinematic_unit_experiment() {
                         units[t] = units[t - 1];
                         continue;
                     };
-                    // Where the point lands depends on u_t itself; the previous frame's
-                    // unit is within a percent or two of it.
-                    let guess = units[t - 1];
-                    let mut ratios = Vec::new();
-                    for v in (2..h - 2).step_by(4) {
-                        for u in (2..w - 2).step_by(4) {
-                            let d = f64::from(ft.relative[v * w + u]);
-                            if !(d.is_finite() && d > 0.0) {
-                                continue;
-                            }
-                            let p = cam.unproject(u as f64, v as f64, d);
-                            let rp = m.rotation * p.coords;
-                            let x = rp * guess + m.translation.vector / c;
-                            let Some((pu, pv)) = cam.project(&nalgebra::Point3::from(x)) else {
-                                continue;
-                            };
-                            let (iu, iv) = (pu.round() as i64, pv.round() as i64);
-                            if iu < 0 || iv < 0 || iu >= w as i64 || iv >= h as i64 {
-                                continue;
-                            }
-                            let dj = f64::from(fj.relative[iv as usize * w + iu as usize]);
-                            if !(dj.is_finite() && dj > 0.0) || rp.z <= 0.0 {
-                                continue;
-                            }
-                            ratios.push((units[j] * dj - m.translation.vector.z / c) / rp.z);
-                        }
-                    }
-                    units[t] = if ratios.len() > 100 {
-                        median(&mut ratios)
-                    } else {
-                        units[t - 1]
-                    };
+                    // The link in network units: the metric translation over the
+                    // shipped fit's scale c.
+                    let in_units = nalgebra::Isometry3::from_parts(
+                        nalgebra::Translation3::from(m.translation.vector / c),
+                        m.rotation,
+                    );
+                    units[t] = ddso_scale::stereo_chain::chain_scale(
+                        &cam,
+                        &ft.relative,
+                        &fj.relative,
+                        &in_units,
+                        units[j],
+                        units[t - 1],
+                        4,
+                        101,
+                    )
+                    .unwrap_or(units[t - 1]);
                 }
                 let unit_of =
                     |stamp: i64| units[r.stamps.binary_search(&stamp).expect("an image stamp")];
@@ -1254,62 +1276,49 @@ fn kinematic_unit_experiment() {
     print_scale_summary("kinematic unit", all.iter().map(|x| x.2));
 }
 
-/// Kinematic stereo's reference frame: the earlier frame, at most this many back, ...
-const STEREO_LOOKBACK: usize = 45;
-/// ... at least this far away by the kinematics (m), whose motion moves the image most.
-const STEREO_BASELINE_M: f64 = 0.003;
-/// The window of the stereo scale's median filter (frames either side offline; online,
-/// the trailing 2·this + 1).
-const STEREO_HALF_WINDOW: usize = 7;
-
-/// Each frame's kinematic stereo scale (`ddso_scale::kinematic_stereo`; None where too
-/// few pixels match or no earlier frame is far enough), with the kinematics at `offset`
-/// (smoothed over ±5 samples). Frame t is matched against the earlier frame, at most
-/// `STEREO_LOOKBACK` back and at least `STEREO_BASELINE_M` away, whose motion moves the
-/// image most: its sideways translation plus a third of the axial one (the radial flow
-/// off-centre).
-fn stereo_per_frame(scene: &Scene, r: &Run, offset: i64) -> Vec<Option<f64>> {
-    use ddso_scale::kinematic_stereo::{StereoConfig, StereoImage, frame_scale};
+/// Each frame's scale from `ddso_scale::stereo_chain` as the node runs it (its
+/// `StereoStream`, the kinematics at `offset`), stereo tried on every `stereo_every`-th
+/// frame: the scales (stereo or chained) and the stereo scales alone.
+fn stereo_chain_scales(
+    scene: &Scene,
+    r: &Run,
+    offset: i64,
+    stereo_every: usize,
+) -> (Vec<Option<f64>>, Vec<Option<f64>>) {
+    use ddso_scale::stereo_chain::{ScaleSource, StereoChainConfig, StereoFrame, StereoStream};
     let cam = scene.cam;
     let (w, h) = (cam.width as usize, cam.height as usize);
-    let cfg = StereoConfig::default();
-    let images: Vec<StereoImage> = scene
-        .frames
-        .iter()
-        .map(|f| StereoImage::from_rgb8(&f.rgb, w, h, 245, 2).expect("an RGB8 frame"))
-        .collect();
-    let smooth = r.kinematics.smoothed(5);
-    let flow = |m: &nalgebra::Isometry3<f64>| {
-        let v = m.translation.vector;
-        v.xy().norm() + v.z.abs() / 3.0
+    let d = StereoChainConfig::default();
+    let cfg = StereoChainConfig {
+        stereo_every,
+        // `STEREO_LINK=fixed_step|latest_stereo` for the tuning printouts.
+        link: std::env::var("STEREO_LINK")
+            .ok()
+            .map_or(d.link, |v| v.parse().expect("STEREO_LINK")),
+        ..d
     };
-    let mut out = vec![None; scene.frames.len()];
-    for t in 1..scene.frames.len() {
-        let st = scene.frames[t].stamp_ns + offset;
-        let Some((j, m)) = (1..=STEREO_LOOKBACK.min(t))
-            .filter_map(|k| {
-                smooth
-                    .relative(scene.frames[t - k].stamp_ns + offset, st)
-                    .filter(|m| m.translation.vector.norm() >= STEREO_BASELINE_M)
-                    .map(|m| (t - k, m))
-            })
-            .max_by(|a, b| flow(&a.1).total_cmp(&flow(&b.1)))
-        else {
-            continue;
-        };
-        out[t] = frame_scale(
-            &cam,
-            &images[t],
-            &scene.frames[t].relative,
-            &images[j],
-            &m,
-            None,
-            &cfg,
-        )
-        .expect("kinematic stereo")
-        .map(|e| e.scale);
+    let mut stream =
+        StereoStream::new(cfg.clone(), scene.frames.len(), usize::MAX).expect("config");
+    stream.set_camera(cam).expect("a camera");
+    for p in r.kinematics.iter() {
+        stream.push_kinematics(*p).expect("kinematics");
     }
-    out
+    let mut out = stream.set_offset(offset).expect("offset");
+    for f in &scene.frames {
+        let frame = StereoFrame::new(f.stamp_ns, &f.rgb, f.relative.clone(), w, h, &cfg)
+            .expect("an RGB8 frame and its depth");
+        out.extend(stream.push_frame(frame).expect("stereo chain"));
+    }
+    out.extend(stream.finish(offset).expect("stereo chain"));
+    assert_eq!(out.len(), scene.frames.len(), "a result per frame");
+    let stereo = out
+        .iter()
+        .map(|f| match f.source {
+            Some(ScaleSource::Stereo { stereo, .. }) => Some(stereo.scale),
+            _ => None,
+        })
+        .collect();
+    (out.iter().map(|f| f.scale).collect(), stereo)
 }
 
 /// A per-frame scale against the truth: the sequence's error (median of the frames with
@@ -1357,101 +1366,6 @@ impl PerFrameScore {
     }
 }
 
-/// The stereo scales filtered as the node would: per frame, the median of the scales
-/// within ±`STEREO_HALF_WINDOW` frames (offline) or the trailing 2·that + 1 (online); a
-/// frame with none in its window takes the nearest filtered frame's (offline) or the
-/// last one (online).
-fn filtered_stereo(raw: &[Option<f64>], online: bool) -> Vec<Option<f64>> {
-    let n = raw.len();
-    let k = STEREO_HALF_WINDOW;
-    let filtered: Vec<Option<f64>> = (0..n)
-        .map(|t| {
-            let (lo, hi) = if online {
-                (t.saturating_sub(2 * k), t)
-            } else {
-                (t.saturating_sub(k), (t + k).min(n - 1))
-            };
-            let mut v: Vec<f64> = raw[lo..=hi].iter().flatten().copied().collect();
-            (!v.is_empty()).then(|| median(&mut v))
-        })
-        .collect();
-    let have: Vec<usize> = (0..n).filter(|&t| filtered[t].is_some()).collect();
-    (0..n)
-        .map(|t| {
-            if online {
-                have.iter()
-                    .rev()
-                    .find(|&&u| u <= t)
-                    .and_then(|&u| filtered[u])
-            } else {
-                have.iter()
-                    .min_by_key(|&&u| u.abs_diff(t))
-                    .and_then(|&u| filtered[u])
-            }
-        })
-        .collect()
-}
-
-/// Frames between stereo scales chained causally: a frame without a stereo scale takes
-/// its scale from frame j = t − `STEREO_CHAIN_STEP` (which has one, stereo or chained)
-/// through the kinematic motion and the two relative depths, as in
-/// `kinematic_unit_experiment`: per pixel, the point of t at scale s_t moved by T lands
-/// at depth s_t·(R p).z + t_z, which must be s_j times frame j's relative depth there,
-/// so s_t is the median of (s_j·d_j − t_z) / (R p).z (where it lands is taken at the
-/// previous frame's scale).
-fn chained_stereo(scene: &Scene, r: &Run, offset: i64, raw: &[Option<f64>]) -> Vec<Option<f64>> {
-    let cam = scene.cam;
-    let (w, h) = (cam.width as usize, cam.height as usize);
-    let smooth = r.kinematics.smoothed(5);
-    let mut out: Vec<Option<f64>> = vec![None; raw.len()];
-    for t in 0..raw.len() {
-        if raw[t].is_some() {
-            out[t] = raw[t];
-            continue;
-        }
-        let Some(j) = t.checked_sub(STEREO_CHAIN_STEP) else {
-            continue;
-        };
-        let Some(sj) = out[j] else {
-            continue;
-        };
-        let (ft, fj) = (&scene.frames[t], &scene.frames[j]);
-        let Some(m) = smooth.relative(fj.stamp_ns + offset, ft.stamp_ns + offset) else {
-            continue;
-        };
-        let guess = out[t - 1].unwrap_or(sj);
-        let mut ratios = Vec::new();
-        for v in (2..h - 2).step_by(4) {
-            for u in (2..w - 2).step_by(4) {
-                let d = f64::from(ft.relative[v * w + u]);
-                if !(d.is_finite() && d > 0.0) {
-                    continue;
-                }
-                let rp = m.rotation * cam.unproject(u as f64, v as f64, d).coords;
-                let x = rp * guess + m.translation.vector;
-                let Some((pu, pv)) = cam.project(&nalgebra::Point3::from(x)) else {
-                    continue;
-                };
-                let (iu, iv) = (pu.round() as i64, pv.round() as i64);
-                if iu < 0 || iv < 0 || iu >= w as i64 || iv >= h as i64 || rp.z <= 0.0 {
-                    continue;
-                }
-                let dj = f64::from(fj.relative[iv as usize * w + iu as usize]);
-                if dj.is_finite() && dj > 0.0 {
-                    ratios.push((sj * dj - m.translation.vector.z) / rp.z);
-                }
-            }
-        }
-        if ratios.len() > 100 {
-            out[t] = Some(median(&mut ratios));
-        }
-    }
-    out
-}
-
-/// The chain's step (frames).
-const STEREO_CHAIN_STEP: usize = 5;
-
 /// DDSO's filtered scale as shipped, per frame (None where not valid).
 fn ddso_per_frame(r: &Run, offset: i64) -> Vec<Option<f64>> {
     let cfg = DdsoConfig::network_depth();
@@ -1471,41 +1385,58 @@ fn ddso_per_frame(r: &Run, offset: i64) -> Vec<Option<f64>> {
     out
 }
 
-/// One scene's scales at the offset found: DDSO as shipped; kinematic stereo per frame,
-/// filtered offline and online.
+/// How often the second chain of the printouts tries stereo (`STEREO_EVERY`, default the
+/// shipped `stereo_every`; the first tries it on every frame).
+fn sparse_stereo_every() -> usize {
+    std::env::var("STEREO_EVERY").ok().map_or(
+        ddso_scale::stereo_chain::StereoChainConfig::default().stereo_every,
+        |v| v.parse().expect("STEREO_EVERY: frames"),
+    )
+}
+
+/// One scene's scales at the offset found: DDSO as shipped; the stereo chain with stereo
+/// on every frame (its stereo frames alone, and all) and on every
+/// [`sparse_stereo_every`]-th.
 fn stereo_against_ddso(
     scenario: Scenario,
     style: Style,
     seed: u64,
-) -> (String, [Option<PerFrameScore>; 5]) {
+) -> (String, [Option<PerFrameScore>; 4]) {
     let scene = render_scene(scenario, style, seed);
     let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
     let Some((offset, _)) = offset_of(&r, &r.offset_poses) else {
         return (
             format!("{scenario:?} {style:?} {seed}: no offset"),
-            [None; 5],
+            [None; 4],
         );
     };
+    let every = sparse_stereo_every();
+    let ms_per_frame = |started: std::time::Instant| {
+        started.elapsed().as_secs_f64() * 1e3 / scene.frames.len() as f64
+    };
     let started = std::time::Instant::now();
-    let raw = stereo_per_frame(&scene, &r, offset);
-    let ms_per_frame = started.elapsed().as_secs_f64() * 1e3 / raw.len() as f64;
+    let (dense, stereo) = stereo_chain_scales(&scene, &r, offset, 1);
+    let dense_ms = ms_per_frame(started);
+    let started = std::time::Instant::now();
+    let (sparse, _) = stereo_chain_scales(&scene, &r, offset, every);
+    let sparse_ms = ms_per_frame(started);
     let scores = [
         PerFrameScore::of(&ddso_per_frame(&r, offset), &r),
-        PerFrameScore::of(&raw, &r),
-        PerFrameScore::of(&filtered_stereo(&raw, false), &r),
-        PerFrameScore::of(&filtered_stereo(&raw, true), &r),
-        PerFrameScore::of(&chained_stereo(&scene, &r, offset, &raw), &r),
+        PerFrameScore::of(&stereo, &r),
+        PerFrameScore::of(&dense, &r),
+        PerFrameScore::of(&sparse, &r),
     ];
     (
         format!(
-            "{scenario:?} {style:?} {seed} ({} failures, offset {:+.0} ms off, stereo {ms_per_frame:.0} ms a frame): DDSO {} | stereo {} | offline {} | online {} | chained {}",
+            "{scenario:?} {style:?} {seed} ({} failures, offset {:+.0} ms off): DDSO {} | \
+             stereo frames {} | chain {} ({dense_ms:.0} ms a frame) | chain, stereo every \
+             {every} {} ({sparse_ms:.0} ms a frame)",
             r.failures,
             (offset - r.true_offset_ns) as f64 / 1e6,
             PerFrameScore::show(scores[0]),
             PerFrameScore::show(scores[1]),
             PerFrameScore::show(scores[2]),
             PerFrameScore::show(scores[3]),
-            PerFrameScore::show(scores[4]),
         ),
         scores,
     )
@@ -1527,15 +1458,10 @@ fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
     for (l, _) in &all {
         eprintln!("{l}");
     }
-    for (k, name) in [
-        "DDSO as shipped",
-        "stereo, raw",
-        "stereo, offline",
-        "stereo, online",
-        "stereo, chained between",
-    ]
-    .iter()
-    .enumerate()
+    let sparse = format!("chain, stereo every {}", sparse_stereo_every());
+    for (k, name) in ["DDSO as shipped", "stereo frames", "chain", &sparse]
+        .iter()
+        .enumerate()
     {
         print_scale_summary(
             &format!("{name}: sequence"),
@@ -1551,9 +1477,10 @@ fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
 /// Kinematic stereo's scale against DDSO's on the roll gate's tuning scenes (printed;
 /// `cargo test -p metriscope_pipeline_tests --test network_scale -- --ignored
 /// --nocapture kinematic_stereo_on_tuning`; `STEREO=seed,…` picks scenes; about 12
-/// minutes): per scene, at the offset found, DDSO's filtered scale as shipped, the stereo
-/// scale per frame, filtered offline and online and chained between (causal), each scored over the sequence and
-/// per frame (ADR 0016).
+/// minutes): per scene, at the offset found, DDSO's filtered scale as shipped and
+/// `ddso_scale::stereo_chain` as the node runs it, with stereo on every frame and on every
+/// `STEREO_EVERY`-th (default: as shipped), `STEREO_LINK` its link, each scored over the sequence and per frame (ADR 0016,
+/// 0017; ADR 0016's tables came from this test's earlier form, commit c8c7d8e).
 #[test]
 #[ignore = "experiment printout (one tracking per scene, 34 scenes)"]
 fn kinematic_stereo_on_tuning_scenes() {
@@ -1581,6 +1508,21 @@ fn kinematic_stereo_on_the_held_out_block() {
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn kinematic_stereo_on_a_fresh_block() {
     let scenes: Vec<_> = held_out_block(seeds::TEST.start + 931)
+        .into_iter()
+        .map(|(sc, seed)| (sc, Style::Fatty, seed))
+        .collect();
+    print_stereo_against_ddso(&scenes);
+}
+
+/// The same on a block never run before, 5941–5948, scored once with the node's
+/// `scale_source: kinematic_stereo` frozen (printed; `cargo test -p
+/// metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// kinematic_stereo_in_the_node`; ADR 0017): the block above had been seen by the chain
+/// of ADR 0016 before it went into the node.
+#[test]
+#[ignore = "printout (one tracking per scene, 8 scenes)"]
+fn kinematic_stereo_in_the_node_on_a_fresh_block() {
+    let scenes: Vec<_> = held_out_block(seeds::TEST.start + 941)
         .into_iter()
         .map(|(sc, seed)| (sc, Style::Fatty, seed))
         .collect();

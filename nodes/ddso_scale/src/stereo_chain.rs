@@ -1,0 +1,595 @@
+//! The kinematic stereo scale as the node runs it (`scale_source: kinematic_stereo`): a
+//! scale for every frame, causal, from the images, the relative depth and the kinematics,
+//! without the tracker's translations.
+//!
+//! Stereo ([`crate::kinematic_stereo`]) gives a scale only on frames with parallax, about
+//! half of them, and it costs 65–190 ms a frame at 320×256 (ADR 0016), so it is tried on
+//! every `stereo_every`-th frame. A frame without a stereo scale is *chained*: the
+//! kinematic motion carries an earlier frame's scale to it through the two relative
+//! depths ([`chain_scale`]). Chaining from the latest stereo frame, when there is one
+//! within `chain_step` frames, keeps a frame at most one link from a stereo scale;
+//! without one, the frame `chain_step` back is the link (longer chains then carry the
+//! scale across a stretch without parallax).
+//!
+//! [`StereoStream`] is the node's logic without the middleware: frames wait until the
+//! time offset is known (the DDSO stream's offset search gives it, or the configured
+//! one) and the kinematics reach far enough past their stamp for the smoothing window.
+//! ADR 0017 has the measurements.
+
+use std::collections::VecDeque;
+
+use metriscope_camera::Camera;
+use nalgebra::{Isometry3, Point3};
+
+use crate::kinematic_stereo::{StereoConfig, StereoImage, StereoScale, frame_scale};
+use crate::{DdsoError, PoseHistory, StampedPose};
+
+/// The stereo chain's settings: the shipped ones (`launch_configs/ddso_scale.params.yaml`).
+/// Stereo's own, the reference frame's and the 5-frame link are ADR 0016's; stereo on
+/// every third frame with the fixed link was chosen on the 34 tuning scenes (ADR 0017).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StereoChainConfig {
+    pub stereo: StereoConfig,
+    /// Stereo is tried on every `stereo_every`-th frame (1: all); the others are chained.
+    pub stereo_every: usize,
+    /// The reference frame for stereo: an earlier frame at most `lookback` frames back
+    /// and at least `min_baseline_m` away by the smoothed kinematics, the one whose motion
+    /// moves the image most (its sideways translation plus a third of the axial one, the
+    /// radial flow off-centre).
+    pub lookback: usize,
+    pub min_baseline_m: f64,
+    /// The kinematics are smoothed over ± this many samples (jitter enters the scale in
+    /// proportion to its share of the baseline).
+    pub smoothing_samples: usize,
+    /// How far back a chained frame's link reaches (frames), and which frame it takes.
+    pub chain_step: usize,
+    pub link: ChainLink,
+    /// Every `chain_stride`-th pixel in each direction is carried through the link, and
+    /// at least `min_chain_pixels` must land on valid depth.
+    pub chain_stride: usize,
+    pub min_chain_pixels: usize,
+    /// Specular highlights (any channel ≥ this, and `highlight_dilation` pixels around)
+    /// are not matched: they move with the light.
+    pub highlight_threshold: u16,
+    pub highlight_dilation: usize,
+}
+
+impl Default for StereoChainConfig {
+    fn default() -> Self {
+        Self {
+            stereo: StereoConfig::default(),
+            stereo_every: 3,
+            lookback: 45,
+            min_baseline_m: 0.003,
+            smoothing_samples: 5,
+            chain_step: 5,
+            link: ChainLink::FixedStep,
+            chain_stride: 4,
+            min_chain_pixels: 100,
+            highlight_threshold: 245,
+            highlight_dilation: 2,
+        }
+    }
+}
+
+/// Which earlier frame a chained frame takes its scale from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChainLink {
+    /// The frame `chain_step` back (ADR 0016's chain): with stereo on every
+    /// `stereo_every`-th frame, keep `stereo_every` and `chain_step` coprime, or some
+    /// frames' chains never meet a stereo frame.
+    FixedStep,
+    /// The latest stereo frame at most `chain_step` back, else the frame `chain_step` back.
+    LatestStereo,
+}
+
+impl std::str::FromStr for ChainLink {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "fixed_step" => Ok(Self::FixedStep),
+            "latest_stereo" => Ok(Self::LatestStereo),
+            other => Err(format!(
+                "chain_link must be fixed_step or latest_stereo, not {other:?}"
+            )),
+        }
+    }
+}
+
+/// The greatest common divisor.
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 { a } else { gcd(b, a % b) }
+}
+
+impl StereoChainConfig {
+    pub fn validate(&self) -> Result<(), DdsoError> {
+        let bad = |what: &str| Err(DdsoError::Config(format!("stereo chain: {what}")));
+        if self.stereo_every == 0 {
+            return bad("stereo_every must be at least 1");
+        }
+        if self.lookback == 0 || self.chain_step == 0 || self.chain_stride == 0 {
+            return bad("lookback, chain_step and chain_stride must be at least 1");
+        }
+        if !(self.min_baseline_m.is_finite() && self.min_baseline_m > 0.0) {
+            return bad("min_baseline must be a positive length (m)");
+        }
+        if self.link == ChainLink::FixedStep
+            && self.stereo_every > 1
+            && gcd(self.stereo_every, self.chain_step) != 1
+        {
+            return Err(DdsoError::Config(format!(
+                "stereo chain: with chain_link fixed_step, stereo_every ({}) and chain_step \
+                 ({}) must have no common factor, or the frames between never chain from a \
+                 stereo frame",
+                self.stereo_every, self.chain_step
+            )));
+        }
+        if self.highlight_threshold > 256 {
+            return bad("highlight_threshold must be 0–256 (256: no highlight mask)");
+        }
+        Ok(())
+    }
+}
+
+/// The scale of frame t carried from frame j, in the unit `t_to_j`'s translation and
+/// `scale_j` share (metres for the node; any consistent unit). Per pixel p of t (every
+/// `stride`-th) at relative depth d: the point at scale s_t is s_t·d·ray(p), moved into
+/// frame j by T = (R, t) it lies at depth s_t·(R q).z + t_z with q = d·ray(p), and that
+/// must be `scale_j` times frame j's relative depth where it lands. So each pixel gives
+/// s_t = (s_j·d_j − t_z) / (R q).z, and the scale is their median. Where it lands depends
+/// on s_t itself: it is placed with `guess` (the previous frame's scale is within a
+/// percent or two). None with fewer than `min_pixels` pixels landing on valid depth.
+#[allow(clippy::too_many_arguments)]
+pub fn chain_scale(
+    cam: &Camera,
+    depth_t: &[f32],
+    depth_j: &[f32],
+    t_to_j: &Isometry3<f64>,
+    scale_j: f64,
+    guess: f64,
+    stride: usize,
+    min_pixels: usize,
+) -> Option<f64> {
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    if depth_t.len() != w * h || depth_j.len() != w * h || w < 5 || h < 5 || stride == 0 {
+        return None;
+    }
+    let mut ratios = Vec::new();
+    for v in (2..h - 2).step_by(stride) {
+        for u in (2..w - 2).step_by(stride) {
+            let d = f64::from(depth_t[v * w + u]);
+            if !(d.is_finite() && d > 0.0) {
+                continue;
+            }
+            let rq = t_to_j.rotation * cam.unproject(u as f64, v as f64, d).coords;
+            if rq.z <= 0.0 {
+                continue;
+            }
+            let x = rq * guess + t_to_j.translation.vector;
+            let Some((pu, pv)) = cam.project(&Point3::from(x)) else {
+                continue;
+            };
+            let (iu, iv) = (pu.round() as i64, pv.round() as i64);
+            if iu < 0 || iv < 0 || iu >= w as i64 || iv >= h as i64 {
+                continue;
+            }
+            let dj = f64::from(depth_j[iv as usize * w + iu as usize]);
+            if dj.is_finite() && dj > 0.0 {
+                ratios.push((scale_j * dj - t_to_j.translation.vector.z) / rq.z);
+            }
+        }
+    }
+    if ratios.len() < min_pixels.max(1) {
+        return None;
+    }
+    let mid = ratios.len() / 2;
+    let (_, m, _) = ratios.select_nth_unstable_by(mid, f64::total_cmp);
+    Some(*m).filter(|m| m.is_finite() && *m > 0.0)
+}
+
+/// One frame for the chain: its image prepared for matching and its relative depth.
+#[derive(Debug, Clone)]
+pub struct StereoFrame {
+    pub stamp_ns: i64,
+    pub image: StereoImage,
+    pub depth: Vec<f32>,
+}
+
+impl StereoFrame {
+    /// From an RGB8 image and its relative depth (same size), highlights as `cfg` says.
+    pub fn new(
+        stamp_ns: i64,
+        rgb: &[u8],
+        depth: Vec<f32>,
+        width: usize,
+        height: usize,
+        cfg: &StereoChainConfig,
+    ) -> Result<Self, DdsoError> {
+        if depth.len() != width * height {
+            return Err(DdsoError::Config(format!(
+                "stereo chain: the depth stamped {stamp_ns} ns has {} pixels, its image \
+                 {width}×{height}",
+                depth.len()
+            )));
+        }
+        Ok(Self {
+            stamp_ns,
+            image: StereoImage::from_rgb8(
+                rgb,
+                width,
+                height,
+                cfg.highlight_threshold,
+                cfg.highlight_dilation,
+            )?,
+            depth,
+        })
+    }
+}
+
+/// Where a frame's scale came from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ScaleSource {
+    /// Its own kinematic stereo, against the frame stamped `reference_ns`.
+    Stereo {
+        reference_ns: i64,
+        stereo: StereoScale,
+    },
+    /// Carried from the frame stamped `from_ns`.
+    Chained { from_ns: i64 },
+}
+
+/// One frame's result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameScale {
+    pub stamp_ns: i64,
+    /// Metric depth / relative depth (at the frame's median relative depth); None where
+    /// neither stereo nor a link gave one (no parallax yet, kinematics not covering it).
+    pub scale: Option<f64>,
+    pub source: Option<ScaleSource>,
+    /// Frames since the last stereo scale (0 on a stereo frame).
+    pub links: u32,
+}
+
+/// A frame the chain keeps for later references and links.
+#[derive(Debug)]
+struct Held {
+    frame: StereoFrame,
+    index: usize,
+    scale: Option<f64>,
+    stereo: bool,
+}
+
+/// The causal chain over frames given in stamp order, with the kinematics and the time
+/// offset (added to image stamps) to read the motion with.
+#[derive(Debug)]
+pub struct StereoChain {
+    cam: Camera,
+    cfg: StereoChainConfig,
+    held: VecDeque<Held>,
+    next_index: usize,
+    last_stereo_index: Option<usize>,
+}
+
+impl StereoChain {
+    pub fn new(cam: Camera, cfg: StereoChainConfig) -> Result<Self, DdsoError> {
+        cfg.validate()?;
+        Ok(Self {
+            cam,
+            cfg,
+            held: VecDeque::new(),
+            next_index: 0,
+            last_stereo_index: None,
+        })
+    }
+
+    pub fn config(&self) -> &StereoChainConfig {
+        &self.cfg
+    }
+
+    pub fn camera(&self) -> &Camera {
+        &self.cam
+    }
+
+    /// Frame `frame`'s scale. `kinematics` must reach `smoothing_samples` past its stamp
+    /// + `offset_ns` for the smoothing to be whole (a stream waits for that).
+    pub fn push(
+        &mut self,
+        frame: StereoFrame,
+        kinematics: &PoseHistory,
+        offset_ns: i64,
+    ) -> Result<FrameScale, DdsoError> {
+        let (w, h) = (self.cam.width as usize, self.cam.height as usize);
+        if frame.image.width() != w || frame.image.height() != h || frame.depth.len() != w * h {
+            return Err(DdsoError::Config(format!(
+                "stereo chain: the frame stamped {} ns is {}×{}, the camera {w}×{h}",
+                frame.stamp_ns,
+                frame.image.width(),
+                frame.image.height()
+            )));
+        }
+        if let Some(last) = self.held.back()
+            && frame.stamp_ns <= last.frame.stamp_ns
+        {
+            return Err(DdsoError::OutOfOrder {
+                stamp: frame.stamp_ns,
+                previous: last.frame.stamp_ns,
+            });
+        }
+        let index = self.next_index;
+        self.next_index += 1;
+        let half = self.cfg.smoothing_samples;
+        let at = frame.stamp_ns + offset_ns;
+        let motion_to =
+            |j: &Held| kinematics.smoothed_relative(j.frame.stamp_ns + offset_ns, at, half);
+
+        let mut result = FrameScale {
+            stamp_ns: frame.stamp_ns,
+            scale: None,
+            source: None,
+            links: self
+                .last_stereo_index
+                .map_or(u32::MAX, |s| (index - s).min(u32::MAX as usize) as u32),
+        };
+        if index.is_multiple_of(self.cfg.stereo_every)
+            && let Some((reference, motion)) = self.reference(index, &motion_to)
+            && let Some(stereo) = frame_scale(
+                &self.cam,
+                &frame.image,
+                &frame.depth,
+                &reference.frame.image,
+                &motion,
+                None,
+                &self.cfg.stereo,
+            )?
+        {
+            result.scale = Some(stereo.scale);
+            result.source = Some(ScaleSource::Stereo {
+                reference_ns: reference.frame.stamp_ns,
+                stereo,
+            });
+            result.links = 0;
+        }
+        if result.scale.is_none()
+            && let Some((from, scale_j)) = self.link(index)
+            && let Some(motion) = motion_to(from)
+        {
+            let guess = self
+                .held
+                .back()
+                .filter(|p| p.index + 1 == index)
+                .and_then(|p| p.scale)
+                .unwrap_or(scale_j);
+            result.scale = chain_scale(
+                &self.cam,
+                &frame.depth,
+                &from.frame.depth,
+                &motion,
+                scale_j,
+                guess,
+                self.cfg.chain_stride,
+                self.cfg.min_chain_pixels,
+            );
+            if result.scale.is_some() {
+                result.source = Some(ScaleSource::Chained {
+                    from_ns: from.frame.stamp_ns,
+                });
+            }
+        }
+        let stereo = matches!(result.source, Some(ScaleSource::Stereo { .. }));
+        if stereo {
+            self.last_stereo_index = Some(index);
+        }
+        self.held.push_back(Held {
+            frame,
+            index,
+            scale: result.scale,
+            stereo,
+        });
+        let keep = self.cfg.lookback.max(self.cfg.chain_step);
+        while self.held.len() > keep {
+            self.held.pop_front();
+        }
+        Ok(result)
+    }
+
+    /// The stereo reference for frame `index` and the motion to it (frame t → frame j).
+    fn reference(
+        &self,
+        index: usize,
+        motion_to: &dyn Fn(&Held) -> Option<Isometry3<f64>>,
+    ) -> Option<(&Held, Isometry3<f64>)> {
+        let flow = |m: &Isometry3<f64>| {
+            let v = m.translation.vector;
+            v.xy().norm() + v.z.abs() / 3.0
+        };
+        self.held
+            .iter()
+            .filter(|j| index - j.index <= self.cfg.lookback)
+            .filter_map(|j| {
+                motion_to(j)
+                    .filter(|m| m.translation.vector.norm() >= self.cfg.min_baseline_m)
+                    .map(|m| (j, m))
+            })
+            .max_by(|a, b| flow(&a.1).total_cmp(&flow(&b.1)))
+    }
+
+    /// The link for frame `index` ([`ChainLink`]), if that frame has a scale.
+    fn link(&self, index: usize) -> Option<(&Held, f64)> {
+        let step = self.cfg.chain_step;
+        let recent_stereo = match self.cfg.link {
+            ChainLink::FixedStep => None,
+            ChainLink::LatestStereo => self
+                .held
+                .iter()
+                .rev()
+                .take_while(|j| index - j.index <= step)
+                .find(|j| j.stereo),
+        };
+        let from = recent_stereo.or_else(|| {
+            self.held
+                .iter()
+                .rev()
+                .find(|j| index.checked_sub(step) == Some(j.index))
+        })?;
+        Some((from, from.scale?))
+    }
+}
+
+/// `scale_source: kinematic_stereo` without the middleware. The camera
+/// ([`StereoStream::set_camera`], from the first camera_info), frames (an image and its
+/// relative depth, matched by stamp) and kinematic samples come in as they arrive; a
+/// frame is processed once the offset is set and the kinematics hold
+/// `smoothing_samples` samples past its stamp. At most `max_pending` frames wait (the
+/// oldest are dropped, and counted, beyond that); [`StereoStream::finish`] processes the
+/// rest at the end of the input.
+#[derive(Debug)]
+pub struct StereoStream {
+    cfg: StereoChainConfig,
+    chain: Option<StereoChain>,
+    kinematics: PoseHistory,
+    offset_ns: Option<i64>,
+    pending: VecDeque<StereoFrame>,
+    max_pending: usize,
+    dropped: usize,
+}
+
+impl StereoStream {
+    /// `kinematic_capacity`: kinematic samples kept (online, enough for the frames
+    /// waiting; offline, all).
+    pub fn new(
+        cfg: StereoChainConfig,
+        max_pending: usize,
+        kinematic_capacity: usize,
+    ) -> Result<Self, DdsoError> {
+        cfg.validate()?;
+        if max_pending == 0 {
+            return Err(DdsoError::Config(
+                "stereo chain: at least one frame must be able to wait".into(),
+            ));
+        }
+        Ok(Self {
+            cfg,
+            chain: None,
+            kinematics: PoseHistory::new(kinematic_capacity),
+            offset_ns: None,
+            pending: VecDeque::new(),
+            max_pending,
+            dropped: 0,
+        })
+    }
+
+    /// The camera of the frames (at the resolution they are given in). The first one is
+    /// kept; a different one later is refused (the held frames were taken with it).
+    pub fn set_camera(&mut self, cam: Camera) -> Result<(), DdsoError> {
+        match &self.chain {
+            None => {
+                self.chain = Some(StereoChain::new(cam, self.cfg.clone())?);
+                Ok(())
+            }
+            Some(chain) if *chain.camera() == cam => Ok(()),
+            Some(chain) => Err(DdsoError::Config(format!(
+                "stereo chain: the camera changed from {:?} to {cam:?}; the first is kept",
+                chain.camera()
+            ))),
+        }
+    }
+
+    pub fn camera(&self) -> Option<&Camera> {
+        self.chain.as_ref().map(StereoChain::camera)
+    }
+
+    pub fn config(&self) -> &StereoChainConfig {
+        &self.cfg
+    }
+
+    /// Frames dropped because too many waited (the offset or the kinematics were late).
+    pub fn dropped(&self) -> usize {
+        self.dropped
+    }
+
+    pub fn pending(&self) -> usize {
+        self.pending.len()
+    }
+
+    pub fn offset_ns(&self) -> Option<i64> {
+        self.offset_ns
+    }
+
+    /// The kinematics–video offset (ns, added to image stamps); frames wait until it is
+    /// set. Set once: later calls change nothing (the chain's frames share one offset).
+    pub fn set_offset(&mut self, offset_ns: i64) -> Result<Vec<FrameScale>, DdsoError> {
+        if self.offset_ns.is_none() {
+            self.offset_ns = Some(offset_ns);
+        }
+        self.drain(false)
+    }
+
+    pub fn push_kinematics(&mut self, p: StampedPose) -> Result<Vec<FrameScale>, DdsoError> {
+        self.kinematics.push(p)?;
+        self.drain(false)
+    }
+
+    /// A frame, after the camera; refused when it is not after the last one or not the
+    /// camera's size.
+    pub fn push_frame(&mut self, frame: StereoFrame) -> Result<Vec<FrameScale>, DdsoError> {
+        let Some(cam) = self.camera() else {
+            return Err(DdsoError::Config(format!(
+                "stereo chain: the frame stamped {} ns came before any camera",
+                frame.stamp_ns
+            )));
+        };
+        if frame.image.width() != cam.width as usize || frame.image.height() != cam.height as usize
+        {
+            return Err(DdsoError::Config(format!(
+                "stereo chain: the frame stamped {} ns is {}×{}, the camera {}×{}",
+                frame.stamp_ns,
+                frame.image.width(),
+                frame.image.height(),
+                cam.width,
+                cam.height
+            )));
+        }
+        if let Some(last) = self.pending.back()
+            && frame.stamp_ns <= last.stamp_ns
+        {
+            return Err(DdsoError::OutOfOrder {
+                stamp: frame.stamp_ns,
+                previous: last.stamp_ns,
+            });
+        }
+        self.pending.push_back(frame);
+        while self.pending.len() > self.max_pending {
+            self.pending.pop_front();
+            self.dropped += 1;
+        }
+        self.drain(false)
+    }
+
+    /// The end of the input: every waiting frame is processed with the kinematics held
+    /// (the smoothing window shrinks at their end) and the offset set, or `fallback_ns`.
+    pub fn finish(&mut self, fallback_ns: i64) -> Result<Vec<FrameScale>, DdsoError> {
+        if self.offset_ns.is_none() {
+            self.offset_ns = Some(fallback_ns);
+        }
+        self.drain(true)
+    }
+
+    fn drain(&mut self, all: bool) -> Result<Vec<FrameScale>, DdsoError> {
+        let mut out = Vec::new();
+        let (Some(offset), Some(chain)) = (self.offset_ns, self.chain.as_mut()) else {
+            return Ok(out);
+        };
+        let half = self.cfg.smoothing_samples;
+        while let Some(f) = self.pending.front() {
+            if !all && self.kinematics.samples_after(f.stamp_ns + offset) < half.max(1) {
+                break;
+            }
+            let Some(f) = self.pending.pop_front() else {
+                break;
+            };
+            out.push(chain.push(f, &self.kinematics, offset)?);
+        }
+        Ok(out)
+    }
+}

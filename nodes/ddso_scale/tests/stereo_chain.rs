@@ -1,0 +1,302 @@
+//! The stereo chain on a rendered textured plane: a link carries a scale through a known
+//! motion, the chain gives each moving frame its own scale while the depth's unit drifts
+//! from frame to frame, and the stream waits for the camera, the offset and the
+//! kinematics, drops (and counts) what overflows, and refuses bad input by name.
+
+use ddso_scale::stereo_chain::{
+    ChainLink, ScaleSource, StereoChain, StereoChainConfig, StereoFrame, StereoStream, chain_scale,
+};
+use ddso_scale::{PoseHistory, StampedPose};
+use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion};
+
+mod common;
+use common::{H, Plane, W, camera};
+
+fn in_unit(depth: &[f32], unit: f64) -> Vec<f32> {
+    depth
+        .iter()
+        .map(|&z| (f64::from(z) / unit) as f32)
+        .collect()
+}
+
+#[test]
+fn a_link_carries_the_scale_through_a_known_motion() {
+    let (cam, plane) = (camera(), Plane::new());
+    let (_, depth_t) = plane.render(&cam, &Isometry3::identity());
+    let turn = UnitQuaternion::from_rotation_matrix(&Rotation3::from_euler_angles(0.0, 0.02, 0.0));
+    let pose_j = Isometry3::from_parts(Translation3::new(0.003, 0.001, 0.002), turn);
+    let (_, depth_j) = plane.render(&cam, &pose_j);
+    // Frame j's depth in a unit of 1/50 m, frame t's in 1/40 m: the link must find 1/40.
+    let (unit_t, unit_j) = (1.0 / 40.0, 1.0 / 50.0);
+    let (rel_t, rel_j) = (in_unit(&depth_t, unit_t), in_unit(&depth_j, unit_j));
+    let t_to_j = pose_j.inverse();
+    // Each pixel lands on the nearest pixel of j, ±0.5 px: on this plane (depth changes
+    // by 0.33 % a pixel at 50 mm) ±0.17 % either way, and the median of a thousand is
+    // far closer; 0.5 % bounds it. A guess 5 % off moves the landing by 5 % of the
+    // ≈ 9 px parallax, less than a pixel.
+    for guess in [unit_t, unit_t * 1.05, unit_t / 1.05] {
+        let s = chain_scale(&cam, &rel_t, &rel_j, &t_to_j, unit_j, guess, 4, 100).expect("a scale");
+        assert!(
+            (s / unit_t - 1.0).abs() < 0.005,
+            "{s} for {unit_t}, guess {guess}"
+        );
+    }
+    // The scale carried is the earlier frame's: 10 % more there, 10 % more here (the
+    // translation's depth term, 2 mm of 50 mm, is in metres and does not scale: it
+    // takes 0.4 % off).
+    let s =
+        chain_scale(&cam, &rel_t, &rel_j, &t_to_j, unit_j * 1.1, unit_t, 4, 100).expect("a scale");
+    assert!((s / (unit_t * 1.1) - 1.0).abs() < 0.01, "{s}");
+    // No valid depth in j, or sizes that disagree: none.
+    let none = vec![f32::NAN; W * H];
+    assert_eq!(
+        chain_scale(&cam, &rel_t, &none, &t_to_j, unit_j, unit_t, 4, 100),
+        None
+    );
+    assert_eq!(
+        chain_scale(&cam, &rel_t[..100], &rel_j, &t_to_j, unit_j, unit_t, 4, 100),
+        None
+    );
+}
+
+const FRAME_NS: i64 = 40_000_000;
+const FRAMES: usize = 16;
+
+/// The scope slides 0.5 mm a frame along x, with a small turn, over the plane; the
+/// depth of frame i comes in the unit (1/40 m)·(1 + 2 %·i) (a network's drifting unit).
+/// A frame of [`sequence`]: stamp, RGB8 image, relative depth, and its unit (m).
+type SequenceFrame = (i64, Vec<u8>, Vec<f32>, f64);
+
+fn sequence() -> (Vec<SequenceFrame>, PoseHistory) {
+    let (cam, plane) = (camera(), Plane::new());
+    let mut kinematics = PoseHistory::new(1000);
+    let mut frames = Vec::new();
+    for i in 0..FRAMES {
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.0005 * i as f64, 0.0001 * i as f64, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.001 * i as f64, 0.0),
+        );
+        let stamp = 1_000_000_000 + i as i64 * FRAME_NS;
+        let (rgb, depth) = plane.render(&cam, &pose);
+        let unit = (1.0 / 40.0) * (1.0 + 0.02 * i as f64);
+        frames.push((stamp, rgb, in_unit(&depth, unit), unit));
+        kinematics
+            .push(StampedPose {
+                stamp_ns: stamp,
+                pose,
+            })
+            .expect("a pose");
+    }
+    (frames, kinematics)
+}
+
+#[test]
+fn the_chain_gives_each_moving_frame_its_own_scale() {
+    let (frames, kinematics) = sequence();
+    for link in [ChainLink::LatestStereo, ChainLink::FixedStep] {
+        let cfg = StereoChainConfig {
+            stereo_every: 4,
+            link,
+            // Exact poses: nothing to smooth.
+            smoothing_samples: 0,
+            ..StereoChainConfig::default()
+        };
+        let mut chain = StereoChain::new(camera(), cfg.clone()).expect("config");
+        let mut got = Vec::new();
+        for (stamp, rgb, depth, _) in &frames {
+            let f = StereoFrame::new(*stamp, rgb, depth.clone(), W, H, &cfg).expect("a frame");
+            got.push(chain.push(f, &kinematics, 0).expect("valid input"));
+        }
+        // Stereo needs 3 mm: from frame 6 on (0.5 mm a frame), tried on every 4th frame,
+        // so the first stereo scale is frame 8's, the next 12's. The others link back:
+        // latest_stereo to the stereo frame before them; fixed_step to the frame 5 back,
+        // which has a scale only from 8 on (so 9–11 and 14–15, whose links are 4–6 and
+        // 9–10, have none).
+        for (i, f) in got.iter().enumerate() {
+            let from = match link {
+                ChainLink::LatestStereo => (i >= 8).then(|| i - i % 4),
+                ChainLink::FixedStep => (i >= 13).then(|| i - 5),
+            };
+            let unit = frames[i].3;
+            if i >= 8 && i % 4 == 0 {
+                assert!(
+                    matches!(f.source, Some(ScaleSource::Stereo { .. })),
+                    "{link:?} frame {i}: {f:?}"
+                );
+                assert_eq!(f.links, 0);
+            } else if let Some(j) = from.filter(|&j| got[j].scale.is_some()) {
+                assert_eq!(
+                    f.source,
+                    Some(ScaleSource::Chained {
+                        from_ns: frames[j].0
+                    }),
+                    "{link:?} frame {i} chains from frame {j}"
+                );
+                assert_eq!(f.links as usize, i % 4, "{link:?} frame {i}");
+            } else {
+                assert_eq!(f.scale, None, "{link:?} frame {i}: {f:?}");
+                continue;
+            }
+            // Stereo within 1 % (its unit tests), a link adds under 0.5 %.
+            let s = f.scale.expect("a scale");
+            assert!(
+                (s / unit - 1.0).abs() < 0.015,
+                "{link:?} frame {i}: {s} for {unit}"
+            );
+        }
+        // The unit drifts 2 % a frame: a chain that only held the last scale would be 6 %
+        // off three frames on.
+        let last_chained = got
+            .iter()
+            .rposition(|f| matches!(f.source, Some(ScaleSource::Chained { .. })))
+            .expect("a chained frame");
+        assert!(last_chained >= 11, "{link:?}");
+    }
+    // fixed_step with stereo_every and chain_step sharing a factor: refused.
+    let err = StereoChain::new(
+        camera(),
+        StereoChainConfig {
+            stereo_every: 10,
+            link: ChainLink::FixedStep,
+            ..StereoChainConfig::default()
+        },
+    )
+    .expect_err("10 and 5");
+    assert!(err.to_string().contains("no common factor"), "{err}");
+}
+
+#[test]
+fn the_stream_waits_for_its_inputs_and_refuses_bad_ones() {
+    let (frames, kinematics) = sequence();
+    let cfg = StereoChainConfig {
+        stereo_every: 4,
+        smoothing_samples: 2,
+        ..StereoChainConfig::default()
+    };
+    let frame = |i: usize| {
+        let (stamp, rgb, depth, _) = &frames[i];
+        StereoFrame::new(*stamp, rgb, depth.clone(), W, H, &cfg).expect("a frame")
+    };
+    let mut stream = StereoStream::new(cfg.clone(), 100, 1000).expect("config");
+    let err = stream.push_frame(frame(0)).expect_err("no camera yet");
+    assert!(err.to_string().contains("before any camera"), "{err}");
+    stream.set_camera(camera()).expect("a camera");
+    let other = metriscope_camera::Camera::pinhole(W as u32, H as u32, 100.0, 100.0, 79.5, 63.5);
+    let err = stream.set_camera(other).expect_err("another camera");
+    assert!(err.to_string().contains("camera changed"), "{err}");
+
+    // Frames and half the kinematics, no offset: nothing comes out.
+    let poses: Vec<StampedPose> = kinematics.iter().copied().collect();
+    let mut out = Vec::new();
+    for p in &poses[..8] {
+        out.extend(stream.push_kinematics(*p).expect("kinematics"));
+    }
+    for i in 0..FRAMES {
+        out.extend(stream.push_frame(frame(i)).expect("a frame"));
+    }
+    assert!(out.is_empty(), "{out:?}");
+    // With the offset, the frames with two samples after them: 0–5.
+    out.extend(stream.set_offset(0).expect("offset"));
+    assert_eq!(out.len(), 6, "{out:?}");
+    for p in &poses[8..] {
+        out.extend(stream.push_kinematics(*p).expect("kinematics"));
+    }
+    assert_eq!(out.len(), FRAMES - 2);
+    out.extend(stream.finish(0).expect("the end"));
+    let stamps: Vec<i64> = out.iter().map(|f| f.stamp_ns).collect();
+    let want: Vec<i64> = frames.iter().map(|f| f.0).collect();
+    assert_eq!(stamps, want, "every frame once, in order");
+    assert!(out[12].scale.is_some());
+    assert_eq!(stream.dropped(), 0);
+
+    // Out of order, the wrong size.
+    let err = stream.push_frame(frame(3)).expect_err("an old frame");
+    assert!(err.to_string().contains("is not after"), "{err}");
+    let small = StereoFrame::new(
+        9_000_000_000,
+        &[0; 32 * 32 * 3],
+        vec![1.0; 32 * 32],
+        32,
+        32,
+        &cfg,
+    )
+    .expect("a small frame");
+    let err = stream.push_frame(small).expect_err("the wrong size");
+    assert!(
+        err.to_string().contains("32×32, the camera 160×128"),
+        "{err}"
+    );
+    let err =
+        StereoFrame::new(0, &frames[0].1, vec![1.0; 10], W, H, &cfg).expect_err("a short depth");
+    assert!(err.to_string().contains("10 pixels"), "{err}");
+
+    // More frames waiting than allowed: the oldest go, counted.
+    let mut stream = StereoStream::new(cfg.clone(), 3, 1000).expect("config");
+    stream.set_camera(camera()).expect("a camera");
+    for i in 0..5 {
+        assert!(stream.push_frame(frame(i)).expect("a frame").is_empty());
+    }
+    assert_eq!((stream.pending(), stream.dropped()), (3, 2));
+    let rest = stream.finish(0).expect("the end");
+    assert_eq!(rest.first().map(|f| f.stamp_ns), Some(frames[2].0));
+
+    for (bad, what) in [
+        (
+            StereoChainConfig {
+                stereo_every: 0,
+                ..cfg.clone()
+            },
+            "stereo_every",
+        ),
+        (
+            StereoChainConfig {
+                min_baseline_m: f64::NAN,
+                ..cfg.clone()
+            },
+            "min_baseline",
+        ),
+    ] {
+        let err = StereoStream::new(bad, 10, 10).expect_err("a bad config");
+        assert!(err.to_string().contains(what), "{err}");
+    }
+}
+
+#[test]
+fn the_smoothed_pose_at_a_stamp_is_the_smoothed_history_there() {
+    // A curving, turning path sampled every 10 ms.
+    let mut h = PoseHistory::new(1000);
+    for i in 0..60 {
+        let t = i as f64 * 0.01;
+        h.push(StampedPose {
+            stamp_ns: (t * 1e9) as i64,
+            pose: Isometry3::from_parts(
+                Translation3::new(0.01 * t.sin(), 0.02 * t * t, 0.001 * i as f64),
+                UnitQuaternion::from_euler_angles(0.3 * t, -0.1 * t, 0.05 * (3.0 * t).sin()),
+            ),
+        })
+        .expect("a pose");
+    }
+    let whole = h.smoothed(5);
+    // At samples, between them, and near both ends (where the window shrinks).
+    for stamp in [
+        0,
+        3_000_000,
+        10_000_000,
+        215_000_000,
+        400_000_000,
+        587_000_000,
+        590_000_000,
+    ] {
+        let (a, b) = (
+            whole.at(stamp).expect("inside"),
+            h.smoothed_at(stamp, 5).expect("inside"),
+        );
+        assert!(
+            (a.translation.vector - b.translation.vector).norm() < 1e-15
+                && a.rotation.angle_to(&b.rotation) < 1e-12,
+            "at {stamp}: {a:?} against {b:?}"
+        );
+    }
+    assert_eq!(h.smoothed_at(600_000_000, 5), None, "after the last sample");
+    assert_eq!(h.samples_after(585_000_000), 1);
+}
