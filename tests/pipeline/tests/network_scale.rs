@@ -1290,6 +1290,13 @@ fn stereo_chain_scales(
     let (w, h) = (cam.width as usize, cam.height as usize);
     let d = StereoChainConfig::default();
     let cfg = StereoChainConfig {
+        // `STEREO_STRIDE=px` for the tuning printouts (matched pixels' spacing).
+        stereo: ddso_scale::kinematic_stereo::StereoConfig {
+            stride: std::env::var("STEREO_STRIDE")
+                .ok()
+                .map_or(d.stereo.stride, |v| v.parse().expect("STEREO_STRIDE: px")),
+            ..d.stereo.clone()
+        },
         stereo_every,
         // `STEREO_LINK=fixed_step|latest_stereo` for the tuning printouts.
         link: std::env::var("STEREO_LINK")
@@ -1479,7 +1486,8 @@ fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
 /// --nocapture kinematic_stereo_on_tuning`; `STEREO=seed,…` picks scenes; about 12
 /// minutes): per scene, at the offset found, DDSO's filtered scale as shipped and
 /// `ddso_scale::stereo_chain` as the node runs it, with stereo on every frame and on every
-/// `STEREO_EVERY`-th (default: as shipped), `STEREO_LINK` its link, each scored over the sequence and per frame (ADR 0016,
+/// `STEREO_EVERY`-th (default: as shipped), `STEREO_LINK` its link and `STEREO_STRIDE` its
+/// pixel spacing, each scored over the sequence and per frame (ADR 0016,
 /// 0017; ADR 0016's tables came from this test's earlier form, commit c8c7d8e).
 #[test]
 #[ignore = "experiment printout (one tracking per scene, 34 scenes)"]
