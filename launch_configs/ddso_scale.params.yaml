@@ -65,4 +65,10 @@
     chain_link: fixed_step
     highlight_threshold: 245
     highlight_dilation: 2
+    # A stereo frame searches only within this factor of the previous frame's scale and
+    # skips its coarse pass (0: off, a search of its own). 1.25 costs 28–35 ms a frame
+    # instead of 63–85 (one core, true depth): it keeps up with 25 fps online. On the
+    # tuning scenes it put 19 of 34 sequences within 3 % against 21, 17 per frame against
+    # 15; deep views lose pixels whose scale lies outside the window (ADR 0017).
+    stereo_prior_range: 0.0
     input_binning: 1

@@ -3,7 +3,9 @@
 //! with the true depth as relative depth and the simulated kinematics (a real arm's
 //! error): the time of a frame with a stereo scale, of a chained one, and per frame over
 //! the sequence with stereo tried on every frame and on every third (the shipped
-//! `stereo_every`). The first frames wait for 3 mm of motion and cost almost nothing.
+//! `stereo_every`), and on every third searching within 1.25 × the previous frame's scale
+//! (`prior_range`, ADR 0017). The first frames wait for 3 mm of motion and cost almost
+//! nothing.
 
 use std::time::Instant;
 
@@ -21,9 +23,9 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
 
 fn main() {
     println!(
-        "| scenario | stereo_every | frames | stereo frames | stereo ms (p50 / p95) | chained ms (p50 / p95) | ms per frame |"
+        "| scenario | stereo_every | prior range | frames | stereo frames | stereo ms (p50 / p95) | chained ms (p50 / p95) | ms per frame |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for scenario in [Scenario::Abdomen, Scenario::Folds, Scenario::Cavity] {
         let n = 90;
         let mut sim = Simulation::new(SimConfig {
@@ -46,9 +48,10 @@ fn main() {
                 .expect("kinematics");
         }
         let offset = (sim.kinematic_error.latency_s * 1e9).round() as i64;
-        for every in [1, 3] {
+        for (every, prior_range) in [(1, None), (3, None), (3, Some(1.25))] {
             let cfg = StereoChainConfig {
                 stereo_every: every,
+                prior_range,
                 ..StereoChainConfig::default()
             };
             let mut chain = StereoChain::new(cam, cfg.clone()).expect("config");
@@ -70,7 +73,8 @@ fn main() {
             let per_frame = started.elapsed().as_secs_f64() * 1e3 / n as f64;
             let stereo_frames = stereo_ms.len();
             println!(
-                "| {scenario:?} | {every} | {n} | {stereo_frames} | {:.0} / {:.0} | {:.1} / {:.1} | {per_frame:.1} |",
+                "| {scenario:?} | {every} | {} | {n} | {stereo_frames} | {:.0} / {:.0} | {:.1} / {:.1} | {per_frame:.1} |",
+                prior_range.map_or("—".to_owned(), |r| format!("{r}")),
                 percentile(&mut stereo_ms, 0.5),
                 percentile(&mut stereo_ms, 0.95),
                 percentile(&mut chained_ms, 0.5),

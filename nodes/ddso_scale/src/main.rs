@@ -20,7 +20,8 @@
 //! from `/camera/image_raw` and `depth_topic` (matched by stamp), `/camera/camera_info`
 //! and the kinematics, without the tracked translations (`ddso_scale::stereo_chain`,
 //! ADR 0017). Stereo is tried on every `stereo_every`-th frame and the frames between are
-//! chained. The tracked poses then serve only the time offset (with
+//! chained; with `stereo_prior_range` a stereo frame searches only around the previous
+//! frame's scale (cheaper). The tracked poses then serve only the time offset (with
 //! `estimate_time_offset`; frames wait for it, at most `max_waiting_frames`). Its
 //! estimates come out as frames are processed, in both modes.
 
@@ -317,6 +318,12 @@ fn stereo_config(node: &Node) -> anyhow::Result<StereoChainConfig> {
         },
         highlight_threshold: threshold.min(257) as u16,
         highlight_dilation: node.param("highlight_dilation", d.highlight_dilation)?,
+        // 0 (the params file's) is off.
+        prior_range: match node.param_opt::<f64>("stereo_prior_range")? {
+            Some(0.0) => None,
+            Some(r) => Some(r),
+            None => d.prior_range,
+        },
         ..d
     };
     cfg.validate()?;

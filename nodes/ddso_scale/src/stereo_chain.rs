@@ -52,6 +52,11 @@ pub struct StereoChainConfig {
     /// are not matched: they move with the light.
     pub highlight_threshold: u16,
     pub highlight_dilation: usize,
+    /// With `Some(r)`, a stereo frame whose previous frame has a scale searches only
+    /// within a factor r of that scale and skips the coarse pass (cheaper: fewer
+    /// hypotheses per pixel); `None` searches `stereo.search_range` around a coarse pass
+    /// of its own, independent of the chain.
+    pub prior_range: Option<f64>,
 }
 
 impl Default for StereoChainConfig {
@@ -68,6 +73,7 @@ impl Default for StereoChainConfig {
             min_chain_pixels: 100,
             highlight_threshold: 245,
             highlight_dilation: 2,
+            prior_range: None,
         }
     }
 }
@@ -123,6 +129,13 @@ impl StereoChainConfig {
                  ({}) must have no common factor, or the frames between never chain from a \
                  stereo frame",
                 self.stereo_every, self.chain_step
+            )));
+        }
+        if let Some(r) = self.prior_range
+            && !(r.is_finite() && r > 1.0)
+        {
+            return Err(DdsoError::Config(format!(
+                "stereo chain: stereo_prior_range must be a factor above 1, not {r}"
             )));
         }
         if self.highlight_threshold > 256 {
@@ -331,6 +344,23 @@ impl StereoChain {
                 .last_stereo_index
                 .map_or(u32::MAX, |s| (index - s).min(u32::MAX as usize) as u32),
         };
+        let previous_scale = self
+            .held
+            .back()
+            .filter(|p| p.index + 1 == index)
+            .and_then(|p| p.scale);
+        let prior = self.cfg.prior_range.zip(previous_scale);
+        let narrowed;
+        let stereo_cfg = match prior {
+            Some((range, _)) => {
+                narrowed = StereoConfig {
+                    search_range: range,
+                    ..self.cfg.stereo.clone()
+                };
+                &narrowed
+            }
+            None => &self.cfg.stereo,
+        };
         if index.is_multiple_of(self.cfg.stereo_every)
             && let Some((reference, motion)) = self.reference(index, &motion_to)
             && let Some(stereo) = frame_scale(
@@ -339,8 +369,8 @@ impl StereoChain {
                 &frame.depth,
                 &reference.frame.image,
                 &motion,
-                None,
-                &self.cfg.stereo,
+                prior.map(|p| p.1),
+                stereo_cfg,
             )?
         {
             result.scale = Some(stereo.scale);
@@ -354,12 +384,7 @@ impl StereoChain {
             && let Some((from, scale_j)) = self.link(index)
             && let Some(motion) = motion_to(from)
         {
-            let guess = self
-                .held
-                .back()
-                .filter(|p| p.index + 1 == index)
-                .and_then(|p| p.scale)
-                .unwrap_or(scale_j);
+            let guess = previous_scale.unwrap_or(scale_j);
             result.scale = chain_scale(
                 &self.cam,
                 &frame.depth,

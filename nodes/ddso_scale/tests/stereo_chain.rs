@@ -300,3 +300,72 @@ fn the_smoothed_pose_at_a_stamp_is_the_smoothed_history_there() {
     assert_eq!(h.smoothed_at(600_000_000, 5), None, "after the last sample");
     assert_eq!(h.samples_after(585_000_000), 1);
 }
+
+#[test]
+fn a_prior_range_searches_around_the_previous_frames_scale() {
+    let (frames, kinematics) = sequence();
+    let run = |prior_range: Option<f64>| {
+        let cfg = StereoChainConfig {
+            stereo_every: 4,
+            link: ChainLink::LatestStereo,
+            smoothing_samples: 0,
+            prior_range,
+            ..StereoChainConfig::default()
+        };
+        let mut chain = StereoChain::new(camera(), cfg.clone()).expect("config");
+        frames
+            .iter()
+            .map(|(stamp, rgb, depth, _)| {
+                let f = StereoFrame::new(*stamp, rgb, depth.clone(), W, H, &cfg).expect("a frame");
+                chain.push(f, &kinematics, 0).expect("valid input")
+            })
+            .collect::<Vec<_>>()
+    };
+    // Frame 8 is the first stereo frame (no scale before it: a full search); frame 12's
+    // previous frame, 11, has a scale chained from 8, so frame 12 searches around it.
+    let free = run(None);
+    let wide = run(Some(1.25));
+    let unit = |i: usize| frames[i].3;
+    for (i, f) in wide.iter().enumerate().skip(8) {
+        let s = f.scale.expect("a scale");
+        assert!(
+            (s / unit(i) - 1.0).abs() < 0.015,
+            "frame {i}: {s} for {}",
+            unit(i)
+        );
+    }
+    assert!(matches!(wide[12].source, Some(ScaleSource::Stereo { .. })));
+    // Without a prior frame 12 finds its own unit, 1.6 % above frame 11's.
+    let s12_free = free[12].scale.expect("frame 12");
+    assert!((s12_free / unit(12) - 1.0).abs() < 0.01, "{s12_free}");
+    assert!(matches!(free[12].source, Some(ScaleSource::Stereo { .. })));
+    // A window too narrow for that step (±0.5 % around frame 11's scale) does not hold
+    // frame 12 at the prior: every pixel's best match lies at the window's edge, which
+    // matching refuses, so frame 12 has no stereo scale and is chained instead. (Pixels
+    // whose own scale lies outside a window are lost the same way: in a deep view, whose
+    // pixels' scales spread with a wrong relief, a narrow window keeps those near the
+    // prior.)
+    let narrow = run(Some(1.005));
+    assert_eq!(
+        narrow[12].source,
+        Some(ScaleSource::Chained {
+            from_ns: frames[8].0
+        }),
+        "{:?}",
+        narrow[12]
+    );
+    let s12 = narrow[12].scale.expect("frame 12, chained");
+    assert!((s12 / unit(12) - 1.0).abs() < 0.015, "{s12}");
+    // A range must be a factor above 1.
+    for bad in [1.0, f64::NAN, 0.5] {
+        let err = StereoChain::new(
+            camera(),
+            StereoChainConfig {
+                prior_range: Some(bad),
+                ..StereoChainConfig::default()
+            },
+        )
+        .expect_err("a bad prior range");
+        assert!(err.to_string().contains("stereo_prior_range"), "{err}");
+    }
+}

@@ -3,8 +3,9 @@
 //! bag's 2.8 mm give too little parallax for the default 3 mm baseline): its images and camera_info, `/depth/relative` =
 //! ground-truth depth × k, kinematics = its ground-truth camera poses. No tracker poses:
 //! the offset is the configured one. One `/scale` per frame with its stamp, and every
-//! valid scale at 1/k; a frame with a wrong image encoding is refused by name and the
-//! node goes on.
+//! valid scale at 1/k, also online with `stereo_prior_range`; a frame with a wrong image
+//! encoding is refused by name and the node goes on; a prior range below 1 is refused at
+//! start.
 
 use std::path::Path;
 use std::process::Command;
@@ -87,10 +88,13 @@ fn stereo_scale_of_the_shipped_bag() {
     let bad_stamp = bad_stamp.expect("a frame made bad");
     let want_stamps: Vec<i64> = stamps.iter().copied().filter(|&s| s != bad_stamp).collect();
 
-    for mode in ["offline", "online"] {
-        let output = dir.path().join(format!("{mode}.mcap"));
-        let params = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../launch_configs/ddso_scale.params.yaml");
+    let params =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch_configs/ddso_scale.params.yaml");
+    // Online also with the search around the previous frame's scale (the cheaper option).
+    for (run_mode, prior_range) in [("offline", "0.0"), ("online", "0.0"), ("online", "1.25")] {
+        let output = dir.path().join(format!("{run_mode}_{prior_range}.mcap"));
+        // Names the run in the messages below.
+        let mode = format!("{run_mode}, stereo_prior_range {prior_range}");
         let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
             .args(["--input", input.to_str().expect("utf8")])
             .args(["--output", output.to_str().expect("utf8")])
@@ -99,7 +103,8 @@ fn stereo_scale_of_the_shipped_bag() {
                 "--params-file",
                 params.to_str().expect("utf8"),
             ])
-            .args(["-p", &format!("mode:={mode}")])
+            .args(["-p", &format!("mode:={run_mode}")])
+            .args(["-p", &format!("stereo_prior_range:={prior_range}")])
             .args(["-p", "scale_source:=kinematic_stereo"])
             .args(["-p", "estimate_time_offset:=false"])
             .args(["-p", "stereo_every:=2"])
@@ -162,4 +167,18 @@ fn stereo_scale_of_the_shipped_bag() {
         assert!(errors[errors.len() / 2] < 0.01, "{mode}: {errors:?}");
         assert!(errors[errors.len() - 1] < 0.03, "{mode}: {errors:?}");
     }
+    // A prior range that is no widening factor: refused at start, by name.
+    let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
+        .args(["--input", input.to_str().expect("utf8")])
+        .args([
+            "--output",
+            dir.path().join("bad.mcap").to_str().expect("utf8"),
+        ])
+        .args(["--ros-args", "-p", "scale_source:=kinematic_stereo"])
+        .args(["-p", "stereo_prior_range:=0.8"])
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(stderr.contains("stereo_prior_range"), "{stderr}");
 }

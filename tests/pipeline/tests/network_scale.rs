@@ -1302,6 +1302,13 @@ fn stereo_chain_scales(
         link: std::env::var("STEREO_LINK")
             .ok()
             .map_or(d.link, |v| v.parse().expect("STEREO_LINK")),
+        // `STEREO_PRIOR_RANGE=r` for the tuning printouts (search within r of the previous
+        // frame's scale).
+        prior_range: std::env::var("STEREO_PRIOR_RANGE")
+            .ok()
+            .map_or(d.prior_range, |v| {
+                Some(v.parse().expect("STEREO_PRIOR_RANGE: a factor"))
+            }),
         ..d
     };
     let mut stream =
@@ -1392,6 +1399,21 @@ fn ddso_per_frame(r: &Run, offset: i64) -> Vec<Option<f64>> {
     out
 }
 
+/// DDSO's and the chain's per-frame scales combined: their geometric mean where both
+/// have one, else whichever has one. Equal weights, so that nothing is fitted: the
+/// printouts ask whether the two estimates' errors cancel (they come from different
+/// cues, the tracked translations and the stereo parallax).
+fn geometric_mean_per_frame(ddso: &[Option<f64>], chain: &[Option<f64>]) -> Vec<Option<f64>> {
+    ddso.iter()
+        .zip(chain)
+        .map(|(d, c)| match (d, c) {
+            (Some(d), Some(c)) => Some((d * c).sqrt()),
+            (Some(x), None) | (None, Some(x)) => Some(*x),
+            (None, None) => None,
+        })
+        .collect()
+}
+
 /// How often the second chain of the printouts tries stereo (`STEREO_EVERY`, default the
 /// shipped `stereo_every`; the first tries it on every frame).
 fn sparse_stereo_every() -> usize {
@@ -1403,18 +1425,19 @@ fn sparse_stereo_every() -> usize {
 
 /// One scene's scales at the offset found: DDSO as shipped; the stereo chain with stereo
 /// on every frame (its stereo frames alone, and all) and on every
-/// [`sparse_stereo_every`]-th.
+/// [`sparse_stereo_every`]-th; and DDSO with the latter combined
+/// ([`geometric_mean_per_frame`]).
 fn stereo_against_ddso(
     scenario: Scenario,
     style: Style,
     seed: u64,
-) -> (String, [Option<PerFrameScore>; 4]) {
+) -> (String, [Option<PerFrameScore>; 5]) {
     let scene = render_scene(scenario, style, seed);
     let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
     let Some((offset, _)) = offset_of(&r, &r.offset_poses) else {
         return (
             format!("{scenario:?} {style:?} {seed}: no offset"),
-            [None; 4],
+            [None; 5],
         );
     };
     let every = sparse_stereo_every();
@@ -1422,28 +1445,41 @@ fn stereo_against_ddso(
         started.elapsed().as_secs_f64() * 1e3 / scene.frames.len() as f64
     };
     let started = std::time::Instant::now();
-    let (dense, stereo) = stereo_chain_scales(&scene, &r, offset, 1);
+    // `STEREO_DENSE=off` leaves out the chain with stereo on every frame (three quarters
+    // of the printout's time) when only the sparse one's settings are being compared.
+    let (dense, stereo) = if std::env::var("STEREO_DENSE").is_ok_and(|v| v == "off") {
+        (
+            vec![None; scene.frames.len()],
+            vec![None; scene.frames.len()],
+        )
+    } else {
+        stereo_chain_scales(&scene, &r, offset, 1)
+    };
     let dense_ms = ms_per_frame(started);
     let started = std::time::Instant::now();
     let (sparse, _) = stereo_chain_scales(&scene, &r, offset, every);
     let sparse_ms = ms_per_frame(started);
+    let ddso = ddso_per_frame(&r, offset);
     let scores = [
-        PerFrameScore::of(&ddso_per_frame(&r, offset), &r),
+        PerFrameScore::of(&ddso, &r),
         PerFrameScore::of(&stereo, &r),
         PerFrameScore::of(&dense, &r),
         PerFrameScore::of(&sparse, &r),
+        PerFrameScore::of(&geometric_mean_per_frame(&ddso, &sparse), &r),
     ];
     (
         format!(
             "{scenario:?} {style:?} {seed} ({} failures, offset {:+.0} ms off): DDSO {} | \
              stereo frames {} | chain {} ({dense_ms:.0} ms a frame) | chain, stereo every \
-             {every} {} ({sparse_ms:.0} ms a frame)",
+             {every} {} ({sparse_ms:.0} ms a frame) | DDSO and that chain, geometric \
+             mean {}",
             r.failures,
             (offset - r.true_offset_ns) as f64 / 1e6,
             PerFrameScore::show(scores[0]),
             PerFrameScore::show(scores[1]),
             PerFrameScore::show(scores[2]),
             PerFrameScore::show(scores[3]),
+            PerFrameScore::show(scores[4]),
         ),
         scores,
     )
@@ -1466,10 +1502,14 @@ fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
         eprintln!("{l}");
     }
     let sparse = format!("chain, stereo every {}", sparse_stereo_every());
-    for (k, name) in ["DDSO as shipped", "stereo frames", "chain", &sparse]
-        .iter()
-        .enumerate()
-    {
+    let names = [
+        "DDSO as shipped",
+        "stereo frames",
+        "chain",
+        &sparse,
+        "DDSO and chain, geometric mean",
+    ];
+    for (k, name) in names.iter().enumerate() {
         print_scale_summary(
             &format!("{name}: sequence"),
             all.iter().map(|x| x.1[k].map(|s| s.sequence)),
@@ -1478,6 +1518,36 @@ fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
             &format!("{name}: per frame"),
             all.iter().map(|x| x.1[k].map(|s| s.per_frame)),
         );
+    }
+    // Whether DDSO's and the chain's sequence errors go together or against each other:
+    // their correlation over the scenes where both have a scale.
+    let both: Vec<(f64, f64)> = all
+        .iter()
+        .filter_map(|x| Some((x.1[0]?.sequence, x.1[3]?.sequence)))
+        .collect();
+    eprintln!(
+        "DDSO and chain sequence errors: correlation {:+.2} over {} scenes",
+        correlation(&both),
+        both.len()
+    );
+}
+
+/// Pearson's correlation of the pairs (NaN under two pairs or without spread).
+fn correlation(pairs: &[(f64, f64)]) -> f64 {
+    let n = pairs.len() as f64;
+    let (mx, my) = pairs
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (x, y) in pairs {
+        sxy += (x - mx) * (y - my);
+        sxx += (x - mx) * (x - mx);
+        syy += (y - my) * (y - my);
+    }
+    if pairs.len() < 2 {
+        f64::NAN
+    } else {
+        sxy / (sxx * syy).sqrt()
     }
 }
 
@@ -1531,6 +1601,22 @@ fn kinematic_stereo_on_a_fresh_block() {
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn kinematic_stereo_in_the_node_on_a_fresh_block() {
     let scenes: Vec<_> = held_out_block(seeds::TEST.start + 941)
+        .into_iter()
+        .map(|(sc, seed)| (sc, Style::Fatty, seed))
+        .collect();
+    print_stereo_against_ddso(&scenes);
+}
+
+/// The same on a block never run before, 5951–5958, scored once after the search around
+/// the previous frame's scale (`stereo_prior_range`) was added as an option and the
+/// shipped defaults were left as they were (printed; `cargo test -p
+/// metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// kinematic_stereo_prior_range`, once as shipped and once with `STEREO_PRIOR_RANGE=1.25`;
+/// `STEREO_DENSE=off` leaves out the chain with stereo on every frame; ADR 0017).
+#[test]
+#[ignore = "printout (one tracking per scene, 8 scenes)"]
+fn kinematic_stereo_prior_range_on_a_fresh_block() {
+    let scenes: Vec<_> = held_out_block(seeds::TEST.start + 951)
         .into_iter()
         .map(|(sc, seed)| (sc, Style::Fatty, seed))
         .collect();
