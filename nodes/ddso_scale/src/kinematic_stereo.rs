@@ -312,8 +312,8 @@ impl Sweep<'_> {
         Some(c * (grid[best + 1] / c).powf(shift))
     }
 
-    /// The matched pixels' (relative depth, scale) on a grid of pixels and scales.
-    fn run(&self, grid: &[f64], stride: usize) -> Vec<(f64, f64)> {
+    /// The matched pixels on a grid of pixels and scales.
+    fn run(&self, grid: &[f64], stride: usize) -> Vec<PixelMatch> {
         let r = self.cfg.patch_radius;
         let (w, h) = (self.target.width, self.target.height);
         let mut scratch = Scratch::default();
@@ -324,8 +324,13 @@ impl Sweep<'_> {
                 if !(d.is_finite() && d > 0.0) {
                     continue;
                 }
-                if let Some(c) = self.match_pixel((u, v), d, grid, &mut scratch) {
-                    out.push((d, c));
+                if let Some(scale) = self.match_pixel((u, v), d, grid, &mut scratch) {
+                    out.push(PixelMatch {
+                        u,
+                        v,
+                        relative_depth: d,
+                        scale,
+                    });
                 }
             }
         }
@@ -343,6 +348,16 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
+/// One matched pixel of frame t: where it is, its relative depth, and the scale at which
+/// its patch matches the reference frame (metric depth = scale × relative depth there).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PixelMatch {
+    pub u: usize,
+    pub v: usize,
+    pub relative_depth: f64,
+    pub scale: f64,
+}
+
 /// The scale of frame t's relative `depth` (its own unit) from the kinematic motion
 /// `t_to_j` (metres; a point in frame t's optical frame → the same point in frame j's)
 /// and the two images. `prior`, a scale near the answer, skips the coarse pass. None
@@ -356,6 +371,53 @@ pub fn frame_scale(
     prior: Option<f64>,
     cfg: &StereoConfig,
 ) -> Result<Option<StereoScale>, DdsoError> {
+    let Some((matched, m)) = matches_and_median(cam, target, depth, reference, t_to_j, prior, cfg)?
+    else {
+        return Ok(None);
+    };
+    let mut scales: Vec<f64> = matched.iter().map(|x| x.scale).collect();
+    scales.sort_by(f64::total_cmp);
+    let median = quantile(&scales, 0.5);
+    let (at_median, slope) = scale_at_median(
+        &matched
+            .iter()
+            .map(|x| (x.relative_depth, x.scale))
+            .collect::<Vec<_>>(),
+        m,
+    );
+    Ok(Some(StereoScale {
+        scale: at_median,
+        median_ratio: median,
+        relief_slope: slope,
+        pixels: scales.len(),
+        spread: (quantile(&scales, 0.75) - quantile(&scales, 0.25)) / median,
+    }))
+}
+
+/// [`frame_scale`]'s matched pixels (at least `cfg.min_pixels`, else None), for
+/// diagnostics: what each pixel read, where.
+pub fn frame_matches(
+    cam: &Camera,
+    target: &StereoImage,
+    depth: &[f32],
+    reference: &StereoImage,
+    t_to_j: &Isometry3<f64>,
+    prior: Option<f64>,
+    cfg: &StereoConfig,
+) -> Result<Option<Vec<PixelMatch>>, DdsoError> {
+    Ok(matches_and_median(cam, target, depth, reference, t_to_j, prior, cfg)?.map(|x| x.0))
+}
+
+/// The matched pixels and the depth's median.
+fn matches_and_median(
+    cam: &Camera,
+    target: &StereoImage,
+    depth: &[f32],
+    reference: &StereoImage,
+    t_to_j: &Isometry3<f64>,
+    prior: Option<f64>,
+    cfg: &StereoConfig,
+) -> Result<Option<(Vec<PixelMatch>, f64)>, DdsoError> {
     let (w, h) = (cam.width as usize, cam.height as usize);
     for (what, img) in [("image", target), ("reference image", reference)] {
         if img.width != w || img.height != h {
@@ -402,7 +464,7 @@ pub fn frame_scale(
             let mut coarse: Vec<f64> = sweep
                 .run(&grid, cfg.coarse_stride)
                 .into_iter()
-                .map(|(_, c)| c)
+                .map(|x| x.scale)
                 .collect();
             if coarse.len() < 10 {
                 return Ok(None);
@@ -420,20 +482,10 @@ pub fn frame_scale(
     if matched.len() < cfg.min_pixels {
         return Ok(None);
     }
-    let mut scales: Vec<f64> = matched.iter().map(|x| x.1).collect();
-    scales.sort_by(f64::total_cmp);
-    let median = quantile(&scales, 0.5);
-    let (at_median, slope) = scale_at(&matched, m);
-    Ok(Some(StereoScale {
-        scale: at_median,
-        median_ratio: median,
-        relief_slope: slope,
-        pixels: scales.len(),
-        spread: (quantile(&scales, 0.75) - quantile(&scales, 0.25)) / median,
-    }))
+    Ok(Some((matched, m)))
 }
 
-/// Ridge on the slope of [`scale_at`]'s line, in (log units)² per pixel: it halves the
+/// Ridge on the slope of [`scale_at_median`]'s line, in (log units)² per pixel: it halves the
 /// slope only where the matched pixels' log relative depths spread by 0.1 % or less (a
 /// slope the depths cannot determine then falls to 0, and the line's level is their mean
 /// scale). Not more: the matched pixels may cover a narrow band of depths (the texture
@@ -449,7 +501,7 @@ const SLOPE_RIDGE: f64 = 1e-6;
 /// exactly the pixels' scale at the median relative depth, wherever the matched
 /// (textured) pixels happen to lie; their own median scale is not, when they lie nearer
 /// or further than the frame's median.
-fn scale_at(matched: &[(f64, f64)], m: f64) -> (f64, f64) {
+pub fn scale_at_median(matched: &[(f64, f64)], m: f64) -> (f64, f64) {
     let pts: Vec<(f64, f64)> = matched
         .iter()
         .map(|&(d, c)| ((d / m).ln(), c.ln()))

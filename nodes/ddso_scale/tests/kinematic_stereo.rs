@@ -1,8 +1,10 @@
 //! Kinematic stereo on a rendered textured plane: the scale comes back from a known
-//! motion, follows the motion's length (it is read from the kinematics, not assumed),
+//! motion (and from its matched pixels, which `frame_matches` gives), follows the motion's length (it is read from the kinematics, not assumed),
 //! and there is none without parallax.
 
-use ddso_scale::kinematic_stereo::{StereoConfig, StereoImage, frame_scale};
+use ddso_scale::kinematic_stereo::{
+    StereoConfig, StereoImage, frame_matches, frame_scale, scale_at_median,
+};
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 mod common;
@@ -60,6 +62,28 @@ fn the_scale_comes_back_from_a_known_motion() {
     .expect("valid input")
     .expect("a scale");
     assert!((with_prior.scale / UNIT - 1.0).abs() < 0.01);
+
+    // The matched pixels behind it: on the stride's grid, each at its own relative depth
+    // and near the true scale, and the line through them at the median depth is the
+    // frame's scale, bit for bit.
+    let rel = relative(&depth);
+    let matched = frame_matches(&cam, &t, &rel, &j, &motion, None, &cfg)
+        .expect("valid input")
+        .expect("matches");
+    assert_eq!(matched.len(), est.pixels);
+    for p in &matched {
+        assert_eq!((p.u - cfg.patch_radius) % cfg.stride, 0, "{p:?}");
+        assert_eq!((p.v - cfg.patch_radius) % cfg.stride, 0, "{p:?}");
+        assert_eq!(p.relative_depth, f64::from(rel[p.v * W + p.u]));
+        // One pixel's match: the 1 % grid refined, a few percent at worst.
+        assert!((p.scale / UNIT - 1.0).abs() < 0.05, "{p:?}");
+    }
+    let pairs: Vec<(f64, f64)> = matched
+        .iter()
+        .map(|p| (p.relative_depth, p.scale))
+        .collect();
+    let m = ddso_scale::median_depth(&rel).expect("a depth");
+    assert_eq!(scale_at_median(&pairs, m).0, est.scale);
 }
 
 #[test]

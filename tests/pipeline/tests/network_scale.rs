@@ -1445,8 +1445,8 @@ fn stereo_against_ddso(
         started.elapsed().as_secs_f64() * 1e3 / scene.frames.len() as f64
     };
     let started = std::time::Instant::now();
-    // `STEREO_DENSE=off` leaves out the chain with stereo on every frame (three quarters
-    // of the printout's time) when only the sparse one's settings are being compared.
+    // `STEREO_DENSE=off` leaves out the chain with stereo on every frame (about half of
+    // the printout's time) when only the sparse one's settings are being compared.
     let (dense, stereo) = if std::env::var("STEREO_DENSE").is_ok_and(|v| v == "off") {
         (
             vec![None; scene.frames.len()],
@@ -1553,12 +1553,13 @@ fn correlation(pairs: &[(f64, f64)]) -> f64 {
 
 /// Kinematic stereo's scale against DDSO's on the roll gate's tuning scenes (printed;
 /// `cargo test -p metriscope_pipeline_tests --test network_scale -- --ignored
-/// --nocapture kinematic_stereo_on_tuning`; `STEREO=seed,…` picks scenes; about 12
-/// minutes): per scene, at the offset found, DDSO's filtered scale as shipped and
-/// `ddso_scale::stereo_chain` as the node runs it, with stereo on every frame and on every
-/// `STEREO_EVERY`-th (default: as shipped), `STEREO_LINK` its link and `STEREO_STRIDE` its
-/// pixel spacing, each scored over the sequence and per frame (ADR 0016,
-/// 0017; ADR 0016's tables came from this test's earlier form, commit c8c7d8e).
+/// --nocapture kinematic_stereo_on_tuning`; `STEREO=seed,…` picks scenes; about 14
+/// minutes, 7 with `STEREO_DENSE=off`): per scene, at the offset found, DDSO's filtered
+/// scale as shipped and `ddso_scale::stereo_chain` as the node runs it, with stereo on
+/// every frame and on every `STEREO_EVERY`-th (default: as shipped), `STEREO_LINK` its
+/// link, `STEREO_STRIDE` its pixel spacing and `STEREO_PRIOR_RANGE` its `prior_range`,
+/// and DDSO and the latter combined, each scored over the sequence and per frame (ADR
+/// 0016, 0017; ADR 0016's tables came from this test's earlier form, commit c8c7d8e).
 #[test]
 #[ignore = "experiment printout (one tracking per scene, 34 scenes)"]
 fn kinematic_stereo_on_tuning_scenes() {
@@ -1621,4 +1622,169 @@ fn kinematic_stereo_prior_range_on_a_fresh_block() {
         .map(|(sc, seed)| (sc, Style::Fatty, seed))
         .collect();
     print_stereo_against_ddso(&scenes);
+}
+
+/// Where a stereo frame's scale error comes from (printed; `cargo test -p
+/// metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// stereo_error_by_cause`; the tuning scenes, `STEREO_CAUSE=seed,…` picks some). The chain
+/// as shipped runs at the offset found; on each of its stereo frames, against the frame's
+/// true scale (median GT depth / median relative depth), per scene the median of:
+/// - `stereo`: the frame's stereo scale as the chain got it;
+/// - `oracle`: the same line read at the median ([`scale_at_median`]) through the same
+///   matched pixels, each with its true scale (GT depth / relative depth) instead of its
+///   match: what the choice of pixels and the reading leave, without any matching error;
+/// - `true motion`: stereo with the true camera motion in place of the smoothed
+///   kinematics: what the kinematic error adds;
+/// - `reference by true motion`: stereo with the smoothed kinematics, against the
+///   reference frame the chain's rule (at least `min_baseline`, the most image motion)
+///   picks from the true motion instead of the kinematic one: what choosing the reference
+///   by the noisy kinematics adds (the largest of noisy baselines is too long).
+///
+/// If `oracle` carries the error, the depth's error on the matched (textured, moving)
+/// pixels is not the frame's, and no better matching fixes it.
+///
+/// [`scale_at_median`]: ddso_scale::kinematic_stereo::scale_at_median
+#[test]
+#[ignore = "diagnostic printout (one tracking per scene)"]
+fn stereo_error_by_cause() {
+    use ddso_scale::kinematic_stereo::{frame_matches, scale_at_median};
+    use ddso_scale::stereo_chain::{ScaleSource, StereoChain, StereoChainConfig, StereoFrame};
+    let one = |&(scenario, style, seed): &(Scenario, Style, u64)| -> String {
+        let scene = render_scene(scenario, style, seed);
+        let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
+        let Some((offset, _)) = offset_of(&r, &r.offset_poses) else {
+            return format!("{scenario:?} {style:?} {seed}: no offset");
+        };
+        let cam = scene.cam;
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let cfg = StereoChainConfig::default();
+        let frame = |i: usize| {
+            let f = &scene.frames[i];
+            StereoFrame::new(f.stamp_ns, &f.rgb, f.relative.clone(), w, h, &cfg)
+                .expect("an RGB8 frame and its depth")
+        };
+        let mut chain = StereoChain::new(cam, cfg.clone()).expect("config");
+        let (mut stereo, mut oracle, mut true_motion) = (Vec::new(), Vec::new(), Vec::new());
+        let mut true_reference = Vec::new();
+        let mut scales = Vec::new();
+        for t in 0..scene.frames.len() {
+            let got = chain.push(frame(t), &r.kinematics, offset).expect("chain");
+            scales.push(got.scale);
+            let Some(ScaleSource::Stereo {
+                reference_ns,
+                stereo: s,
+            }) = got.source
+            else {
+                continue;
+            };
+            let j = r.stamps.binary_search(&reference_ns).expect("a frame");
+            let truth = r.true_scales[t];
+            stereo.push(s.scale / truth - 1.0);
+            let (ft, fj) = (frame(t), frame(j));
+            let m = ddso_scale::median_depth(&scene.frames[t].relative).expect("a depth");
+            let kinematic = r
+                .kinematics
+                .smoothed_relative(
+                    reference_ns + offset,
+                    scene.frames[t].stamp_ns + offset,
+                    cfg.smoothing_samples,
+                )
+                .expect("kinematics cover the frames");
+            let matched = frame_matches(
+                &cam,
+                &ft.image,
+                &ft.depth,
+                &fj.image,
+                &kinematic,
+                None,
+                &cfg.stereo,
+            )
+            .expect("valid input")
+            .expect("the chain's stereo frame matches");
+            let true_pixels: Vec<(f64, f64)> = matched
+                .iter()
+                .filter_map(|p| {
+                    let z = f64::from(scene.frames[t].depth[p.v * w + p.u]);
+                    (z.is_finite() && z > 0.0).then(|| (p.relative_depth, z / p.relative_depth))
+                })
+                .collect();
+            oracle.push(scale_at_median(&true_pixels, m).0 / truth - 1.0);
+            let exact = r.camera_poses[j].inverse() * r.camera_poses[t];
+            if let Some(p) = frame_matches(
+                &cam,
+                &ft.image,
+                &ft.depth,
+                &fj.image,
+                &exact,
+                None,
+                &cfg.stereo,
+            )
+            .expect("valid input")
+            {
+                let pairs: Vec<(f64, f64)> =
+                    p.iter().map(|p| (p.relative_depth, p.scale)).collect();
+                true_motion.push(scale_at_median(&pairs, m).0 / truth - 1.0);
+            }
+            // The chain's reference rule on the true motion.
+            let flow = |m: &nalgebra::Isometry3<f64>| {
+                let v = m.translation.vector;
+                v.xy().norm() + v.z.abs() / 3.0
+            };
+            let chosen = (t.saturating_sub(cfg.lookback)..t)
+                .map(|k| (k, r.camera_poses[k].inverse() * r.camera_poses[t]))
+                .filter(|(_, m)| m.translation.vector.norm() >= cfg.min_baseline_m)
+                .max_by(|a, b| flow(&a.1).total_cmp(&flow(&b.1)));
+            if let Some((k, _)) = chosen
+                && let Some(motion) = r.kinematics.smoothed_relative(
+                    r.stamps[k] + offset,
+                    scene.frames[t].stamp_ns + offset,
+                    cfg.smoothing_samples,
+                )
+                && let Some(p) = frame_matches(
+                    &cam,
+                    &ft.image,
+                    &ft.depth,
+                    &frame(k).image,
+                    &motion,
+                    None,
+                    &cfg.stereo,
+                )
+                .expect("valid input")
+            {
+                let pairs: Vec<(f64, f64)> =
+                    p.iter().map(|p| (p.relative_depth, p.scale)).collect();
+                true_reference.push(scale_at_median(&pairs, m).0 / truth - 1.0);
+            }
+        }
+        let med = |v: &[f64]| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                median(&mut v.to_vec()) * 100.0
+            }
+        };
+        format!(
+            "{scenario:?} {style:?} {seed}: chain {} | {} stereo frames: stereo {:+.1} %, \
+             oracle {:+.1} %, true motion {:+.1} % ({} frames), reference by true motion \
+             {:+.1} % ({} frames)",
+            PerFrameScore::show(PerFrameScore::of(&scales, &r)),
+            stereo.len(),
+            med(&stereo),
+            med(&oracle),
+            med(&true_motion),
+            true_motion.len(),
+            med(&true_reference),
+            true_reference.len(),
+        )
+    };
+    let scenes = picked_tuning_scenes("STEREO_CAUSE");
+    let (a, b) = scenes.split_at(scenes.len() / 2);
+    let (ra, rb) = std::thread::scope(|s| {
+        let ha = s.spawn(|| a.iter().map(one).collect::<Vec<_>>());
+        let rb: Vec<_> = b.iter().map(one).collect();
+        (ha.join().expect("thread"), rb)
+    });
+    for l in ra.iter().chain(&rb) {
+        eprintln!("{l}");
+    }
 }
