@@ -500,7 +500,7 @@ const SLOPE_RIDGE: f64 = 1e-6;
 /// relative depth, and for a relief that is off by a power law (metric ∝ dˢ) that is
 /// exactly the pixels' scale at the median relative depth, wherever the matched
 /// (textured) pixels happen to lie; their own median scale is not, when they lie nearer
-/// or further than the frame's median.
+/// or further than the frame's median. NaN for no pixels.
 pub fn scale_at_median(matched: &[(f64, f64)], m: f64) -> (f64, f64) {
     let pts: Vec<(f64, f64)> = matched
         .iter()
