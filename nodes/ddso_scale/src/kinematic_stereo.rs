@@ -371,7 +371,7 @@ pub fn frame_scale(
     prior: Option<f64>,
     cfg: &StereoConfig,
 ) -> Result<Option<StereoScale>, DdsoError> {
-    let Some((matched, m)) = matches_and_median(cam, target, depth, reference, t_to_j, prior, cfg)?
+    let Some((matched, m)) = frame_matches(cam, target, depth, reference, t_to_j, prior, cfg)?
     else {
         return Ok(None);
     };
@@ -394,22 +394,9 @@ pub fn frame_scale(
     }))
 }
 
-/// [`frame_scale`]'s matched pixels (at least `cfg.min_pixels`, else None), for
-/// diagnostics: what each pixel read, where.
+/// [`frame_scale`]'s matched pixels (at least `cfg.min_pixels`, else None) and the
+/// depth's median, for diagnostics: what each pixel read, where.
 pub fn frame_matches(
-    cam: &Camera,
-    target: &StereoImage,
-    depth: &[f32],
-    reference: &StereoImage,
-    t_to_j: &Isometry3<f64>,
-    prior: Option<f64>,
-    cfg: &StereoConfig,
-) -> Result<Option<Vec<PixelMatch>>, DdsoError> {
-    Ok(matches_and_median(cam, target, depth, reference, t_to_j, prior, cfg)?.map(|x| x.0))
-}
-
-/// The matched pixels and the depth's median.
-fn matches_and_median(
     cam: &Camera,
     target: &StereoImage,
     depth: &[f32],

@@ -279,6 +279,8 @@ struct Held {
 pub struct StereoChain {
     cam: Camera,
     cfg: StereoChainConfig,
+    /// Stereo's settings when it searches around a prior (`prior_range`).
+    prior_stereo: Option<StereoConfig>,
     held: VecDeque<Held>,
     next_index: usize,
     last_stereo_index: Option<usize>,
@@ -287,9 +289,14 @@ pub struct StereoChain {
 impl StereoChain {
     pub fn new(cam: Camera, cfg: StereoChainConfig) -> Result<Self, DdsoError> {
         cfg.validate()?;
+        let prior_stereo = cfg.prior_range.map(|range| StereoConfig {
+            search_range: range,
+            ..cfg.stereo.clone()
+        });
         Ok(Self {
             cam,
             cfg,
+            prior_stereo,
             held: VecDeque::new(),
             next_index: 0,
             last_stereo_index: None,
@@ -349,18 +356,8 @@ impl StereoChain {
             .back()
             .filter(|p| p.index + 1 == index)
             .and_then(|p| p.scale);
-        let prior = self.cfg.prior_range.zip(previous_scale);
-        let narrowed;
-        let stereo_cfg = match prior {
-            Some((range, _)) => {
-                narrowed = StereoConfig {
-                    search_range: range,
-                    ..self.cfg.stereo.clone()
-                };
-                &narrowed
-            }
-            None => &self.cfg.stereo,
-        };
+        let prior = self.prior_stereo.as_ref().zip(previous_scale);
+        let stereo_cfg = prior.map_or(&self.cfg.stereo, |p| p.0);
         if index.is_multiple_of(self.cfg.stereo_every)
             && let Some((reference, motion)) = self.reference(index, &motion_to)
             && let Some(stereo) = frame_scale(

@@ -67,9 +67,10 @@ fn the_scale_comes_back_from_a_known_motion() {
     // and near the true scale, and the line through them at the median depth is the
     // frame's scale, bit for bit.
     let rel = relative(&depth);
-    let matched = frame_matches(&cam, &t, &rel, &j, &motion, None, &cfg)
+    let (matched, m) = frame_matches(&cam, &t, &rel, &j, &motion, None, &cfg)
         .expect("valid input")
         .expect("matches");
+    assert_eq!(Some(m), ddso_scale::median_depth(&rel));
     assert_eq!(matched.len(), est.pixels);
     for p in &matched {
         assert_eq!((p.u - cfg.patch_radius) % cfg.stride, 0, "{p:?}");
@@ -82,7 +83,6 @@ fn the_scale_comes_back_from_a_known_motion() {
         .iter()
         .map(|p| (p.relative_depth, p.scale))
         .collect();
-    let m = ddso_scale::median_depth(&rel).expect("a depth");
     assert_eq!(scale_at_median(&pairs, m).0, est.scale);
 }
 

@@ -1488,16 +1488,9 @@ fn stereo_against_ddso(
 /// The scenes' lines, then per variant the summary of the sequence errors and of the
 /// per-frame errors. Two threads.
 fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
-    let one = |&(scenario, style, seed): &(Scenario, Style, u64)| {
+    let all = on_two_threads(scenes, |&(scenario, style, seed)| {
         stereo_against_ddso(scenario, style, seed)
-    };
-    let (a, b) = scenes.split_at(scenes.len() / 2);
-    let (ra, rb) = std::thread::scope(|s| {
-        let ha = s.spawn(|| a.iter().map(one).collect::<Vec<_>>());
-        let rb: Vec<_> = b.iter().map(one).collect();
-        (ha.join().expect("thread"), rb)
     });
-    let all: Vec<_> = ra.into_iter().chain(rb).collect();
     for (l, _) in &all {
         eprintln!("{l}");
     }
@@ -1551,6 +1544,29 @@ fn correlation(pairs: &[(f64, f64)]) -> f64 {
     }
 }
 
+/// `one` on every scene, the first half on a second thread; results in scene order.
+fn on_two_threads<T: Send>(
+    scenes: &[(Scenario, Style, u64)],
+    one: impl Fn(&(Scenario, Style, u64)) -> T + Sync,
+) -> Vec<T> {
+    let (a, b) = scenes.split_at(scenes.len() / 2);
+    let (ra, rb) = std::thread::scope(|s| {
+        let ha = s.spawn(|| a.iter().map(&one).collect::<Vec<_>>());
+        let rb: Vec<_> = b.iter().map(&one).collect();
+        (ha.join().expect("thread"), rb)
+    });
+    ra.into_iter().chain(rb).collect()
+}
+
+/// [`print_stereo_against_ddso`] on the `fatty` block of eight test seeds from `first`.
+fn print_fatty_block(first: u64) {
+    let scenes: Vec<_> = held_out_block(first)
+        .into_iter()
+        .map(|(sc, seed)| (sc, Style::Fatty, seed))
+        .collect();
+    print_stereo_against_ddso(&scenes);
+}
+
 /// Kinematic stereo's scale against DDSO's on the roll gate's tuning scenes (printed;
 /// `cargo test -p metriscope_pipeline_tests --test network_scale -- --ignored
 /// --nocapture kinematic_stereo_on_tuning`; `STEREO=seed,…` picks scenes; about 14
@@ -1572,11 +1588,7 @@ fn kinematic_stereo_on_tuning_scenes() {
 #[test]
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn kinematic_stereo_on_the_held_out_block() {
-    let scenes: Vec<_> = held_out_block(HELD_OUT_FIRST)
-        .into_iter()
-        .map(|(sc, seed)| (sc, Style::Fatty, seed))
-        .collect();
-    print_stereo_against_ddso(&scenes);
+    print_fatty_block(HELD_OUT_FIRST);
 }
 
 /// The same on a block never run before, 5931–5938, scored once when the stereo scale
@@ -1586,11 +1598,7 @@ fn kinematic_stereo_on_the_held_out_block() {
 #[test]
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn kinematic_stereo_on_a_fresh_block() {
-    let scenes: Vec<_> = held_out_block(seeds::TEST.start + 931)
-        .into_iter()
-        .map(|(sc, seed)| (sc, Style::Fatty, seed))
-        .collect();
-    print_stereo_against_ddso(&scenes);
+    print_fatty_block(seeds::TEST.start + 931);
 }
 
 /// The same on a block never run before, 5941–5948, scored once with the node's
@@ -1601,11 +1609,7 @@ fn kinematic_stereo_on_a_fresh_block() {
 #[test]
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn kinematic_stereo_in_the_node_on_a_fresh_block() {
-    let scenes: Vec<_> = held_out_block(seeds::TEST.start + 941)
-        .into_iter()
-        .map(|(sc, seed)| (sc, Style::Fatty, seed))
-        .collect();
-    print_stereo_against_ddso(&scenes);
+    print_fatty_block(seeds::TEST.start + 941);
 }
 
 /// The same on a block never run before, 5951–5958, scored once after the search around
@@ -1617,11 +1621,7 @@ fn kinematic_stereo_in_the_node_on_a_fresh_block() {
 #[test]
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn kinematic_stereo_prior_range_on_a_fresh_block() {
-    let scenes: Vec<_> = held_out_block(seeds::TEST.start + 951)
-        .into_iter()
-        .map(|(sc, seed)| (sc, Style::Fatty, seed))
-        .collect();
-    print_stereo_against_ddso(&scenes);
+    print_fatty_block(seeds::TEST.start + 951);
 }
 
 /// Where a stereo frame's scale error comes from (printed; `cargo test -p
@@ -1647,7 +1647,7 @@ fn kinematic_stereo_prior_range_on_a_fresh_block() {
 #[test]
 #[ignore = "diagnostic printout (one tracking per scene)"]
 fn stereo_error_by_cause() {
-    use ddso_scale::kinematic_stereo::{frame_matches, scale_at_median};
+    use ddso_scale::kinematic_stereo::{frame_matches, frame_scale, scale_at_median};
     use ddso_scale::stereo_chain::{ScaleSource, StereoChain, StereoChainConfig, StereoFrame};
     let one = |&(scenario, style, seed): &(Scenario, Style, u64)| -> String {
         let scene = render_scene(scenario, style, seed);
@@ -1681,7 +1681,6 @@ fn stereo_error_by_cause() {
             let truth = r.true_scales[t];
             stereo.push(s.scale / truth - 1.0);
             let (ft, fj) = (frame(t), frame(j));
-            let m = ddso_scale::median_depth(&scene.frames[t].relative).expect("a depth");
             let kinematic = r
                 .kinematics
                 .smoothed_relative(
@@ -1690,7 +1689,7 @@ fn stereo_error_by_cause() {
                     cfg.smoothing_samples,
                 )
                 .expect("kinematics cover the frames");
-            let matched = frame_matches(
+            let (matched, m) = frame_matches(
                 &cam,
                 &ft.image,
                 &ft.depth,
@@ -1710,7 +1709,7 @@ fn stereo_error_by_cause() {
                 .collect();
             oracle.push(scale_at_median(&true_pixels, m).0 / truth - 1.0);
             let exact = r.camera_poses[j].inverse() * r.camera_poses[t];
-            if let Some(p) = frame_matches(
+            if let Some(e) = frame_scale(
                 &cam,
                 &ft.image,
                 &ft.depth,
@@ -1721,9 +1720,7 @@ fn stereo_error_by_cause() {
             )
             .expect("valid input")
             {
-                let pairs: Vec<(f64, f64)> =
-                    p.iter().map(|p| (p.relative_depth, p.scale)).collect();
-                true_motion.push(scale_at_median(&pairs, m).0 / truth - 1.0);
+                true_motion.push(e.scale / truth - 1.0);
             }
             // The chain's reference rule on the true motion.
             let flow = |m: &nalgebra::Isometry3<f64>| {
@@ -1740,7 +1737,7 @@ fn stereo_error_by_cause() {
                     scene.frames[t].stamp_ns + offset,
                     cfg.smoothing_samples,
                 )
-                && let Some(p) = frame_matches(
+                && let Some(e) = frame_scale(
                     &cam,
                     &ft.image,
                     &ft.depth,
@@ -1751,9 +1748,7 @@ fn stereo_error_by_cause() {
                 )
                 .expect("valid input")
             {
-                let pairs: Vec<(f64, f64)> =
-                    p.iter().map(|p| (p.relative_depth, p.scale)).collect();
-                true_reference.push(scale_at_median(&pairs, m).0 / truth - 1.0);
+                true_reference.push(e.scale / truth - 1.0);
             }
         }
         let med = |v: &[f64]| {
@@ -1777,14 +1772,7 @@ fn stereo_error_by_cause() {
             true_reference.len(),
         )
     };
-    let scenes = picked_tuning_scenes("STEREO_CAUSE");
-    let (a, b) = scenes.split_at(scenes.len() / 2);
-    let (ra, rb) = std::thread::scope(|s| {
-        let ha = s.spawn(|| a.iter().map(one).collect::<Vec<_>>());
-        let rb: Vec<_> = b.iter().map(one).collect();
-        (ha.join().expect("thread"), rb)
-    });
-    for l in ra.iter().chain(&rb) {
+    for l in on_two_threads(&picked_tuning_scenes("STEREO_CAUSE"), one) {
         eprintln!("{l}");
     }
 }
