@@ -48,7 +48,12 @@
     frame_id: camera_optical_frame
     # kinematic_stereo: stereo is tried on every stereo_every-th frame against the earlier
     # frame, at most stereo_lookback back and stereo_min_baseline (m) away by the
-    # kinematics averaged over ±kinematic_smoothing samples, that moves the image most;
+    # kinematics averaged over ±kinematic_smoothing samples, that moves the image most
+    # (stereo_reference_rule most_motion; oldest: the oldest of them), and at least
+    # stereo_reference_spacing frames after the last stereo frame's reference, so that
+    # stereo frames do not share one reference's jitter (0: any). With
+    # stereo_whole_window a stereo frame and its reference need the whole smoothing
+    # window (at the start of the kinematics it shrinks to one raw sample; ADR 0018);
     # the other frames (and stereo frames without parallax) take the scale of an earlier
     # frame carried through the motion and the two depths: with chain_link fixed_step the
     # frame chain_step back (keep stereo_every and chain_step without a common factor),
@@ -56,11 +61,14 @@
     # (any channel ≥ highlight_threshold, dilated by highlight_dilation px) are not
     # matched. input_binning: 1280×1024 frames are matched at 320×256 with 4. Frames wait
     # for the time offset at most max_waiting_frames (300 online, 2000 offline when not
-    # set; 0.75 MB a frame at 320×256). Chosen on tuning scenes: ADR 0017.
+    # set; 0.75 MB a frame at 320×256). Chosen on tuning scenes: ADR 0017, 0018.
     stereo_every: 3
     stereo_lookback: 45
     stereo_min_baseline: 0.003
     kinematic_smoothing: 5
+    stereo_whole_window: true
+    stereo_reference_spacing: 3
+    stereo_reference_rule: most_motion
     chain_step: 5
     chain_link: fixed_step
     highlight_threshold: 245

@@ -355,6 +355,25 @@ impl PoseHistory {
         Some(self.smoothed_at(t0, half_width)?.inverse() * self.smoothed_at(t1, half_width)?)
     }
 
+    /// Whether [`PoseHistory::smoothed_at`] reads `stamp_ns` from whole windows: the
+    /// samples it interpolates between each have `half_width` samples on either side. At
+    /// the ends of the history the window shrinks to what is there, down to one raw
+    /// sample with the full jitter.
+    pub fn whole_window_at(&self, stamp_ns: i64, half_width: usize) -> bool {
+        let n = self.poses.len();
+        let i = self.poses.partition_point(|p| p.stamp_ns < stamp_ns);
+        let Some(b) = self.poses.get(i) else {
+            return false;
+        };
+        // smoothed_at reads sample i alone on an exact stamp, else samples i − 1 and i.
+        let lowest = if b.stamp_ns == stamp_ns {
+            Some(i)
+        } else {
+            i.checked_sub(1)
+        };
+        lowest.is_some_and(|lo| lo >= half_width) && i + half_width < n
+    }
+
     /// Samples held after `stamp_ns` (a stream waits for `half_width` of them before it
     /// reads the smoothed pose there, so that its window is whole).
     pub fn samples_after(&self, stamp_ns: i64) -> usize {

@@ -311,6 +311,12 @@ fn stereo_config(node: &Node) -> anyhow::Result<StereoChainConfig> {
         lookback: node.param("stereo_lookback", d.lookback)?,
         min_baseline_m: node.param("stereo_min_baseline", d.min_baseline_m)?,
         smoothing_samples: node.param("kinematic_smoothing", d.smoothing_samples)?,
+        whole_window: node.param("stereo_whole_window", d.whole_window)?,
+        reference_spacing: node.param("stereo_reference_spacing", d.reference_spacing)?,
+        reference_rule: match node.param_opt::<String>("stereo_reference_rule")? {
+            Some(v) => v.parse().map_err(anyhow::Error::msg)?,
+            None => d.reference_rule,
+        },
         chain_step: node.param("chain_step", d.chain_step)?,
         link: match node.param_opt::<String>("chain_link")? {
             Some(v) => v.parse().map_err(anyhow::Error::msg)?,

@@ -41,6 +41,19 @@ pub struct StereoChainConfig {
     /// The kinematics are smoothed over ± this many samples (jitter enters the scale in
     /// proportion to its share of the baseline).
     pub smoothing_samples: usize,
+    /// A stereo frame and its reference need whole smoothing windows (the kinematics hold
+    /// `smoothing_samples` on either side of both); at the start of the history the
+    /// window shrinks, and one raw sample's jitter would enter every stereo frame that
+    /// takes the first frames as reference.
+    pub whole_window: bool,
+    /// A stereo frame's reference must come at least this many frames after the previous
+    /// stereo frame's reference (0: any). Without it the frame with the most motion is
+    /// nearly always the oldest one held, and every stereo frame of a long pan shares it,
+    /// so that the jitter of that one reference (a few % of the baseline) is in all of
+    /// their scales and no median over frames averages it.
+    pub reference_spacing: usize,
+    /// Which of the candidate references a stereo frame takes.
+    pub reference_rule: ReferenceRule,
     /// How far back a chained frame's link reaches (frames), and which frame it takes.
     pub chain_step: usize,
     pub link: ChainLink,
@@ -67,6 +80,9 @@ impl Default for StereoChainConfig {
             lookback: 45,
             min_baseline_m: 0.003,
             smoothing_samples: 5,
+            whole_window: true,
+            reference_spacing: 3,
+            reference_rule: ReferenceRule::MostMotion,
             chain_step: 5,
             link: ChainLink::FixedStep,
             chain_stride: 4,
@@ -98,6 +114,31 @@ impl std::str::FromStr for ChainLink {
             "latest_stereo" => Ok(Self::LatestStereo),
             other => Err(format!(
                 "chain_link must be fixed_step or latest_stereo, not {other:?}"
+            )),
+        }
+    }
+}
+
+/// Which earlier frame a stereo frame is matched against, among those within `lookback`,
+/// `min_baseline_m` away and `reference_spacing` after the last reference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReferenceRule {
+    /// The one whose motion moves the image most (ADR 0016).
+    MostMotion,
+    /// The oldest: the references advance with the stereo frames, and the choice does
+    /// not depend on the kinematics' noise beyond the `min_baseline_m` test.
+    Oldest,
+}
+
+impl std::str::FromStr for ReferenceRule {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "most_motion" => Ok(Self::MostMotion),
+            "oldest" => Ok(Self::Oldest),
+            other => Err(format!(
+                "stereo_reference_rule must be most_motion or oldest, not {other:?}"
             )),
         }
     }
@@ -284,6 +325,8 @@ pub struct StereoChain {
     held: VecDeque<Held>,
     next_index: usize,
     last_stereo_index: Option<usize>,
+    /// The index of the last stereo frame's reference.
+    last_reference_index: Option<usize>,
 }
 
 impl StereoChain {
@@ -300,6 +343,7 @@ impl StereoChain {
             held: VecDeque::new(),
             next_index: 0,
             last_stereo_index: None,
+            last_reference_index: None,
         })
     }
 
@@ -342,6 +386,16 @@ impl StereoChain {
         let at = frame.stamp_ns + offset_ns;
         let motion_to =
             |j: &Held| kinematics.smoothed_relative(j.frame.stamp_ns + offset_ns, at, half);
+        let whole = |stamp_ns: i64| {
+            !self.cfg.whole_window || kinematics.whole_window_at(stamp_ns + offset_ns, half)
+        };
+        let stereo_motion_to = |j: &Held| {
+            if whole(j.frame.stamp_ns) {
+                motion_to(j)
+            } else {
+                None
+            }
+        };
 
         let mut result = FrameScale {
             stamp_ns: frame.stamp_ns,
@@ -358,8 +412,10 @@ impl StereoChain {
             .and_then(|p| p.scale);
         let prior = self.prior_stereo.as_ref().zip(previous_scale);
         let stereo_cfg = prior.map_or(&self.cfg.stereo, |p| p.0);
+        let mut reference_index = None;
         if index.is_multiple_of(self.cfg.stereo_every)
-            && let Some((reference, motion)) = self.reference(index, &motion_to)
+            && whole(frame.stamp_ns)
+            && let Some((reference, motion)) = self.reference(index, &stereo_motion_to)
             && let Some(stereo) = frame_scale(
                 &self.cam,
                 &frame.image,
@@ -376,6 +432,10 @@ impl StereoChain {
                 stereo,
             });
             result.links = 0;
+            reference_index = Some(reference.index);
+        }
+        if reference_index.is_some() {
+            self.last_reference_index = reference_index;
         }
         if result.scale.is_none()
             && let Some((from, scale_j)) = self.link(index)
@@ -425,15 +485,26 @@ impl StereoChain {
             let v = m.translation.vector;
             v.xy().norm() + v.z.abs() / 3.0
         };
-        self.held
+        let mut candidates = self
+            .held
             .iter()
             .filter(|j| index - j.index <= self.cfg.lookback)
+            .filter(|j| {
+                self.last_reference_index
+                    .is_none_or(|r| j.index >= r + self.cfg.reference_spacing)
+            })
             .filter_map(|j| {
                 motion_to(j)
                     .filter(|m| m.translation.vector.norm() >= self.cfg.min_baseline_m)
                     .map(|m| (j, m))
-            })
-            .max_by(|a, b| flow(&a.1).total_cmp(&flow(&b.1)))
+            });
+        match self.cfg.reference_rule {
+            ReferenceRule::MostMotion => {
+                candidates.max_by(|a, b| flow(&a.1).total_cmp(&flow(&b.1)))
+            }
+            // `held` is in time order.
+            ReferenceRule::Oldest => candidates.next(),
+        }
     }
 
     /// The link for frame `index` ([`ChainLink`]), if that frame has a scale.

@@ -369,3 +369,149 @@ fn a_prior_range_searches_around_the_previous_frames_scale() {
         assert!(err.to_string().contains("stereo_prior_range"), "{err}");
     }
 }
+
+#[test]
+fn a_window_is_whole_where_the_samples_around_a_stamp_each_have_their_neighbours() {
+    // Samples every 10 ms from 0 to 100 ms (11 of them); windows of ±2 samples.
+    let mut h = PoseHistory::new(100);
+    for i in 0..11 {
+        h.push(StampedPose {
+            stamp_ns: i * 10_000_000,
+            pose: Isometry3::translation(0.001 * i as f64, 0.0, 0.0),
+        })
+        .expect("a pose");
+    }
+    let ms = 1_000_000;
+    // Sample 2 has samples 0–4 around it; a stamp between 1 and 2 reads sample 1 too,
+    // whose window lacks a sample before it. At the far end sample 8 reaches 10, 9 does
+    // not; outside the history nothing is read.
+    for (stamp, whole) in [
+        (20 * ms, true),
+        (25 * ms, true),
+        (15 * ms, false),
+        (0, false),
+        (80 * ms, true),
+        (85 * ms, false),
+        (90 * ms, false),
+        (-5 * ms, false),
+        (105 * ms, false),
+    ] {
+        assert_eq!(h.whole_window_at(stamp, 2), whole, "at {} ms", stamp / ms);
+    }
+    // With no smoothing every stamp inside the history is whole.
+    assert!(h.whole_window_at(0, 0) && h.whole_window_at(95 * ms, 0));
+    assert!(!h.whole_window_at(105 * ms, 0));
+}
+
+#[test]
+fn stereo_takes_no_frame_without_a_whole_smoothing_window() {
+    let (frames, kinematics) = sequence();
+    let run = |whole_window: bool| {
+        let cfg = StereoChainConfig {
+            stereo_every: 1,
+            link: ChainLink::LatestStereo,
+            // The kinematics are sampled at the frames: ±2 samples is ±2 frames (the path
+            // is straight and turns at a constant rate, so smoothing leaves it as it is).
+            smoothing_samples: 2,
+            whole_window,
+            // Any reference, so that only the window decides.
+            reference_spacing: 0,
+            ..StereoChainConfig::default()
+        };
+        let mut chain = StereoChain::new(camera(), cfg.clone()).expect("config");
+        frames
+            .iter()
+            .map(|(stamp, rgb, depth, _)| {
+                let f = StereoFrame::new(*stamp, rgb, depth.clone(), W, H, &cfg).expect("a frame");
+                chain.push(f, &kinematics, 0).expect("valid input")
+            })
+            .collect::<Vec<_>>()
+    };
+    let reference_of = |f: &ddso_scale::stereo_chain::FrameScale| match f.source {
+        Some(ScaleSource::Stereo { reference_ns, .. }) => Some(
+            frames
+                .iter()
+                .position(|x| x.0 == reference_ns)
+                .expect("a frame"),
+        ),
+        _ => None,
+    };
+    // Without the rule every stereo frame takes frame 0, whose smoothed pose is sample 0
+    // alone (the first, 3 mm from it, is frame 7), and the last frames are stereo frames
+    // too.
+    let shrunk = run(false);
+    let first = shrunk
+        .iter()
+        .position(|f| reference_of(f).is_some())
+        .expect("a stereo frame");
+    assert!((6..=7).contains(&first), "first stereo frame {first}");
+    assert_eq!(reference_of(&shrunk[first]), Some(0));
+    assert!(reference_of(&shrunk[FRAMES - 1]).is_some());
+    // With it, references start at frame 2 (the first with two samples before it), so
+    // stereo frames start 6 frames later; frames 14 and 15, without two samples after
+    // them, are chained.
+    let whole = run(true);
+    let mut stereo = 0;
+    for (i, f) in whole.iter().enumerate() {
+        if let Some(j) = reference_of(f) {
+            assert!(j >= 2 && (8..=13).contains(&i), "frame {i} from {j}");
+            stereo += 1;
+        }
+    }
+    assert!(stereo >= 4, "{stereo} stereo frames among 8–13");
+    for i in [14, 15] {
+        assert!(
+            matches!(whole[i].source, Some(ScaleSource::Chained { .. })),
+            "frame {i}: {:?}",
+            whole[i]
+        );
+        let s = whole[i].scale.expect("chained");
+        assert!((s / frames[i].3 - 1.0).abs() < 0.015, "frame {i}: {s}");
+    }
+}
+
+#[test]
+fn stereo_frames_do_not_share_a_reference() {
+    let (frames, kinematics) = sequence();
+    let run = |reference_spacing: usize| {
+        let cfg = StereoChainConfig {
+            stereo_every: 1,
+            link: ChainLink::LatestStereo,
+            smoothing_samples: 0,
+            reference_spacing,
+            ..StereoChainConfig::default()
+        };
+        let mut chain = StereoChain::new(camera(), cfg.clone()).expect("config");
+        frames
+            .iter()
+            .enumerate()
+            .filter_map(|(i, (stamp, rgb, depth, unit))| {
+                let f = StereoFrame::new(*stamp, rgb, depth.clone(), W, H, &cfg).expect("a frame");
+                let got = chain.push(f, &kinematics, 0).expect("valid input");
+                let Some(ScaleSource::Stereo { reference_ns, .. }) = got.source else {
+                    return None;
+                };
+                let s = got.scale.expect("a stereo scale");
+                assert!((s / unit - 1.0).abs() < 0.015, "frame {i}: {s} for {unit}");
+                let j = frames
+                    .iter()
+                    .position(|x| x.0 == reference_ns)
+                    .expect("a frame");
+                Some((i, j))
+            })
+            .collect::<Vec<_>>()
+    };
+    // The scope moves steadily, so the oldest frame has the most motion: without spacing
+    // every stereo frame takes frame 0.
+    let shared = run(0);
+    assert!(shared.len() >= 8, "{shared:?}");
+    assert!(shared.iter().all(|&(_, j)| j == 0), "{shared:?}");
+    // With a spacing of 3 each reference is at least 3 frames after the last one, and
+    // still at least 3 mm (6 frames) back.
+    let spaced = run(3);
+    assert!(spaced.len() >= 3, "{spaced:?}");
+    for w in spaced.windows(2) {
+        assert!(w[1].1 >= w[0].1 + 3, "{spaced:?}");
+    }
+    assert!(spaced.iter().all(|&(i, j)| i >= j + 6), "{spaced:?}");
+}

@@ -167,18 +167,24 @@ fn stereo_scale_of_the_shipped_bag() {
         assert!(errors[errors.len() / 2] < 0.01, "{mode}: {errors:?}");
         assert!(errors[errors.len() - 1] < 0.03, "{mode}: {errors:?}");
     }
-    // A prior range that is no widening factor: refused at start, by name.
-    let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
-        .args(["--input", input.to_str().expect("utf8")])
-        .args([
-            "--output",
-            dir.path().join("bad.mcap").to_str().expect("utf8"),
-        ])
-        .args(["--ros-args", "-p", "scale_source:=kinematic_stereo"])
-        .args(["-p", "stereo_prior_range:=0.8"])
-        .output()
-        .expect("run");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{stderr}");
-    assert!(stderr.contains("stereo_prior_range"), "{stderr}");
+    // A prior range that is no widening factor, or a reference rule the node does not
+    // know: refused at start, by name.
+    for (param, name) in [
+        ("stereo_prior_range:=0.8", "stereo_prior_range"),
+        ("stereo_reference_rule:=newest", "stereo_reference_rule"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
+            .args(["--input", input.to_str().expect("utf8")])
+            .args([
+                "--output",
+                dir.path().join("bad.mcap").to_str().expect("utf8"),
+            ])
+            .args(["--ros-args", "-p", "scale_source:=kinematic_stereo"])
+            .args(["-p", param])
+            .output()
+            .expect("run");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{param}: {stderr}");
+        assert!(stderr.contains(name), "{param}: {stderr}");
+    }
 }

@@ -498,7 +498,8 @@ const HELD_OUT_MIN_SCALES: usize = 6;
 const HELD_OUT_SCALE_GUARD: f64 = 0.30;
 /// `scale_source: kinematic_stereo` as shipped on the same block (ADR 0017; the block had
 /// been seen by its earlier form, ADR 0016) gave a scale on all eight, within 3 % on five
-/// (the nearest to 3 % at 1.9 and 2.2 %), wall 5921 −32.8 % at its offset 122 ms off.
+/// (the nearest to 3 % at 1.9 and 2.2 %), wall 5921 −32.8 % at its offset 122 ms off;
+/// with ADR 0018's references the same counts (nearest 1.8 and 1.9 %), wall 5921 −10.0 %.
 /// The guards hold that level with one scene to spare for another CPU's rounding of the
 /// network's depth.
 const HELD_OUT_MIN_STEREO_SCALES: usize = 8;
@@ -1309,6 +1310,9 @@ fn stereo_chain_scales(
             .map_or(d.prior_range, |v| {
                 Some(v.parse().expect("STEREO_PRIOR_RANGE: a factor"))
             }),
+        whole_window: whole_window_setting(),
+        reference_spacing: reference_spacing_setting(),
+        reference_rule: reference_rule_setting(),
         ..d
     };
     let mut stream =
@@ -1414,6 +1418,33 @@ fn geometric_mean_per_frame(ddso: &[Option<f64>], chain: &[Option<f64>]) -> Vec<
         .collect()
 }
 
+/// `STEREO_WHOLE_WINDOW=off` for the printouts: stereo frames and references at the
+/// start of the kinematics too, with a shrunken smoothing window (the default before ADR
+/// 0018).
+fn whole_window_setting() -> bool {
+    std::env::var("STEREO_WHOLE_WINDOW").map_or(
+        ddso_scale::stereo_chain::StereoChainConfig::default().whole_window,
+        |v| v != "off",
+    )
+}
+
+/// `STEREO_REFERENCE_SPACING=frames` for the printouts (0: the references of ADR 0017,
+/// shared by many stereo frames).
+fn reference_spacing_setting() -> usize {
+    std::env::var("STEREO_REFERENCE_SPACING").map_or(
+        ddso_scale::stereo_chain::StereoChainConfig::default().reference_spacing,
+        |v| v.parse().expect("STEREO_REFERENCE_SPACING: frames"),
+    )
+}
+
+/// `STEREO_REFERENCE_RULE=most_motion|oldest` for the printouts.
+fn reference_rule_setting() -> ddso_scale::stereo_chain::ReferenceRule {
+    std::env::var("STEREO_REFERENCE_RULE").map_or(
+        ddso_scale::stereo_chain::StereoChainConfig::default().reference_rule,
+        |v| v.parse().expect("STEREO_REFERENCE_RULE"),
+    )
+}
+
 /// How often the second chain of the printouts tries stereo (`STEREO_EVERY`, default the
 /// shipped `stereo_every`; the first tries it on every frame).
 fn sparse_stereo_every() -> usize {
@@ -1447,7 +1478,8 @@ fn stereo_against_ddso(
     let started = std::time::Instant::now();
     // `STEREO_DENSE=off` leaves out the chain with stereo on every frame (about half of
     // the printout's time) when only the sparse one's settings are being compared.
-    let (dense, stereo) = if std::env::var("STEREO_DENSE").is_ok_and(|v| v == "off") {
+    let dense_off = std::env::var("STEREO_DENSE").is_ok_and(|v| v == "off");
+    let (dense, stereo) = if dense_off {
         (
             vec![None; scene.frames.len()],
             vec![None; scene.frames.len()],
@@ -1457,7 +1489,9 @@ fn stereo_against_ddso(
     };
     let dense_ms = ms_per_frame(started);
     let started = std::time::Instant::now();
-    let (sparse, _) = stereo_chain_scales(&scene, &r, offset, every);
+    let (sparse, sparse_stereo) = stereo_chain_scales(&scene, &r, offset, every);
+    // Without the dense chain, its stereo frames' column shows the sparse chain's.
+    let stereo = if dense_off { sparse_stereo } else { stereo };
     let sparse_ms = ms_per_frame(started);
     let ddso = ddso_per_frame(&r, offset);
     let scores = [
@@ -1497,7 +1531,11 @@ fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
     let sparse = format!("chain, stereo every {}", sparse_stereo_every());
     let names = [
         "DDSO as shipped",
-        "stereo frames",
+        if std::env::var("STEREO_DENSE").is_ok_and(|v| v == "off") {
+            "stereo frames of that chain"
+        } else {
+            "stereo frames"
+        },
         "chain",
         &sparse,
         "DDSO and chain, geometric mean",
@@ -1573,9 +1611,11 @@ fn print_fatty_block(first: u64) {
 /// minutes, 7 with `STEREO_DENSE=off`): per scene, at the offset found, DDSO's filtered
 /// scale as shipped and `ddso_scale::stereo_chain` as the node runs it, with stereo on
 /// every frame and on every `STEREO_EVERY`-th (default: as shipped), `STEREO_LINK` its
-/// link, `STEREO_STRIDE` its pixel spacing and `STEREO_PRIOR_RANGE` its `prior_range`,
-/// and DDSO and the latter combined, each scored over the sequence and per frame (ADR
-/// 0016, 0017; ADR 0016's tables came from this test's earlier form, commit c8c7d8e).
+/// link, `STEREO_STRIDE` its pixel spacing, `STEREO_PRIOR_RANGE` its `prior_range`,
+/// `STEREO_WHOLE_WINDOW`, `STEREO_REFERENCE_SPACING` and `STEREO_REFERENCE_RULE` its
+/// references, and DDSO and the latter combined, each scored over the sequence and per
+/// frame (ADR 0016–0018; ADR 0016's tables came from this test's earlier form, commit
+/// c8c7d8e). With `STEREO_DENSE=off` the stereo frames' column is the sparse chain's.
 #[test]
 #[ignore = "experiment printout (one tracking per scene, 34 scenes)"]
 fn kinematic_stereo_on_tuning_scenes() {
@@ -1622,6 +1662,18 @@ fn kinematic_stereo_in_the_node_on_a_fresh_block() {
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn kinematic_stereo_prior_range_on_a_fresh_block() {
     print_fatty_block(seeds::TEST.start + 951);
+}
+
+/// The same on a block never run before, 5961–5968, scored once after stereo frames got
+/// whole smoothing windows and references they do not share (`stereo_whole_window`,
+/// `stereo_reference_spacing`), frozen on the tuning scenes (printed; `cargo test -p
+/// metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// kinematic_stereo_unshared`, once as shipped and once with `STEREO_WHOLE_WINDOW=off
+/// STEREO_REFERENCE_SPACING=0`, the settings before; `STEREO_DENSE=off`; ADR 0018).
+#[test]
+#[ignore = "printout (one tracking per scene, 8 scenes)"]
+fn kinematic_stereo_unshared_references_on_a_fresh_block() {
+    print_fatty_block(seeds::TEST.start + 961);
 }
 
 /// Where a stereo frame's scale error comes from (printed; `cargo test -p
@@ -1773,6 +1825,237 @@ fn stereo_error_by_cause() {
         )
     };
     for l in on_two_threads(&picked_tuning_scenes("STEREO_CAUSE"), one) {
+        eprintln!("{l}");
+    }
+}
+
+/// The camera poses the arm reports for `scene`'s seed with the kinematic error `error`
+/// (the seed's own realisation with some terms removed), `DELAY_NS` late as in
+/// [`render_scene`], and the time offset they carry. Without the hand-eye term the
+/// reported pose includes the true hand-eye transform.
+fn kinematics_with(
+    (scenario, style, seed): (Scenario, Style, u64),
+    error: impl FnOnce(&mut metriscope_sim::KinematicError),
+) -> (PoseHistory, i64) {
+    let mut sim = Simulation::new(SimConfig {
+        scenario,
+        style,
+        seed,
+        frames: FRAMES,
+        ..SimConfig::default()
+    })
+    .expect("sim");
+    let realised = sim.kinematic_error;
+    error(&mut sim.kinematic_error);
+    // The reported pose is off the true one (model × realised hand-eye) by the error's
+    // hand-eye term.
+    let reported_from_model = realised.hand_eye * sim.kinematic_error.hand_eye.inverse();
+    let mut kinematics = PoseHistory::new(10_000);
+    for j in sim.joint_samples() {
+        kinematics
+            .push(StampedPose {
+                stamp_ns: j.stamp_ns + DELAY_NS,
+                pose: sim.arm.camera_pose(&j.positions) * reported_from_model,
+            })
+            .expect("kinematics");
+    }
+    let offset = (sim.kinematic_error.latency_s * 1e9).round() as i64 + DELAY_NS;
+    (kinematics, offset)
+}
+
+/// Which term of the kinematic error biases a stereo frame's scale (printed; `cargo test
+/// -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// stereo_error_by_kinematic_term`; the tuning scenes, `STEREO_TERM=seed,…` picks some).
+/// The chain as shipped runs at the offset found; each of its stereo frames is matched
+/// again against the same reference with the kinematics of the same seed carrying only
+/// one term of its error (at that term's true offset), none, or all, and with the true
+/// camera motion; per scene the median error of each against the frame's true scale.
+#[test]
+#[ignore = "diagnostic printout (one tracking per scene)"]
+fn stereo_error_by_kinematic_term() {
+    use ddso_scale::kinematic_stereo::frame_scale;
+    use ddso_scale::stereo_chain::{ScaleSource, StereoChain, StereoChainConfig, StereoFrame};
+    use metriscope_sim::KinematicError;
+    type Term = (&'static str, fn(&mut KinematicError));
+    fn none(e: &mut KinematicError) {
+        e.jitter = (0.0, 0.0);
+        e.drift_per_s = [0.0; 4];
+        e.hand_eye = nalgebra::Isometry3::identity();
+        e.latency_s = 0.0;
+        e.drop_rate = 0.0;
+        e.repeat_rate = 0.0;
+    }
+    let terms: [Term; 7] = [
+        ("all", |_| {}),
+        ("none", none),
+        ("jitter", |e| {
+            let j = e.jitter;
+            none(e);
+            e.jitter = j;
+        }),
+        ("drift", |e| {
+            let d = e.drift_per_s;
+            none(e);
+            e.drift_per_s = d;
+        }),
+        ("hand-eye", |e| {
+            let h = e.hand_eye;
+            none(e);
+            e.hand_eye = h;
+        }),
+        ("latency", |e| {
+            let l = e.latency_s;
+            none(e);
+            e.latency_s = l;
+        }),
+        ("drops", |e| {
+            let (d, r) = (e.drop_rate, e.repeat_rate);
+            none(e);
+            (e.drop_rate, e.repeat_rate) = (d, r);
+        }),
+    ];
+    let split_name = std::env::var("STEREO_TERM_SPLIT").unwrap_or_else(|_| "jitter".into());
+    let split = terms
+        .iter()
+        .position(|t| t.0 == split_name)
+        .unwrap_or_else(|| panic!("STEREO_TERM_SPLIT: one of the terms, not {split_name}"));
+    let per_frame = std::env::var("STEREO_TERM_FRAMES").is_ok_and(|v| v == "1");
+    let one = |&(scenario, style, seed): &(Scenario, Style, u64)| -> String {
+        let scene = render_scene(scenario, style, seed);
+        let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
+        let Some((offset, _)) = offset_of(&r, &r.offset_poses) else {
+            return format!("{scenario:?} {style:?} {seed}: no offset");
+        };
+        let variants: Vec<(PoseHistory, i64)> = terms
+            .iter()
+            .map(|(_, term)| kinematics_with((scenario, style, seed), term))
+            .collect();
+        let cam = scene.cam;
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let cfg = StereoChainConfig {
+            whole_window: whole_window_setting(),
+            reference_spacing: reference_spacing_setting(),
+            reference_rule: reference_rule_setting(),
+            ..StereoChainConfig::default()
+        };
+        let frame = |i: usize| {
+            let f = &scene.frames[i];
+            StereoFrame::new(f.stamp_ns, &f.rgb, f.relative.clone(), w, h, &cfg)
+                .expect("an RGB8 frame and its depth")
+        };
+        let mut chain = StereoChain::new(cam, cfg.clone()).expect("config");
+        let mut stereo = Vec::new();
+        let mut errors = vec![Vec::new(); terms.len() + 5];
+        for t in 0..scene.frames.len() {
+            let got = chain.push(frame(t), &r.kinematics, offset).expect("chain");
+            let Some(ScaleSource::Stereo {
+                reference_ns,
+                stereo: s,
+            }) = got.source
+            else {
+                continue;
+            };
+            let j = r.stamps.binary_search(&reference_ns).expect("a frame");
+            let truth = r.true_scales[t];
+            stereo.push(s.scale / truth - 1.0);
+            let (ft, fj) = (frame(t), frame(j));
+            let exact = r.camera_poses[j].inverse() * r.camera_poses[t];
+            let kinematic: Vec<_> = variants
+                .iter()
+                .map(|(k, o)| {
+                    k.smoothed_relative(
+                        reference_ns + o,
+                        scene.frames[t].stamp_ns + o,
+                        cfg.smoothing_samples,
+                    )
+                })
+                .collect();
+            // The split term's error in parts: its rotation alone, its translation
+            // alone, and the translation's error along and across the true translation.
+            let kinematic_split = kinematic[split];
+            let split = kinematic_split.map(|m| {
+                let (te, tk) = (exact.translation.vector, m.translation.vector);
+                let u = te.normalize();
+                let along = u * (tk - te).dot(&u);
+                let with_t = |t: nalgebra::Vector3<f64>, r| {
+                    nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(t), r)
+                };
+                [
+                    with_t(te, m.rotation),
+                    with_t(tk, exact.rotation),
+                    with_t(te + along, exact.rotation),
+                    with_t(tk - along, exact.rotation),
+                ]
+            });
+            let motions = kinematic
+                .into_iter()
+                .chain([Some(exact)])
+                .chain((0..4).map(|i| split.map(|s| s[i])));
+            let mut row = Vec::new();
+            for (e, motion) in errors.iter_mut().zip(motions) {
+                let got = motion.and_then(|motion| {
+                    frame_scale(
+                        &cam,
+                        &ft.image,
+                        &ft.depth,
+                        &fj.image,
+                        &motion,
+                        None,
+                        &cfg.stereo,
+                    )
+                    .expect("valid input")
+                    .map(|m| m.scale / truth - 1.0)
+                });
+                e.extend(got);
+                row.push(got.map_or("-".into(), |g| format!("{:+.1}", g * 100.0)));
+            }
+            if per_frame {
+                let te = exact.translation.vector;
+                let err = kinematic_split.map(|m| {
+                    let d = m.translation.vector - te;
+                    let along = d.dot(&te.normalize());
+                    let rot = (m.rotation * exact.rotation.inverse()).angle();
+                    format!(
+                        "along {:+.1} %, across {:.1} %, rotation {:.2} mrad",
+                        along / te.norm() * 100.0,
+                        (d - te.normalize() * along).norm() / te.norm() * 100.0,
+                        rot * 1e3
+                    )
+                });
+                eprintln!(
+                    "{seed} frame {t} ref {j}: |t| {:.2} mm, {} | {}",
+                    te.norm() * 1e3,
+                    err.unwrap_or_default(),
+                    row.join(" ")
+                );
+            }
+        }
+        let med = |v: &[f64]| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                median(&mut v.to_vec()) * 100.0
+            }
+        };
+        let names = terms.iter().map(|t| t.0).chain([
+            "true motion",
+            "its rotation",
+            "its translation",
+            "along",
+            "across",
+        ]);
+        let columns: Vec<String> = names
+            .zip(&errors)
+            .map(|(n, e)| format!("{n} {:+.1}", med(e)))
+            .collect();
+        format!(
+            "{scenario:?} {style:?} {seed}: {} stereo frames, chain's {:+.1} % | {} %",
+            stereo.len(),
+            med(&stereo),
+            columns.join(", ")
+        )
+    };
+    for l in on_two_threads(&picked_tuning_scenes("STEREO_TERM"), one) {
         eprintln!("{l}");
     }
 }
