@@ -31,6 +31,30 @@ pub enum PayloadError {
     Cloud(String),
     #[error("pose: {0}")]
     Pose(String),
+    #[error(
+        "sizes disagree: camera_info {}x{}, image {}x{}, depth {}x{}",
+        camera.0, camera.1, image.0, image.1, depth.0, depth.1
+    )]
+    Sizes {
+        camera: (u32, u32),
+        image: (u32, u32),
+        depth: (u32, u32),
+    },
+}
+
+/// That an image and its depth are both the camera's size (`camera`: camera_info's width
+/// and height): a pixel of one is then the same pixel of the other.
+pub fn same_size(camera: (u32, u32), image: &Image, depth: &Image) -> Result<(), PayloadError> {
+    let (i, d) = ((image.width, image.height), (depth.width, depth.height));
+    if i == camera && d == camera {
+        Ok(())
+    } else {
+        Err(PayloadError::Sizes {
+            camera,
+            image: i,
+            depth: d,
+        })
+    }
 }
 
 fn check(img: &Image, bpp: u32) -> Result<(), PayloadError> {
@@ -64,6 +88,27 @@ fn check(img: &Image, bpp: u32) -> Result<(), PayloadError> {
 /// A depth image (REP 118: `32FC1` metres or `16UC1` millimetres; NaN, ±inf and 0 are
 /// invalid) as millimetres, row major, invalid = NaN.
 pub fn depth_mm(img: &Image) -> Result<Vec<f64>, PayloadError> {
+    depth_values(img, |m| f64::from(m) * 1000.0, f64::from, f64::NAN)
+}
+
+/// A depth image in its own unit, row major, invalid = NaN: `32FC1` as stored (metres,
+/// or a relative depth's unit), `16UC1` millimetres as metres. What a core that works in
+/// the depth's unit takes (the same checks and encodings as [`depth_mm`]).
+pub fn depth_f32(img: &Image) -> Result<Vec<f32>, PayloadError> {
+    depth_values(img, |m| m, |mm| (f64::from(mm) / 1000.0) as f32, f32::NAN)
+}
+
+/// The valid pixels of a depth image through `from_f32` (`32FC1`) or `from_u16`
+/// (`16UC1`), the invalid ones as `invalid`.
+fn depth_values<T>(
+    img: &Image,
+    from_f32: impl Fn(f32) -> T,
+    from_u16: impl Fn(u16) -> T,
+    invalid: T,
+) -> Result<Vec<T>, PayloadError>
+where
+    T: Copy,
+{
     let (w, h) = (img.width as usize, img.height as usize);
     let mut out = Vec::with_capacity(w * h);
     match img.encoding.as_str() {
@@ -79,9 +124,9 @@ pub fn depth_mm(img: &Image) -> Result<Vec<f64>, PayloadError> {
                         f32::from_le_bytes(b)
                     };
                     out.push(if m.is_finite() && m > 0.0 {
-                        f64::from(m) * 1000.0
+                        from_f32(m)
                     } else {
-                        f64::NAN
+                        invalid
                     });
                 }
             }
@@ -97,7 +142,7 @@ pub fn depth_mm(img: &Image) -> Result<Vec<f64>, PayloadError> {
                     } else {
                         u16::from_le_bytes(b)
                     };
-                    out.push(if mm == 0 { f64::NAN } else { f64::from(mm) });
+                    out.push(if mm == 0 { invalid } else { from_u16(mm) });
                 }
             }
         }
@@ -223,4 +268,98 @@ pub fn cloud_xyz(cloud: &PointCloud2) -> Result<Vec<[f64; 3]>, PayloadError> {
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mono16(width: u32, height: u32, mm: &[u16], big_endian: bool) -> Image {
+        Image {
+            header: Default::default(),
+            height,
+            width,
+            encoding: "16UC1".into(),
+            is_bigendian: u8::from(big_endian),
+            step: 2 * width,
+            data: mm
+                .iter()
+                .flat_map(|v| {
+                    if big_endian {
+                        v.to_be_bytes()
+                    } else {
+                        v.to_le_bytes()
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn depth_in_its_own_unit_keeps_32fc1_values_and_reads_16uc1_as_metres() {
+        // A relative depth (no unit) keeps its values bit for bit; invalid ones are NaN.
+        let values = [
+            0.125f32,
+            3.7,
+            1e-7,
+            0.0,
+            -1.0,
+            f32::INFINITY,
+            f32::NAN,
+            65.5,
+        ];
+        let img = float_image(Default::default(), 4, 2, &values);
+        let got = depth_f32(&img).expect("32FC1");
+        for (g, v) in got.iter().zip(values) {
+            if v.is_finite() && v > 0.0 {
+                assert_eq!(g.to_bits(), v.to_bits(), "{v}");
+            } else {
+                assert!(g.is_nan(), "{v} → {g}");
+            }
+        }
+        // 16UC1 millimetres in either byte order, 0 invalid.
+        for big in [false, true] {
+            let got = depth_f32(&mono16(3, 1, &[1500, 0, 65535], big)).expect("16UC1");
+            assert_eq!(got[0], 1.5);
+            assert!(got[1].is_nan());
+            assert_eq!(got[2], 65.535);
+        }
+        // The millimetre reading of the same images agrees.
+        let mm = depth_mm(&mono16(3, 1, &[1500, 0, 65535], false)).expect("16UC1");
+        assert_eq!((mm[0], mm[2]), (1500.0, 65535.0));
+        // Wrong encodings and short payloads are named.
+        let mut rgb = img.clone();
+        rgb.encoding = "rgb8".into();
+        assert!(matches!(
+            depth_f32(&rgb),
+            Err(PayloadError::Encoding { .. })
+        ));
+        let mut short = img.clone();
+        short.data.truncate(20);
+        assert!(matches!(
+            depth_f32(&short),
+            Err(PayloadError::DataLength {
+                need: 32,
+                have: 20,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn an_image_and_its_depth_must_both_be_the_cameras_size() {
+        let depth = float_image(Default::default(), 4, 2, &[1.0; 8]);
+        let image = mono16(4, 2, &[1; 8], false);
+        assert_eq!(same_size((4, 2), &image, &depth), Ok(()));
+        let small = float_image(Default::default(), 2, 2, &[1.0; 4]);
+        let err = same_size((4, 2), &image, &small).expect_err("a smaller depth");
+        assert_eq!(
+            err.to_string(),
+            "sizes disagree: camera_info 4x2, image 4x2, depth 2x2"
+        );
+        assert!(
+            same_size((4, 3), &image, &depth).is_err(),
+            "camera_info differs"
+        );
+    }
 }

@@ -40,7 +40,7 @@ use ddso_scale::{
 use metriscope_camera::Camera;
 use metriscope_camera::binning::{DEPTH_AGREEMENT, bin_depth, bin_rgb8, working_camera};
 use metriscope_msgs::geometry_msgs::PoseStamped;
-use metriscope_msgs::image_convert::{depth_mm, rgb8};
+use metriscope_msgs::image_convert::{depth_f32, rgb8, same_size};
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
 use metriscope_msgs::pose_convert::isometry;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
@@ -259,27 +259,9 @@ impl State {
             return Ok(());
         };
         let (stamp, img, depth) = matched?;
-        if (img.width, img.height) != (cam.width, cam.height)
-            || (depth.width, depth.height) != (img.width, img.height)
-        {
-            bail!(
-                "sizes disagree: camera_info {}x{}, image {}x{}, depth {}x{}",
-                cam.width,
-                cam.height,
-                img.width,
-                img.height,
-                depth.width,
-                depth.height
-            );
-        }
+        same_size((cam.width, cam.height), &img, &depth)?;
         let rgb = rgb8(&img).context("/camera/image_raw")?;
-        // depth_mm reads 32FC1 as metres → mm; undo it so the scale is metres per the
-        // depth's own unit.
-        let d: Vec<f32> = depth_mm(&depth)
-            .with_context(|| st.depth_topic.clone())?
-            .iter()
-            .map(|&v| (v / 1000.0) as f32)
-            .collect();
+        let d: Vec<f32> = depth_f32(&depth).with_context(|| st.depth_topic.clone())?;
         let (w, h, b) = (img.width as usize, img.height as usize, st.binning);
         let (rgb, d, w, h) = if b > 1 {
             (
@@ -448,13 +430,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             let stamp = img.header.stamp.to_nanos();
             let mut st = s.borrow_mut();
             if cfg_rotation {
-                // depth_mm reads 32FC1 as metres → mm; undo it so the median keeps the
-                // depth's own unit (the tracked translation's).
-                let d: Vec<f32> = depth_mm(&img)
-                    .with_context(|| topic.clone())?
-                    .iter()
-                    .map(|&v| (v / 1000.0) as f32)
-                    .collect();
+                let d: Vec<f32> = depth_f32(&img).with_context(|| topic.clone())?;
                 match &mut st.mode {
                     Mode::Online(on) => on.push_depth(stamp, &d),
                     Mode::Offline(off) => off.push_depth(stamp, &d),

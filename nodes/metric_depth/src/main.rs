@@ -18,7 +18,7 @@ use std::rc::Rc;
 use anyhow::{Context as _, bail};
 use metric_depth::teacher::{NoScale, ScaleHistory, to_metric};
 use metriscope_depthnet::inference::DepthEstimator;
-use metriscope_msgs::image_convert::{depth_mm, float_image, rgb8};
+use metriscope_msgs::image_convert::{depth_f32, float_image, rgb8};
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
 use metriscope_msgs::sensor_msgs::Image;
 use metriscope_node_kit::{Node, Qos};
@@ -126,12 +126,7 @@ fn teacher(node: &mut Node, max_age: f64) -> anyhow::Result<()> {
             let mut st = state.borrow_mut();
             let stamp = d.header.stamp.to_nanos();
             st.last.check(stamp)?;
-            // depth_mm reads 32FC1 as metres → mm; undo it to keep the relative unit.
-            let relative: Vec<f32> = depth_mm(&d)
-                .context("/depth/relative")?
-                .iter()
-                .map(|&v| (v / 1000.0) as f32)
-                .collect();
+            let relative: Vec<f32> = depth_f32(&d).context("/depth/relative")?;
             let scale = match st.scales.scale_for(stamp) {
                 Ok(s) => s,
                 Err(why) => {

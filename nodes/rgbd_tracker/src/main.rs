@@ -15,7 +15,7 @@
 use anyhow::{Context as _, bail};
 use metriscope_camera::binning::{DEPTH_AGREEMENT, bin_depth, bin_rgb8, working_camera};
 use metriscope_msgs::geometry_msgs::PoseStamped;
-use metriscope_msgs::image_convert::{depth_mm, rgb8};
+use metriscope_msgs::image_convert::{depth_f32, rgb8, same_size};
 use metriscope_msgs::pose_convert::pose_stamped;
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image};
 use metriscope_msgs::std_msgs::Header;
@@ -61,26 +61,9 @@ impl State {
             return Ok(());
         };
         let (stamp, img, depth) = matched?;
-        if (img.width, img.height) != (cam.width, cam.height)
-            || (depth.width, depth.height) != (img.width, img.height)
-        {
-            bail!(
-                "sizes disagree: camera_info {}x{}, image {}x{}, depth {}x{}",
-                cam.width,
-                cam.height,
-                img.width,
-                img.height,
-                depth.width,
-                depth.height
-            );
-        }
+        same_size((cam.width, cam.height), &img, &depth)?;
         let rgb = rgb8(&img).context("/camera/image_raw")?;
-        // depth_mm reads 32FC1 as metres → mm; undo the unit so the pose keeps the depth's.
-        let d: Vec<f32> = depth_mm(&depth)
-            .context("/depth/relative")?
-            .iter()
-            .map(|&v| (v / 1000.0) as f32)
-            .collect();
+        let d: Vec<f32> = depth_f32(&depth).context("/depth/relative")?;
         let (w, h, b) = (img.width as usize, img.height as usize, self.binning);
         let poses = if b > 1 {
             let rgb = bin_rgb8(&rgb, w, h, b);

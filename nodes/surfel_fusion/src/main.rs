@@ -25,7 +25,7 @@ use ddso_scale::{PoseHistory, StampedPose};
 use metriscope_camera::Camera;
 use metriscope_camera::binning::{DEPTH_AGREEMENT, bin_depth, bin_rgb8, working_camera};
 use metriscope_msgs::geometry_msgs::{PoseStamped, TransformStamped};
-use metriscope_msgs::image_convert::{depth_mm, rgb8};
+use metriscope_msgs::image_convert::{depth_f32, rgb8, same_size};
 use metriscope_msgs::pose_convert::{isometry, pose_stamped, transform};
 use metriscope_msgs::sensor_msgs::{CameraInfo, Image, PointCloud2};
 use metriscope_msgs::std_msgs::Header;
@@ -124,25 +124,9 @@ impl State {
             return Ok(());
         };
         let (stamp, img, depth) = matched?;
-        if (img.width, img.height) != (cam.width, cam.height)
-            || (depth.width, depth.height) != (img.width, img.height)
-        {
-            bail!(
-                "sizes disagree: camera_info {}x{}, image {}x{}, metric depth {}x{}",
-                cam.width,
-                cam.height,
-                img.width,
-                img.height,
-                depth.width,
-                depth.height
-            );
-        }
+        same_size((cam.width, cam.height), &img, &depth)?;
         let rgb = rgb8(&img).context("/camera/image_raw")?;
-        let d: Vec<f32> = depth_mm(&depth)
-            .context("/metric_depth")?
-            .iter()
-            .map(|&mm| (mm / 1000.0) as f32)
-            .collect();
+        let d: Vec<f32> = depth_f32(&depth).context("/metric_depth")?;
         let (w, h, b) = (img.width as usize, img.height as usize, self.binning);
         let (rgb, d) = if b > 1 {
             (
