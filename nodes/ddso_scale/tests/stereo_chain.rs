@@ -4,7 +4,8 @@
 //! kinematics, drops (and counts) what overflows, and refuses bad input by name.
 
 use ddso_scale::stereo_chain::{
-    ChainLink, ScaleSource, StereoChain, StereoChainConfig, StereoFrame, StereoStream, chain_scale,
+    ChainLink, FrameScale, ScaleSource, StereoChain, StereoChainConfig, StereoFrame, StereoStream,
+    chain_scale,
 };
 use ddso_scale::{PoseHistory, StampedPose};
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion};
@@ -90,6 +91,35 @@ fn sequence() -> (Vec<SequenceFrame>, PoseHistory) {
     (frames, kinematics)
 }
 
+/// Every frame of `frames` through a chain with `cfg`, the kinematics at offset 0.
+fn run_chain(
+    frames: &[SequenceFrame],
+    kinematics: &PoseHistory,
+    cfg: &StereoChainConfig,
+) -> Vec<FrameScale> {
+    let mut chain = StereoChain::new(camera(), cfg.clone()).expect("config");
+    frames
+        .iter()
+        .map(|(stamp, rgb, depth, _)| {
+            let f = StereoFrame::new(*stamp, rgb, depth.clone(), W, H, cfg).expect("a frame");
+            chain.push(f, kinematics, 0).expect("valid input")
+        })
+        .collect()
+}
+
+/// The index of a stereo frame's reference in `frames` (None for any other source).
+fn reference_index(frames: &[SequenceFrame], f: &FrameScale) -> Option<usize> {
+    match f.source {
+        Some(ScaleSource::Stereo { reference_ns, .. }) => Some(
+            frames
+                .iter()
+                .position(|x| x.0 == reference_ns)
+                .expect("a frame"),
+        ),
+        _ => None,
+    }
+}
+
 #[test]
 fn the_chain_gives_each_moving_frame_its_own_scale() {
     let (frames, kinematics) = sequence();
@@ -101,12 +131,7 @@ fn the_chain_gives_each_moving_frame_its_own_scale() {
             smoothing_samples: 0,
             ..StereoChainConfig::default()
         };
-        let mut chain = StereoChain::new(camera(), cfg.clone()).expect("config");
-        let mut got = Vec::new();
-        for (stamp, rgb, depth, _) in &frames {
-            let f = StereoFrame::new(*stamp, rgb, depth.clone(), W, H, &cfg).expect("a frame");
-            got.push(chain.push(f, &kinematics, 0).expect("valid input"));
-        }
+        let got = run_chain(&frames, &kinematics, &cfg);
         // Stereo needs 3 mm: from frame 6 on (0.5 mm a frame), tried on every 4th frame,
         // so the first stereo scale is frame 8's, the next 12's. The others link back:
         // latest_stereo to the stereo frame before them; fixed_step to the frame 5 back,
@@ -312,14 +337,7 @@ fn a_prior_range_searches_around_the_previous_frames_scale() {
             prior_range,
             ..StereoChainConfig::default()
         };
-        let mut chain = StereoChain::new(camera(), cfg.clone()).expect("config");
-        frames
-            .iter()
-            .map(|(stamp, rgb, depth, _)| {
-                let f = StereoFrame::new(*stamp, rgb, depth.clone(), W, H, &cfg).expect("a frame");
-                chain.push(f, &kinematics, 0).expect("valid input")
-            })
-            .collect::<Vec<_>>()
+        run_chain(&frames, &kinematics, &cfg)
     };
     // Frame 8 is the first stereo frame (no scale before it: a full search); frame 12's
     // previous frame, 11, has a scale chained from 8, so frame 12 searches around it.
@@ -418,24 +436,9 @@ fn stereo_takes_no_frame_without_a_whole_smoothing_window() {
             reference_spacing: 0,
             ..StereoChainConfig::default()
         };
-        let mut chain = StereoChain::new(camera(), cfg.clone()).expect("config");
-        frames
-            .iter()
-            .map(|(stamp, rgb, depth, _)| {
-                let f = StereoFrame::new(*stamp, rgb, depth.clone(), W, H, &cfg).expect("a frame");
-                chain.push(f, &kinematics, 0).expect("valid input")
-            })
-            .collect::<Vec<_>>()
+        run_chain(&frames, &kinematics, &cfg)
     };
-    let reference_of = |f: &ddso_scale::stereo_chain::FrameScale| match f.source {
-        Some(ScaleSource::Stereo { reference_ns, .. }) => Some(
-            frames
-                .iter()
-                .position(|x| x.0 == reference_ns)
-                .expect("a frame"),
-        ),
-        _ => None,
-    };
+    let reference_of = |f: &FrameScale| reference_index(&frames, f);
     // Without the rule every stereo frame takes frame 0, whose smoothed pose is sample 0
     // alone (the first, 3 mm from it, is frame 7), and the last frames are stereo frames
     // too.
@@ -481,22 +484,13 @@ fn stereo_frames_do_not_share_a_reference() {
             reference_spacing,
             ..StereoChainConfig::default()
         };
-        let mut chain = StereoChain::new(camera(), cfg.clone()).expect("config");
-        frames
+        run_chain(&frames, &kinematics, &cfg)
             .iter()
             .enumerate()
-            .filter_map(|(i, (stamp, rgb, depth, unit))| {
-                let f = StereoFrame::new(*stamp, rgb, depth.clone(), W, H, &cfg).expect("a frame");
-                let got = chain.push(f, &kinematics, 0).expect("valid input");
-                let Some(ScaleSource::Stereo { reference_ns, .. }) = got.source else {
-                    return None;
-                };
-                let s = got.scale.expect("a stereo scale");
+            .filter_map(|(i, got)| {
+                let j = reference_index(&frames, got)?;
+                let (s, unit) = (got.scale.expect("a stereo scale"), frames[i].3);
                 assert!((s / unit - 1.0).abs() < 0.015, "frame {i}: {s} for {unit}");
-                let j = frames
-                    .iter()
-                    .position(|x| x.0 == reference_ns)
-                    .expect("a frame");
                 Some((i, j))
             })
             .collect::<Vec<_>>()
