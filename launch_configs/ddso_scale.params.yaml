@@ -40,7 +40,9 @@
     rotation_mean: 0.05
     # Pairs whose norm residual exceeds this many robust sigmas are outliers.
     outlier_sigmas: 3.0
-    # Kinematics-to-video offset (s, added to image stamps), or estimate it.
+    # Kinematics-to-video offset (s, added to image stamps), or estimate it: from the
+    # rotation, or, where the tracked rotation does not follow the kinematic one (face-on
+    # views), from the image motion at depth_topic's median depth (README, ADR 0019).
     time_offset: 0.0
     estimate_time_offset: false
     max_time_offset: 0.2

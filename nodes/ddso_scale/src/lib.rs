@@ -1104,6 +1104,66 @@ pub const OFFSET_MOTION_GAP: usize = 5;
 /// correlated with the tracked ones (`estimate_time_offset`): ±50 ms, 11 samples at 100 Hz.
 pub const OFFSET_SMOOTHING_NS: i64 = 50_000_000;
 
+/// Below this correlation between the tracked and the kinematic rotation (at the best
+/// offset), [`estimate_time_offset`] compares image motion instead. Face-on views let the
+/// tracker trade a sideways translation for a turn: on the spent `fatty` blocks and the
+/// tuning scenes (50 scenes) the four whose offset the rotation put 41–82 ms off had
+/// rotation correlations of 0.51–0.87, while image motion found three of them within
+/// 13 ms; of the 42 scenes at 0.95 or above, the rotation found every one within 12 ms
+/// (ADR 0019).
+pub const OFFSET_ROTATION_TRUST: f64 = 0.95;
+
+/// The working distances (m, the sequence's median depth) [`estimate_time_offset`] tries
+/// when it compares image motion: the metric depth is not known before the scale, and
+/// the kinematic translation must be put at some depth to move the image. 20–200 mm
+/// covers endoscopy (SCARED's depth is 30–200 mm), in 24 logarithmic steps (10 % apart).
+pub const OFFSET_WORKING_DISTANCE_M: (f64, f64) = (0.02, 0.2);
+const OFFSET_WORKING_DISTANCE_STEPS: usize = 24;
+
+/// What [`estimate_time_offset`] correlated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OffsetSignal {
+    /// The rotation vectors of the motions: depth-free, preferred.
+    Rotation,
+    /// Their translations: when the kinematics hardly turn.
+    Translation,
+    /// The image motion they make ([`image_motion`]): when the tracked rotation does not
+    /// follow the kinematic one ([`OFFSET_ROTATION_TRUST`]).
+    ImageMotion,
+}
+
+impl OffsetSignal {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rotation => "rotation",
+            Self::Translation => "translation",
+            Self::ImageMotion => "image motion",
+        }
+    }
+}
+
+/// A time offset found by [`estimate_time_offset`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OffsetFit {
+    /// ns, to add to image stamps.
+    pub offset_ns: i64,
+    /// The vector correlation at that offset (1 = the same motion up to a scale).
+    pub correlation: f64,
+    pub signal: OffsetSignal,
+    /// With [`OffsetSignal::ImageMotion`]: the working distance (m) that fitted best.
+    pub working_distance_m: Option<f64>,
+}
+
+/// Where a motion moves the image: the point on the optical axis at depth `z` in the
+/// first camera, seen from the second (normalised image coordinates; it starts at 0, 0),
+/// and the roll about the axis as the third component. A tracker fits image motion, so
+/// this is well determined even where its split into a turn and a sideways translation
+/// is not (a face-on view moves the image alike for both).
+pub fn image_motion(motion: &Isometry3<f64>, z: f64) -> Vector3<f64> {
+    let q = motion.inverse() * nalgebra::Point3::new(0.0, 0.0, z);
+    Vector3::new(q.x / q.z, q.y / q.z, motion.rotation.scaled_axis().z)
+}
+
 /// The time offset (ns, to add to image stamps) that best aligns the tracked motion with
 /// the kinematic one, searched over ±`max_offset_ns` in `step_ns` steps and refined by a
 /// parabola through the best three.
@@ -1117,15 +1177,22 @@ pub const OFFSET_SMOOTHING_NS: i64 = 50_000_000;
 /// estimator) found 114 ms for a true 50 ms; the rotation finds 47.6–52.7 ms on six
 /// scenes (`tests/network_scale.rs`). Both scores are scale-free, so the unknown depth scale
 /// does not matter. Motions that span a tracking gap (longer than `max_gap_frames` frame
-/// periods, [`DdsoConfig::max_gap_frames`]) are left out. Returns (offset, correlation);
-/// None when the motion does not vary enough to tell.
+/// periods, [`DdsoConfig::max_gap_frames`]) are left out.
+///
+/// When the tracked rotation does not follow the kinematic one (correlation below
+/// [`OFFSET_ROTATION_TRUST`]) and `depths` has the median depth of at least 8 motions'
+/// first frames, the image motion they make ([`image_motion`], the tracked one at the frame's
+/// median depth, the kinematic one at that depth times a unit that puts the sequence at
+/// a working distance in [`OFFSET_WORKING_DISTANCE_M`], the best of those) is correlated
+/// instead. None when the motion does not vary enough to tell.
 pub fn estimate_time_offset(
     tracked: &[StampedPose],
     kinematics: &PoseHistory,
+    depths: &DepthMedians,
     max_offset_ns: i64,
     step_ns: i64,
     max_gap_frames: f64,
-) -> Option<(i64, f64)> {
+) -> Option<OffsetFit> {
     // A real arm's rotation jitter (1–3 mrad per sample) moved the offset found by up to
     // 15 ms on tuning seeds with true depth; averaging the kinematics over ±50 ms first,
     // by up to 7 ms (with network depth, on six tuning scenes: 13 → 9.5 ms at worst).
@@ -1162,33 +1229,142 @@ pub fn estimate_time_offset(
         }
         sum / n as f64
     };
-    let use_rotation = kinematic_rotation > 1e-3;
-    let signal = |m: &Isometry3<f64>| -> Vector3<f64> {
-        if use_rotation {
+    let signal = if kinematic_rotation > 1e-3 {
+        OffsetSignal::Rotation
+    } else {
+        OffsetSignal::Translation
+    };
+    let plain = |m: &Isometry3<f64>| -> Vector3<f64> {
+        if signal == OffsetSignal::Rotation {
             m.rotation.scaled_axis()
         } else {
             m.translation.vector
         }
     };
-    let image: Vec<Vector3<f64>> = motions.iter().map(signal).collect();
-    let corr_at = |offset: i64| -> Option<f64> {
-        let mut a = Vec::new();
-        let mut b = Vec::new();
-        for (w, im) in windows.iter().zip(&image) {
-            if let Some(k) = kinematics.relative(w[0].stamp_ns + offset, w[gap].stamp_ns + offset) {
-                a.push(signal(&k));
-                b.push(*im);
+    let steps = max_offset_ns / step_ns;
+    let offsets: Vec<i64> = (-steps..=steps).map(|k| k * step_ns).collect();
+    let image: Vec<Vector3<f64>> = motions.iter().map(plain).collect();
+    let scores = scores_over_offsets(&windows, kinematics, &offsets, &image, 1, |_, _, k| {
+        plain(k)
+    });
+    let fit = best_offset(&scores[0], step_ns).map(|(offset_ns, correlation)| OffsetFit {
+        offset_ns,
+        correlation,
+        signal,
+        working_distance_m: None,
+    });
+    let trusted = fit.is_some_and(|f| f.correlation >= OFFSET_ROTATION_TRUST);
+    if signal == OffsetSignal::Rotation
+        && !trusted
+        && let Some(by_image) =
+            image_motion_offset(&windows, &motions, kinematics, depths, &offsets, step_ns)
+    {
+        return Some(by_image);
+    }
+    fit
+}
+
+/// [`estimate_time_offset`]'s image-motion search over the motions whose first frame has
+/// a depth median (online, keep-last-1 delivery may lose a few): None with fewer than 8
+/// of them, or without a correlation above 0.3.
+fn image_motion_offset(
+    windows: &[&[StampedPose]],
+    motions: &[Isometry3<f64>],
+    kinematics: &PoseHistory,
+    depths: &DepthMedians,
+    offsets: &[i64],
+    step_ns: i64,
+) -> Option<OffsetFit> {
+    let (windows, motions, z): (Vec<&[StampedPose]>, Vec<Isometry3<f64>>, Vec<f64>) = windows
+        .iter()
+        .zip(motions)
+        .filter_map(|(w, m)| Some((*w, *m, depths.at(w[0].stamp_ns)?)))
+        .fold(
+            (Vec::new(), Vec::new(), Vec::new()),
+            |(mut a, mut b, mut c), (w, m, z)| {
+                a.push(w);
+                b.push(m);
+                c.push(z);
+                (a, b, c)
+            },
+        );
+    if windows.len() < 8 {
+        return None;
+    }
+    let z_median = median(&mut z.clone());
+    let (near, far) = OFFSET_WORKING_DISTANCE_M;
+    let distances: Vec<f64> = (0..OFFSET_WORKING_DISTANCE_STEPS)
+        .map(|k| near * (far / near).powf(k as f64 / (OFFSET_WORKING_DISTANCE_STEPS - 1) as f64))
+        .collect();
+    let image: Vec<Vector3<f64>> = motions
+        .iter()
+        .zip(&z)
+        .map(|(m, &z)| image_motion(m, z))
+        .collect();
+    let scores = scores_over_offsets(
+        &windows,
+        kinematics,
+        offsets,
+        &image,
+        distances.len(),
+        |d, i, k| image_motion(k, z[i] * distances[d] / z_median),
+    );
+    scores
+        .iter()
+        .zip(&distances)
+        .filter_map(|(s, &d)| {
+            best_offset(s, step_ns).map(|(offset_ns, correlation)| OffsetFit {
+                offset_ns,
+                correlation,
+                signal: OffsetSignal::ImageMotion,
+                working_distance_m: Some(d),
+            })
+        })
+        .max_by(|a, b| a.correlation.total_cmp(&b.correlation))
+}
+
+/// For each of `variants` kinematic signals, the correlation of the tracked motions'
+/// signals (`image`, one per window) with `kinematic(variant, window, motion)` at each
+/// offset. Each kinematic motion is interpolated once per offset. Only offsets at which
+/// at least 90 % of the windows are covered are scored: every offset must be scored on
+/// (nearly) the same motions to be comparable.
+fn scores_over_offsets(
+    windows: &[&[StampedPose]],
+    kinematics: &PoseHistory,
+    offsets: &[i64],
+    image: &[Vector3<f64>],
+    variants: usize,
+    kinematic: impl Fn(usize, usize, &Isometry3<f64>) -> Vector3<f64>,
+) -> Vec<Vec<(i64, f64)>> {
+    let gap = OFFSET_MOTION_GAP;
+    let mut scores = vec![Vec::new(); variants];
+    for &offset in offsets {
+        let covered: Vec<(usize, Isometry3<f64>)> = windows
+            .iter()
+            .enumerate()
+            .filter_map(|(i, w)| {
+                kinematics
+                    .relative(w[0].stamp_ns + offset, w[gap].stamp_ns + offset)
+                    .map(|k| (i, k))
+            })
+            .collect();
+        if covered.len() * 10 < windows.len() * 9 {
+            continue;
+        }
+        let b: Vec<Vector3<f64>> = covered.iter().map(|&(i, _)| image[i]).collect();
+        for (v, row) in scores.iter_mut().enumerate() {
+            let a: Vec<Vector3<f64>> = covered.iter().map(|(i, k)| kinematic(v, *i, k)).collect();
+            if let Some(c) = vector_correlation(&a, &b) {
+                row.push((offset, c));
             }
         }
-        // Every offset must be scored on (nearly) the same motions to be comparable.
-        (a.len() * 10 >= image.len() * 9)
-            .then(|| vector_correlation(&a, &b))
-            .flatten()
-    };
-    let steps = max_offset_ns / step_ns;
-    let scores: Vec<(i64, f64)> = (-steps..=steps)
-        .filter_map(|k| corr_at(k * step_ns).map(|c| (k * step_ns, c)))
-        .collect();
+    }
+    scores
+}
+
+/// The best-scoring offset, refined by a parabola through it and its neighbours when both
+/// were scored one step away; None when the best correlation is not above 0.3.
+fn best_offset(scores: &[(i64, f64)], step_ns: i64) -> Option<(i64, f64)> {
     let (best, &(off, c)) = scores
         .iter()
         .enumerate()
@@ -1196,7 +1372,6 @@ pub fn estimate_time_offset(
     if c.is_nan() || c <= 0.3 {
         return None;
     }
-    // Parabolic refinement when both neighbours were scored one step away.
     let refined = match (
         best.checked_sub(1).and_then(|i| scores.get(i)),
         scores.get(best + 1),

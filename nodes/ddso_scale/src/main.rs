@@ -95,9 +95,15 @@ fn log_offset(outcome: &OffsetOutcome) {
             offset_ns,
             correlation,
             source,
+            signal,
+            working_distance_m,
         } => log::info!(
-            "time offset kinematics − video: {:.1} ms (motion correlation {correlation:.2}, {})",
+            "time offset kinematics − video: {:.1} ms ({} correlation {correlation:.2}{}, {})",
             offset_ns as f64 / 1e6,
+            signal.name(),
+            working_distance_m
+                .map(|d| format!(" at a working distance of {:.0} mm", d * 1e3))
+                .unwrap_or_default(),
             source.topic()
         ),
         OffsetOutcome::NotEnoughMotion { frames, used_ns } => log::warn!(
@@ -419,7 +425,10 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     if let Some(offset) = fixed_offset {
         state.borrow_mut().stereo_offset(offset)?;
     }
-    if cfg_rotation || with_stereo {
+    // The medians serve the rotation correction and the offset search (image motion,
+    // where the tracked rotation does not follow the kinematics).
+    let wants_medians = cfg_rotation || find_offset;
+    if wants_medians || with_stereo {
         let s = state.clone();
         let topic = depth_topic.clone();
         // The depth comes before the pose the tracker computes from it; keep-last 1 is
@@ -429,7 +438,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         node.subscribe::<Image, _>(&depth_topic, Qos::SENSOR_DATA.with_depth(1), move |img| {
             let stamp = img.header.stamp.to_nanos();
             let mut st = s.borrow_mut();
-            if cfg_rotation {
+            if wants_medians {
                 let d: Vec<f32> = depth_f32(&img).with_context(|| topic.clone())?;
                 match &mut st.mode {
                     Mode::Online(on) => on.push_depth(stamp, &d),

@@ -7,11 +7,12 @@
 //! everything and gives centred-window estimates at the end. Both estimate the offset
 //! from `/tracker/pose_with_highlights` when the tracker publishes it (the highlights
 //! carry the rotation of a low-texture view; online, only if at least 90 % of the
-//! warm-up frames have one), else from `/tracker/pose`.
+//! warm-up frames have one), else from `/tracker/pose`, and use the depth medians pushed
+//! by then where the rotation does not tell the offset ([`crate::estimate_time_offset`]).
 
 use crate::{
-    DdsoConfig, DdsoError, DepthMedians, Estimate, OnlineFilter, PoseHistory, StampedPose,
-    estimate_time_offset, follows_tracking_gap, offline, pair_at, pair_motions,
+    DdsoConfig, DdsoError, DepthMedians, Estimate, OffsetSignal, OnlineFilter, PoseHistory,
+    StampedPose, estimate_time_offset, follows_tracking_gap, offline, pair_at, pair_motions,
 };
 
 /// Which poses the time offset was estimated from.
@@ -39,6 +40,10 @@ pub enum OffsetOutcome {
         offset_ns: i64,
         correlation: f64,
         source: OffsetSource,
+        /// What was correlated, and for image motion the working distance that fitted
+        /// (m): [`crate::OffsetFit`].
+        signal: OffsetSignal,
+        working_distance_m: Option<f64>,
     },
     /// Too little motion: the configured `time_offset_ns` is used.
     NotEnoughMotion { frames: usize, used_ns: i64 },
@@ -122,10 +127,11 @@ fn offset_poses<'a>(
     }
 }
 
+/// The offset search on the tracked poses and those with highlights.
 fn search(
-    tracked: &[StampedPose],
-    with_highlights: &[StampedPose],
+    (tracked, with_highlights): (&[StampedPose], &[StampedPose]),
     kinematics: &PoseHistory,
+    depths: &DepthMedians,
     search: &OffsetSearch,
     online: bool,
     fallback_ns: i64,
@@ -140,14 +146,17 @@ fn search(
     match estimate_time_offset(
         poses,
         kinematics,
+        depths,
         search.max_offset_ns,
         step_ns,
         max_gap_frames,
     ) {
-        Some((offset_ns, correlation)) => OffsetOutcome::Found {
-            offset_ns,
-            correlation,
+        Some(fit) => OffsetOutcome::Found {
+            offset_ns: fit.offset_ns,
+            correlation: fit.correlation,
             source,
+            signal: fit.signal,
+            working_distance_m: fit.working_distance_m,
         },
         None => OffsetOutcome::NotEnoughMotion {
             frames: poses.len(),
@@ -175,7 +184,7 @@ pub struct OnlineStream {
     with_highlights: Vec<StampedPose>,
     /// The latest processed tracked poses (enough for the longest baseline).
     history: Vec<StampedPose>,
-    /// The depths' medians (`rotation_correction`).
+    /// The depths' medians (`rotation_correction`, and the offset search's image motion).
     depths: DepthMedians,
 }
 
@@ -225,9 +234,11 @@ impl OnlineStream {
 
     /// The depth of the frame stamped `stamp_ns` (the tracker's input, in its unit): its
     /// median is kept for `rotation_correction` (it must come before the frame's tracked
-    /// pose is paired); without the correction nothing is done.
+    /// pose is paired) and, during the warm-up, for the offset search; otherwise nothing
+    /// is done.
     pub fn push_depth(&mut self, stamp_ns: i64, depth: &[f32]) -> Result<(), DdsoError> {
-        if !self.filter.config().rotation_correction {
+        let for_offset = self.search.enabled && self.warming_up;
+        if !(self.filter.config().rotation_correction || for_offset) {
             return Ok(());
         }
         self.depths.push_depth(stamp_ns, depth)
@@ -254,9 +265,9 @@ impl OnlineStream {
                 return Ok(out);
             }
             let outcome = search(
-                &self.pending,
-                &self.with_highlights,
+                (&self.pending, &self.with_highlights),
                 &self.kinematics,
+                &self.depths,
                 &self.search,
                 true,
                 self.offset_ns,
@@ -341,9 +352,9 @@ impl OfflineStream {
     }
 
     /// The depth of the frame stamped `stamp_ns`: its median is kept for
-    /// `rotation_correction`; without the correction nothing is done.
+    /// `rotation_correction` and the offset search; with neither nothing is done.
     pub fn push_depth(&mut self, stamp_ns: i64, depth: &[f32]) -> Result<(), DdsoError> {
-        if !self.cfg.rotation_correction {
+        if !(self.cfg.rotation_correction || self.search.enabled) {
             return Ok(());
         }
         self.depths.push_depth(stamp_ns, depth)
@@ -370,9 +381,9 @@ impl OfflineStream {
         let mut offset = None;
         if self.search.enabled {
             let outcome = search(
-                &self.tracked,
-                &self.with_highlights,
+                (&self.tracked, &self.with_highlights),
                 &self.kinematics,
+                &self.depths,
                 &self.search,
                 false,
                 offset_ns,

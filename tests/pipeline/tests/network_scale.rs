@@ -338,16 +338,27 @@ fn track_scene(scene: &Scene, tracker: TrackerConfig, depth: DepthSource) -> Run
     }
 }
 
-/// The time offset `poses` give against the run's kinematics, and its correlation
-/// (searched over ±200 ms in 1 ms steps).
+/// The time offset `poses` give against the run's kinematics and its depth medians, as
+/// the node finds it, and its correlation (searched over ±200 ms in 1 ms steps).
 fn offset_of(r: &Run, poses: &[StampedPose]) -> Option<(i64, f64)> {
+    offset_with(r, poses, &r.depths)
+}
+
+/// [`offset_of`] without depth medians: always from the rotation (before ADR 0019).
+fn rotation_offset_of(r: &Run, poses: &[StampedPose]) -> Option<(i64, f64)> {
+    offset_with(r, poses, &DepthMedians::default())
+}
+
+fn offset_with(r: &Run, poses: &[StampedPose], depths: &DepthMedians) -> Option<(i64, f64)> {
     estimate_time_offset(
         poses,
         &r.kinematics,
+        depths,
         200_000_000,
         1_000_000,
         DdsoConfig::network_depth().max_gap_frames,
     )
+    .map(|f| (f.offset_ns, f.correlation))
 }
 
 /// ATE of `poses` (one run's tracking) after Sim(3) alignment, % of the path.
@@ -488,20 +499,25 @@ const HELD_OUT_FIRST: u64 = seeds::TEST.start + 921;
 /// What the shipped pipeline achieved on the held-out block (5921–5928) when it was first
 /// run (README, "Held-out checks"): the protocol asks for every scene; it got the depth on
 /// five of eight, the offset on seven (wall 5921 122 ms off, the others within 30 ms), and
-/// a valid scale on seven, up to 22.2 % off (none within 3 %). These guards hold that
-/// level; one scene may lose its valid scale, since validity is a threshold on the
-/// window's standard error that another CPU's rounding could cross. The protocol's own
-/// verdict is printed per scene.
+/// a valid scale on seven, up to 22.2 % off (none within 3 %). Since the offset search
+/// falls back on image motion (ADR 0019) it gets the offset on all eight, each within
+/// 18 ms (wall 5921 3 ms off), so that guard is the protocol's own. DDSO then has a valid
+/// scale on all eight, and cavity 5928, which had none at its offset 29 ms off, reads
+/// +31.1 % at 8 ms off (at the true offset it has none again: its validity is a near
+/// thing there); the guard on the worst scale sits above that. One scene may lose its
+/// valid scale, since validity is a threshold on the window's standard error that another
+/// CPU's rounding could cross. The protocol's own verdict is printed per scene.
 const HELD_OUT_MIN_DEPTH_OK: usize = 5;
-const HELD_OUT_MIN_OFFSET_OK: usize = 7;
-const HELD_OUT_MIN_SCALES: usize = 6;
-const HELD_OUT_SCALE_GUARD: f64 = 0.30;
+const HELD_OUT_MIN_OFFSET_OK: usize = 8;
+const HELD_OUT_MIN_SCALES: usize = 7;
+const HELD_OUT_SCALE_GUARD: f64 = 0.35;
 /// `scale_source: kinematic_stereo` as shipped on the same block (ADR 0017; the block had
 /// been seen by its earlier form, ADR 0016) gave a scale on all eight, within 3 % on five
 /// (the nearest to 3 % at 1.9 and 2.2 %), wall 5921 −32.8 % at its offset 122 ms off;
-/// with ADR 0018's references the same counts (nearest 1.8 and 1.9 %), wall 5921 −10.0 %.
-/// The guards hold that level with one scene to spare for another CPU's rounding of the
-/// network's depth.
+/// with ADR 0018's references the same counts (nearest 1.8 and 1.9 %), wall 5921 −10.0 %;
+/// with ADR 0019's offsets within 3 % on four (nearest 1.8 %), wall 5921 −7.0 %, cavity
+/// 5928 +6.2 % (−1.9 % at its offset 29 ms off before, +4.3 % at the true one). The guards
+/// hold that level; the four within 3 % are at least 1.2 points inside it.
 const HELD_OUT_MIN_STEREO_SCALES: usize = 8;
 const HELD_OUT_MIN_STEREO_WITHIN: usize = 4;
 
@@ -1465,12 +1481,24 @@ fn stereo_against_ddso(
 ) -> (String, [Option<PerFrameScore>; 5]) {
     let scene = render_scene(scenario, style, seed);
     let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
-    let Some((offset, _)) = offset_of(&r, &r.offset_poses) else {
+    // `OFFSET_SIGNAL=rotation`: the offset from the rotation alone (before ADR 0019);
+    // `OFFSET_SIGNAL=true`: the true offset (what the offset's error costs).
+    let signal = std::env::var("OFFSET_SIGNAL").unwrap_or_default();
+    let by_rotation = rotation_offset_of(&r, &r.offset_poses);
+    let found = match signal.as_str() {
+        "rotation" => by_rotation,
+        "true" => Some((r.true_offset_ns, f64::NAN)),
+        _ => offset_of(&r, &r.offset_poses),
+    };
+    let Some((offset, _)) = found else {
         return (
             format!("{scenario:?} {style:?} {seed}: no offset"),
             [None; 5],
         );
     };
+    let by_rotation = by_rotation.map_or("none".to_owned(), |(o, _)| {
+        format!("{:+.0}", (o - r.true_offset_ns) as f64 / 1e6)
+    });
     let every = sparse_stereo_every();
     let ms_per_frame = |started: std::time::Instant| {
         started.elapsed().as_secs_f64() * 1e3 / scene.frames.len() as f64
@@ -1503,7 +1531,8 @@ fn stereo_against_ddso(
     ];
     (
         format!(
-            "{scenario:?} {style:?} {seed} ({} failures, offset {:+.0} ms off): DDSO {} | \
+            "{scenario:?} {style:?} {seed} ({} failures, offset {:+.0} ms off, by the \
+             rotation alone {by_rotation}): DDSO {} | \
              stereo frames {} | chain {} ({dense_ms:.0} ms a frame) | chain, stereo every \
              {every} {} ({sparse_ms:.0} ms a frame) | DDSO and that chain, geometric \
              mean {}",
@@ -1674,6 +1703,18 @@ fn kinematic_stereo_prior_range_on_a_fresh_block() {
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn kinematic_stereo_unshared_references_on_a_fresh_block() {
     print_fatty_block(seeds::TEST.start + 961);
+}
+
+/// The same on a block never run before, 5971–5978, scored once after the offset search
+/// fell back on image motion where the tracked rotation does not follow the kinematics
+/// (`OFFSET_ROTATION_TRUST`), frozen on the spent blocks 5911–5968 (printed; `cargo test
+/// -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// offset_by_image_motion`, once as shipped and once with `OFFSET_SIGNAL=rotation`, the
+/// search before; `STEREO_DENSE=off`; ADR 0019).
+#[test]
+#[ignore = "printout (one tracking per scene, 8 scenes)"]
+fn offset_by_image_motion_on_a_fresh_block() {
+    print_fatty_block(seeds::TEST.start + 971);
 }
 
 /// Where a stereo frame's scale error comes from (printed; `cargo test -p
@@ -2056,6 +2097,212 @@ fn stereo_error_by_kinematic_term() {
         )
     };
     for l in on_two_threads(&picked_tuning_scenes("STEREO_TERM"), one) {
+        eprintln!("{l}");
+    }
+}
+
+/// A time-offset search as [`estimate_time_offset`] runs it (kinematics smoothed over
+/// ±50 ms, motions over `OFFSET_MOTION_GAP` frames, none across a tracking gap, ±200 ms in
+/// 1 ms steps, an offset scored only if ≥ 90 % of the motions are), with the signal of
+/// each tracked motion (`image(start, motion)`) and of the kinematic one over the same
+/// stamps (`kin(start, motion)`) chosen by the caller. No parabola: whole milliseconds.
+fn offset_by_signal(
+    r: &Run,
+    poses: &[StampedPose],
+    image: impl Fn(&StampedPose, &nalgebra::Isometry3<f64>) -> nalgebra::Vector3<f64>,
+    kin: impl Fn(&StampedPose, &nalgebra::Isometry3<f64>) -> nalgebra::Vector3<f64>,
+) -> Option<(i64, f64)> {
+    use ddso_scale::{OFFSET_MOTION_GAP, OFFSET_SMOOTHING_NS};
+    let kinematics = r
+        .kinematics
+        .smoothed(r.kinematics.samples_within(OFFSET_SMOOTHING_NS));
+    let gap = OFFSET_MOTION_GAP;
+    let limit = r.frame_ns * DdsoConfig::network_depth().max_gap_frames;
+    let windows: Vec<&[StampedPose]> = poses
+        .windows(gap + 1)
+        .filter(|w| {
+            w.windows(2)
+                .all(|p| ((p[1].stamp_ns - p[0].stamp_ns) as f64) <= limit)
+        })
+        .collect();
+    let tracked: Vec<_> = windows
+        .iter()
+        .map(|w| image(&w[0], &(w[0].pose.inverse() * w[gap].pose)))
+        .collect();
+    let score = |offset: i64| -> Option<f64> {
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for (w, t) in windows.iter().zip(&tracked) {
+            if let Some(k) = kinematics.relative(w[0].stamp_ns + offset, w[gap].stamp_ns + offset) {
+                a.push(kin(&w[0], &k));
+                b.push(*t);
+            }
+        }
+        (a.len() * 10 >= tracked.len() * 9)
+            .then(|| vector_correlation_of(&a, &b))
+            .flatten()
+    };
+    (-200..=200)
+        .filter_map(|ms| score(ms * 1_000_000).map(|c| (ms * 1_000_000, c)))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// Centred vector correlation (as `ddso_scale`'s private one).
+fn vector_correlation_of(
+    a: &[nalgebra::Vector3<f64>],
+    b: &[nalgebra::Vector3<f64>],
+) -> Option<f64> {
+    let n = a.len();
+    if n < 3 {
+        return None;
+    }
+    let ma = a.iter().sum::<nalgebra::Vector3<f64>>() / n as f64;
+    let mb = b.iter().sum::<nalgebra::Vector3<f64>>() / n as f64;
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        let (x, y) = (x - ma, y - mb);
+        sab += x.dot(&y);
+        saa += x.norm_squared();
+        sbb += y.norm_squared();
+    }
+    (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
+}
+
+/// Where the time offset's error comes from (printed; `cargo test -p
+/// metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// offset_error_by_signal`; the tuning scenes, `OFFSET=seed,…` picks some,
+/// `OFFSET_BLOCKS=911,…` takes spent `fatty` blocks instead; ADR 0019). Per scene, the
+/// error of the offset (ms, with its correlation) found from the all-pixel poses:
+/// - `shipped`: [`estimate_time_offset`] as the node runs it, and the signal it used;
+/// - `rotation`: the same without depth medians, so always from the rotation (before
+///   ADR 0019);
+/// - `truth`: that with the true camera poses in place of the tracked ones (what the
+///   kinematic error alone leaves);
+/// - `translation`: the translations alone, whole milliseconds;
+/// - `image motion, true z`: [`ddso_scale::image_motion`] at the frame's median depth,
+///   the kinematic one at that depth in metres (the true scale), whole milliseconds;
+///
+/// and how well the tracked 5-frame rotation and image motion follow the true ones
+/// (vector correlation at the true stamps), with the mean true turn per motion.
+#[test]
+#[ignore = "diagnostic printout (one tracking per scene)"]
+fn offset_error_by_signal() {
+    use ddso_scale::{OFFSET_MOTION_GAP, image_motion};
+    let one = |&(scenario, style, seed): &(Scenario, Style, u64)| -> String {
+        let r = run_styled(
+            scenario,
+            style,
+            seed,
+            TrackerConfig::network_depth(),
+            DepthSource::Network,
+        );
+        let poses = &r.offset_poses;
+        let index = |p: &StampedPose| {
+            r.stamps
+                .binary_search(&p.stamp_ns)
+                .expect("a frame's stamp")
+        };
+        let z_at = |p: &StampedPose| r.depths.at(p.stamp_ns).expect("a depth median");
+        let err = |o: Option<(i64, f64)>| match o {
+            Some((off, c)) => format!("{:+.0} ({c:.2})", (off - r.true_offset_ns) as f64 / 1e6),
+            None => "none".into(),
+        };
+        let max_gap = DdsoConfig::network_depth().max_gap_frames;
+        let shipped = estimate_time_offset(
+            poses,
+            &r.kinematics,
+            &r.depths,
+            200_000_000,
+            1_000_000,
+            max_gap,
+        );
+        let shipped = match shipped {
+            Some(f) => format!(
+                "{} by {}{}",
+                err(Some((f.offset_ns, f.correlation))),
+                f.signal.name(),
+                f.working_distance_m
+                    .map(|d| format!(
+                        " at {:.0} mm (true median {:.0})",
+                        d * 1e3,
+                        median(
+                            &mut poses
+                                .iter()
+                                .map(|p| z_at(p) * r.true_scales[index(p)])
+                                .collect::<Vec<_>>()
+                        ) * 1e3
+                    ))
+                    .unwrap_or_default()
+            ),
+            None => "none".into(),
+        };
+        let rotation = rotation_offset_of(&r, poses);
+        let truth_poses: Vec<StampedPose> = r
+            .stamps
+            .iter()
+            .zip(&r.camera_poses)
+            .map(|(&stamp_ns, &pose)| StampedPose { stamp_ns, pose })
+            .collect();
+        let truth = rotation_offset_of(&r, &truth_poses);
+        let translation = offset_by_signal(
+            &r,
+            poses,
+            |_, m| m.translation.vector,
+            |_, k| k.translation.vector,
+        );
+        let image_true_z = offset_by_signal(
+            &r,
+            poses,
+            |p, m| image_motion(m, z_at(p)),
+            |p, k| image_motion(k, z_at(p) * r.true_scales[index(p)]),
+        );
+        // How the tracked motions follow the true ones at the same stamps.
+        let gap = OFFSET_MOTION_GAP;
+        let (mut rt, mut rr, mut ft, mut fr, mut turn) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for w in poses.windows(gap + 1) {
+            let m = w[0].pose.inverse() * w[gap].pose;
+            let t = r.camera_poses[index(&w[0])].inverse() * r.camera_poses[index(&w[gap])];
+            rt.push(t.rotation.scaled_axis());
+            rr.push(m.rotation.scaled_axis());
+            ft.push(image_motion(&t, z_at(&w[0]) * r.true_scales[index(&w[0])]));
+            fr.push(image_motion(&m, z_at(&w[0])));
+            turn.push(t.rotation.angle().to_degrees());
+        }
+        let c = |a: &[nalgebra::Vector3<f64>], b: &[nalgebra::Vector3<f64>]| {
+            vector_correlation_of(a, b).unwrap_or(f64::NAN)
+        };
+        format!(
+            "{scenario:?} {style:?} {seed}: true {:.0} ms; shipped {shipped}; rotation {}, \
+             truth {}, translation {}, image motion true z {} | tracked~true rotation {:.2}, \
+             image motion {:.2}; turn {:.2}° per motion",
+            r.true_offset_ns as f64 / 1e6,
+            err(rotation),
+            err(truth),
+            err(translation),
+            err(image_true_z),
+            c(&rr, &rt),
+            c(&fr, &ft),
+            turn.iter().sum::<f64>() / turn.len().max(1) as f64,
+        )
+    };
+    // `OFFSET_BLOCKS=911,931,…`: spent `fatty` blocks (scored once each, no longer held
+    // out) instead of the tuning scenes.
+    let blocks: Vec<u64> = std::env::var("OFFSET_BLOCKS")
+        .unwrap_or_default()
+        .split(',')
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().expect("OFFSET_BLOCKS: block starts"))
+        .collect();
+    let scenes: Vec<(Scenario, Style, u64)> = if blocks.is_empty() {
+        picked_tuning_scenes("OFFSET")
+    } else {
+        blocks
+            .iter()
+            .flat_map(|&b| held_out_block(seeds::TEST.start + b))
+            .map(|(sc, seed)| (sc, Style::Fatty, seed))
+            .collect()
+    };
+    for l in on_two_threads(&scenes, one) {
         eprintln!("{l}");
     }
 }

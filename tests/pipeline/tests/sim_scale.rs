@@ -187,14 +187,16 @@ fn scale_and_offset_across_the_kinematic_error_range() {
         let model = KinematicErrorModel::REALISTIC.at_level(level);
         for (scenario, seed) in scenes {
             let seq = sequence(scenario, seed, k, model);
-            let (offset, corr) = estimate_time_offset(
+            let fit = estimate_time_offset(
                 &seq.with_highlights,
                 &seq.kinematics,
+                &DepthMedians::default(),
                 200_000_000,
                 1_000_000,
                 DdsoConfig::default().max_gap_frames,
             )
             .expect("offset");
+            let (offset, corr) = (fit.offset_ns, fit.correlation);
             let pairs = pair_motions(
                 &seq.tracked,
                 &seq.kinematics,
@@ -322,14 +324,16 @@ fn tuning_of_the_filter_on_tuning_seeds() {
         {
             let seed = seeds::TUNING.start + 10 * n as u64 + m as u64 + 1;
             let seq = sequence(sc, seed, k, model);
-            let (offset, _) = estimate_time_offset(
+            let offset = estimate_time_offset(
                 &seq.with_highlights,
                 &seq.kinematics,
+                &DepthMedians::default(),
                 200_000_000,
                 1_000_000,
                 DdsoConfig::default().max_gap_frames,
             )
-            .expect("offset");
+            .expect("offset")
+            .offset_ns;
             eprintln!(
                 "level {level} {sc:?} {seed}: offset {:+.1} ms off",
                 (offset - seq.true_offset_ns) as f64 / 1e6
