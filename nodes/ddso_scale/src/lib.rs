@@ -1116,7 +1116,8 @@ pub const OFFSET_ROTATION_TRUST: f64 = 0.95;
 /// The working distances (m, the sequence's median depth) [`estimate_time_offset`] tries
 /// when it compares image motion: the metric depth is not known before the scale, and
 /// the kinematic translation must be put at some depth to move the image. 20–200 mm
-/// covers endoscopy (SCARED's depth is 30–200 mm), in 24 logarithmic steps (10 % apart).
+/// covers endoscopic scenes (30–150 mm away; SCARED evaluations cap depth at 150 mm), in
+/// 24 logarithmic steps (10 % apart).
 pub const OFFSET_WORKING_DISTANCE_M: (f64, f64) = (0.02, 0.2);
 const OFFSET_WORKING_DISTANCE_STEPS: usize = 24;
 

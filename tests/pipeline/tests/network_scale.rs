@@ -2112,11 +2112,31 @@ fn offset_by_signal(
     image: impl Fn(&StampedPose, &nalgebra::Isometry3<f64>) -> nalgebra::Vector3<f64>,
     kin: impl Fn(&StampedPose, &nalgebra::Isometry3<f64>) -> nalgebra::Vector3<f64>,
 ) -> Option<(i64, f64)> {
-    use ddso_scale::{OFFSET_MOTION_GAP, OFFSET_SMOOTHING_NS};
+    best_of_curve(&curve_by_signal(
+        r,
+        poses,
+        ddso_scale::OFFSET_MOTION_GAP,
+        image,
+        kin,
+    ))
+}
+
+/// The offsets searched by [`curve_by_signal`]: −200 … 200 ms in 1 ms steps.
+const CURVE_MS: std::ops::RangeInclusive<i64> = -200..=200;
+
+/// [`offset_by_signal`]'s correlation at every offset of [`CURVE_MS`], with motions over
+/// `gap` frames.
+fn curve_by_signal(
+    r: &Run,
+    poses: &[StampedPose],
+    gap: usize,
+    image: impl Fn(&StampedPose, &nalgebra::Isometry3<f64>) -> nalgebra::Vector3<f64>,
+    kin: impl Fn(&StampedPose, &nalgebra::Isometry3<f64>) -> nalgebra::Vector3<f64>,
+) -> Vec<Option<f64>> {
+    use ddso_scale::OFFSET_SMOOTHING_NS;
     let kinematics = r
         .kinematics
         .smoothed(r.kinematics.samples_within(OFFSET_SMOOTHING_NS));
-    let gap = OFFSET_MOTION_GAP;
     let limit = r.frame_ns * DdsoConfig::network_depth().max_gap_frames;
     let windows: Vec<&[StampedPose]> = poses
         .windows(gap + 1)
@@ -2141,9 +2161,25 @@ fn offset_by_signal(
             .then(|| vector_correlation_of(&a, &b))
             .flatten()
     };
-    (-200..=200)
-        .filter_map(|ms| score(ms * 1_000_000).map(|c| (ms * 1_000_000, c)))
+    CURVE_MS.map(|ms| score(ms * 1_000_000)).collect()
+}
+
+/// The best offset (ns) of a [`curve_by_signal`] curve, and its correlation.
+fn best_of_curve(curve: &[Option<f64>]) -> Option<(i64, f64)> {
+    CURVE_MS
+        .zip(curve)
+        .filter_map(|(ms, c)| c.map(|c| (ms * 1_000_000, c)))
         .max_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// The mean of curves where all are scored.
+fn mean_curve(curves: &[Vec<Option<f64>>]) -> Vec<Option<f64>> {
+    (0..curves[0].len())
+        .map(|i| {
+            let v: Option<Vec<f64>> = curves.iter().map(|c| c[i]).collect();
+            v.map(|v| v.iter().sum::<f64>() / v.len() as f64)
+        })
+        .collect()
 }
 
 /// Centred vector correlation (as `ddso_scale`'s private one).
@@ -2182,12 +2218,16 @@ fn vector_correlation_of(
 ///   the kinematic one at that depth in metres (the true scale), whole milliseconds;
 ///
 /// and how well the tracked 5-frame rotation and image motion follow the true ones
-/// (vector correlation at the true stamps), with the mean true turn per motion.
+/// (vector correlation at the true stamps), with the mean true turn per motion. A second
+/// line per scene, and a summary over the scenes, give the offset's precision with other
+/// signals ([`PRECISION_VARIANTS`]): the rotation over 3, 5, 8 and 12 frames, the mean of
+/// those correlation curves, and the mean of the rotation's and image motion's (at the
+/// true depth).
 #[test]
 #[ignore = "diagnostic printout (one tracking per scene)"]
 fn offset_error_by_signal() {
     use ddso_scale::{OFFSET_MOTION_GAP, image_motion};
-    let one = |&(scenario, style, seed): &(Scenario, Style, u64)| -> String {
+    let one = |&(scenario, style, seed): &(Scenario, Style, u64)| -> (String, Vec<Option<f64>>) {
         let r = run_styled(
             scenario,
             style,
@@ -2255,6 +2295,43 @@ fn offset_error_by_signal() {
             |p, m| image_motion(m, z_at(p)),
             |p, k| image_motion(k, z_at(p) * r.true_scales[index(p)]),
         );
+        // Offset precision where the rotation works: other motion gaps, the mean of the
+        // curves over gaps, and rotation with image motion (at the working distance the
+        // shipped search would pick, else the true median).
+        let rotation_curve = |gap: usize| {
+            curve_by_signal(
+                &r,
+                poses,
+                gap,
+                |_, m| m.rotation.scaled_axis(),
+                |_, k| k.rotation.scaled_axis(),
+            )
+        };
+        let curves: Vec<Vec<Option<f64>>> = [3, 5, 8, 12].into_iter().map(rotation_curve).collect();
+        let z_median = median(&mut poses.iter().map(&z_at).collect::<Vec<_>>());
+        let true_metres = z_median * median(&mut r.true_scales.clone());
+        let image_curve = curve_by_signal(
+            &r,
+            poses,
+            OFFSET_MOTION_GAP,
+            |p, m| image_motion(m, z_at(p)),
+            |p, k| image_motion(k, z_at(p) * true_metres / z_median),
+        );
+        let ms_err =
+            |o: Option<(i64, f64)>| o.map(|(off, _)| (off - r.true_offset_ns) as f64 / 1e6);
+        let precision = vec![
+            ms_err(best_of_curve(&curves[0])),
+            ms_err(best_of_curve(&curves[1])),
+            ms_err(best_of_curve(&curves[2])),
+            ms_err(best_of_curve(&curves[3])),
+            ms_err(best_of_curve(&mean_curve(&curves[..3]))),
+            ms_err(best_of_curve(&mean_curve(&curves))),
+            ms_err(best_of_curve(&mean_curve(&[
+                curves[1].clone(),
+                image_curve.clone(),
+            ]))),
+            ms_err(best_of_curve(&image_curve)),
+        ];
         // How the tracked motions follow the true ones at the same stamps.
         let gap = OFFSET_MOTION_GAP;
         let (mut rt, mut rr, mut ft, mut fr, mut turn) =
@@ -2271,7 +2348,8 @@ fn offset_error_by_signal() {
         let c = |a: &[nalgebra::Vector3<f64>], b: &[nalgebra::Vector3<f64>]| {
             vector_correlation_of(a, b).unwrap_or(f64::NAN)
         };
-        format!(
+        let show = |e: &Option<f64>| e.map_or("none".to_owned(), |e| format!("{e:+.0}"));
+        let line = format!(
             "{scenario:?} {style:?} {seed}: true {:.0} ms; shipped {shipped}; rotation {}, \
              truth {}, translation {}, image motion true z {} | tracked~true rotation {:.2}, \
              image motion {:.2}; turn {:.2}° per motion",
@@ -2283,7 +2361,14 @@ fn offset_error_by_signal() {
             c(&rr, &rt),
             c(&fr, &ft),
             turn.iter().sum::<f64>() / turn.len().max(1) as f64,
-        )
+        );
+        let names = PRECISION_VARIANTS;
+        let columns: Vec<String> = names
+            .iter()
+            .zip(&precision)
+            .map(|(n, e)| format!("{n} {}", show(e)))
+            .collect();
+        (format!("{line}\n    {}", columns.join(", ")), precision)
     };
     // `OFFSET_BLOCKS=911,931,…`: spent `fatty` blocks (scored once each, no longer held
     // out) instead of the tuning scenes.
@@ -2302,7 +2387,33 @@ fn offset_error_by_signal() {
             .map(|(sc, seed)| (sc, Style::Fatty, seed))
             .collect()
     };
-    for l in on_two_threads(&scenes, one) {
+    let all = on_two_threads(&scenes, one);
+    for (l, _) in &all {
         eprintln!("{l}");
     }
+    for (k, name) in PRECISION_VARIANTS.iter().enumerate() {
+        let e: Vec<f64> = all.iter().filter_map(|(_, p)| p[k]).collect();
+        let rms = (e.iter().map(|x| x * x).sum::<f64>() / e.len().max(1) as f64).sqrt();
+        let good: Vec<f64> = e.iter().map(|x| x.abs()).filter(|x| *x <= 40.0).collect();
+        eprintln!(
+            "{name}: {} of {} within a frame; rms {rms:.1} ms; mean |error| within a frame \
+             {:.1} ms; within 5 ms on {}",
+            good.len(),
+            all.len(),
+            good.iter().sum::<f64>() / good.len().max(1) as f64,
+            e.iter().filter(|x| x.abs() <= 5.0).count()
+        );
+    }
 }
+
+/// The offset-precision columns of `offset_error_by_signal` (whole ms).
+const PRECISION_VARIANTS: [&str; 8] = [
+    "rotation gap 3",
+    "gap 5",
+    "gap 8",
+    "gap 12",
+    "mean curve gaps 3-8",
+    "mean curve gaps 3-12",
+    "mean of rotation and image motion (true z)",
+    "image motion (true z)",
+];
