@@ -1392,7 +1392,7 @@ fn best_offset(scores: &[(i64, f64)], step_ns: i64) -> Option<(i64, f64)> {
 
 /// Centred vector correlation of two equally long vector series (1 = same up to a
 /// positive scale); None when either does not vary.
-fn vector_correlation(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<f64> {
+pub fn vector_correlation(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<f64> {
     let n = a.len();
     if n < 3 {
         return None;

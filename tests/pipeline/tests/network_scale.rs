@@ -970,15 +970,20 @@ fn roll_gate_tuning_scenes() -> Vec<(Scenario, Style, u64)> {
         .collect()
 }
 
-/// The roll gate's tuning scenes, or those whose seeds the environment variable `var`
-/// lists (comma-separated).
-fn picked_tuning_scenes(var: &str) -> Vec<(Scenario, Style, u64)> {
-    let pick: Vec<u64> = std::env::var(var)
+/// The comma-separated numbers the environment variable `var` lists (none when unset).
+fn numbers_from_env(var: &str) -> Vec<u64> {
+    std::env::var(var)
         .unwrap_or_default()
         .split(',')
         .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap_or_else(|_| panic!("{var}: seeds")))
-        .collect();
+        .map(|s| s.parse().unwrap_or_else(|_| panic!("{var}: numbers")))
+        .collect()
+}
+
+/// The roll gate's tuning scenes, or those whose seeds the environment variable `var`
+/// lists (comma-separated).
+fn picked_tuning_scenes(var: &str) -> Vec<(Scenario, Style, u64)> {
+    let pick = numbers_from_env(var);
     roll_gate_tuning_scenes()
         .into_iter()
         .filter(|s| pick.is_empty() || pick.contains(&s.2))
@@ -2158,7 +2163,7 @@ fn curve_by_signal(
             }
         }
         (a.len() * 10 >= tracked.len() * 9)
-            .then(|| vector_correlation_of(&a, &b))
+            .then(|| ddso_scale::vector_correlation(&a, &b))
             .flatten()
     };
     CURVE_MS.map(|ms| score(ms * 1_000_000)).collect()
@@ -2180,27 +2185,6 @@ fn mean_curve(curves: &[Vec<Option<f64>>]) -> Vec<Option<f64>> {
             v.map(|v| v.iter().sum::<f64>() / v.len() as f64)
         })
         .collect()
-}
-
-/// Centred vector correlation (as `ddso_scale`'s private one).
-fn vector_correlation_of(
-    a: &[nalgebra::Vector3<f64>],
-    b: &[nalgebra::Vector3<f64>],
-) -> Option<f64> {
-    let n = a.len();
-    if n < 3 {
-        return None;
-    }
-    let ma = a.iter().sum::<nalgebra::Vector3<f64>>() / n as f64;
-    let mb = b.iter().sum::<nalgebra::Vector3<f64>>() / n as f64;
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (x, y) in a.iter().zip(b) {
-        let (x, y) = (x - ma, y - mb);
-        sab += x.dot(&y);
-        saa += x.norm_squared();
-        sbb += y.norm_squared();
-    }
-    (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
 }
 
 /// Where the time offset's error comes from (printed; `cargo test -p
@@ -2346,7 +2330,7 @@ fn offset_error_by_signal() {
             turn.push(t.rotation.angle().to_degrees());
         }
         let c = |a: &[nalgebra::Vector3<f64>], b: &[nalgebra::Vector3<f64>]| {
-            vector_correlation_of(a, b).unwrap_or(f64::NAN)
+            ddso_scale::vector_correlation(a, b).unwrap_or(f64::NAN)
         };
         let show = |e: &Option<f64>| e.map_or("none".to_owned(), |e| format!("{e:+.0}"));
         let line = format!(
@@ -2372,12 +2356,7 @@ fn offset_error_by_signal() {
     };
     // `OFFSET_BLOCKS=911,931,…`: spent `fatty` blocks (scored once each, no longer held
     // out) instead of the tuning scenes.
-    let blocks: Vec<u64> = std::env::var("OFFSET_BLOCKS")
-        .unwrap_or_default()
-        .split(',')
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().expect("OFFSET_BLOCKS: block starts"))
-        .collect();
+    let blocks = numbers_from_env("OFFSET_BLOCKS");
     let scenes: Vec<(Scenario, Style, u64)> = if blocks.is_empty() {
         picked_tuning_scenes("OFFSET")
     } else {
