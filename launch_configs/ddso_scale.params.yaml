@@ -71,6 +71,14 @@
     stereo_whole_window: true
     stereo_reference_spacing: 3
     stereo_reference_rule: most_motion
+    # With a margin above 0 (s), a candidate reference is also read with the time offset
+    # that much earlier and later, and refused when its baseline changes by more than
+    # stereo_reference_max_offset_error of itself: a stopped frame matched against one
+    # from while the scope moved reads a scale that follows the offset's error. 0: off;
+    # 0.01 with 0.02 gave a scale on fewer frames and was no more accurate on a fresh
+    # block (ADR 0020).
+    stereo_reference_offset_margin: 0.0
+    stereo_reference_max_offset_error: 0.02
     chain_step: 5
     chain_link: fixed_step
     highlight_threshold: 245

@@ -305,6 +305,20 @@ fn stereo_config(node: &Node) -> anyhow::Result<StereoChainConfig> {
             Some(v) => v.parse().map_err(anyhow::Error::msg)?,
             None => d.reference_rule,
         },
+        reference_offset_margin_ns: {
+            let margin_s: f64 = node.param(
+                "stereo_reference_offset_margin",
+                d.reference_offset_margin_ns as f64 * 1e-9,
+            )?;
+            if !(margin_s.is_finite() && (0.0..=1.0).contains(&margin_s)) {
+                bail!("stereo_reference_offset_margin must be 0–1 s, not {margin_s}");
+            }
+            (margin_s * 1e9).round() as i64
+        },
+        reference_max_offset_error: node.param(
+            "stereo_reference_max_offset_error",
+            d.reference_max_offset_error,
+        )?,
         chain_step: node.param("chain_step", d.chain_step)?,
         link: match node.param_opt::<String>("chain_link")? {
             Some(v) => v.parse().map_err(anyhow::Error::msg)?,

@@ -54,6 +54,18 @@ pub struct StereoChainConfig {
     pub reference_spacing: usize,
     /// Which of the candidate references a stereo frame takes.
     pub reference_rule: ReferenceRule,
+    /// With a margin above 0, each candidate's motion is also read with the time offset
+    /// `reference_offset_margin_ns` earlier and later, and a candidate whose baseline
+    /// changes by more than `reference_max_offset_error` of itself (half the change, in
+    /// image motion) is not taken. An offset wrong by δ changes a baseline by δ times
+    /// the difference of the two frames' velocities: a frame where the scope has
+    /// stopped, matched against one from while it moved, reads a scale that follows the
+    /// offset's error, and the chain carries that scale through the stretch without
+    /// parallax that follows. 0 (the default): no such test. 10 ms and 2 % put more
+    /// tuning scenes within 3 % but gave a scale on fewer frames, and were no more
+    /// accurate on a fresh block (ADR 0020).
+    pub reference_offset_margin_ns: i64,
+    pub reference_max_offset_error: f64,
     /// How far back a chained frame's link reaches (frames), and which frame it takes.
     pub chain_step: usize,
     pub link: ChainLink,
@@ -83,6 +95,8 @@ impl Default for StereoChainConfig {
             whole_window: true,
             reference_spacing: 3,
             reference_rule: ReferenceRule::MostMotion,
+            reference_offset_margin_ns: 0,
+            reference_max_offset_error: 0.02,
             chain_step: 5,
             link: ChainLink::FixedStep,
             chain_stride: 4,
@@ -171,6 +185,13 @@ impl StereoChainConfig {
                  stereo frame",
                 self.stereo_every, self.chain_step
             )));
+        }
+        if self.reference_offset_margin_ns < 0
+            || !(self.reference_max_offset_error.is_finite()
+                && self.reference_max_offset_error > 0.0)
+        {
+            return bad("stereo_reference_offset_margin must be at least 0 and \
+                 stereo_reference_max_offset_error a positive fraction");
         }
         if let Some(r) = self.prior_range
             && !(r.is_finite() && r > 1.0)
@@ -384,14 +405,20 @@ impl StereoChain {
         self.next_index += 1;
         let half = self.cfg.smoothing_samples;
         let at = frame.stamp_ns + offset_ns;
-        let motion_to =
-            |j: &Held| kinematics.smoothed_relative(j.frame.stamp_ns + offset_ns, at, half);
+        let motion_at = |j: &Held, shift_ns: i64| {
+            kinematics.smoothed_relative(
+                j.frame.stamp_ns + offset_ns + shift_ns,
+                at + shift_ns,
+                half,
+            )
+        };
+        let motion_to = |j: &Held| motion_at(j, 0);
         let whole = |stamp_ns: i64| {
             !self.cfg.whole_window || kinematics.whole_window_at(stamp_ns + offset_ns, half)
         };
-        let stereo_motion_to = |j: &Held| {
+        let stereo_motion_to = |j: &Held, shift_ns: i64| {
             if whole(j.frame.stamp_ns) {
-                motion_to(j)
+                motion_at(j, shift_ns)
             } else {
                 None
             }
@@ -476,14 +503,29 @@ impl StereoChain {
     }
 
     /// The stereo reference for frame `index` and the motion to it (frame t → frame j).
+    /// `motion_to(j, shift)`: the motion read with the offset moved by `shift` ns.
     fn reference(
         &self,
         index: usize,
-        motion_to: &dyn Fn(&Held) -> Option<Isometry3<f64>>,
+        motion_to: &dyn Fn(&Held, i64) -> Option<Isometry3<f64>>,
     ) -> Option<(&Held, Isometry3<f64>)> {
-        let flow = |m: &Isometry3<f64>| {
-            let v = m.translation.vector;
-            v.xy().norm() + v.z.abs() / 3.0
+        let flow_of = |v: nalgebra::Vector3<f64>| v.xy().norm() + v.z.abs() / 3.0;
+        let flow = |m: &Isometry3<f64>| flow_of(m.translation.vector);
+        let margin = self.cfg.reference_offset_margin_ns;
+        // Whether the baseline holds when the offset is `margin` off either way (see
+        // `reference_offset_margin_ns`); kinematics that do not reach the shifted stamps
+        // give no evidence against it.
+        let steady = |j: &Held, m: &Isometry3<f64>| {
+            if margin == 0 {
+                return true;
+            }
+            match (motion_to(j, margin), motion_to(j, -margin)) {
+                (Some(late), Some(early)) => {
+                    flow_of((late.translation.vector - early.translation.vector) / 2.0)
+                        <= self.cfg.reference_max_offset_error * flow(m)
+                }
+                _ => true,
+            }
         };
         let mut candidates = self
             .held
@@ -494,8 +536,9 @@ impl StereoChain {
                     .is_none_or(|r| j.index >= r + self.cfg.reference_spacing)
             })
             .filter_map(|j| {
-                motion_to(j)
+                motion_to(j, 0)
                     .filter(|m| m.translation.vector.norm() >= self.cfg.min_baseline_m)
+                    .filter(|m| steady(j, m))
                     .map(|m| (j, m))
             });
         match self.cfg.reference_rule {
@@ -674,8 +717,11 @@ impl StereoStream {
             return Ok(out);
         };
         let half = self.cfg.smoothing_samples;
+        // With a reference offset margin the chain also reads the kinematics that much
+        // later (`reference_offset_margin_ns`): wait until they are there too.
+        let reach = offset + self.cfg.reference_offset_margin_ns;
         while let Some(f) = self.pending.front() {
-            if !all && self.kinematics.samples_after(f.stamp_ns + offset) < half.max(1) {
+            if !all && self.kinematics.samples_after(f.stamp_ns + reach) < half.max(1) {
                 break;
             }
             let Some(f) = self.pending.pop_front() else {

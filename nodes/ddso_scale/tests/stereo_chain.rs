@@ -69,14 +69,21 @@ const FRAMES: usize = 16;
 type SequenceFrame = (i64, Vec<u8>, Vec<f32>, f64);
 
 fn sequence() -> (Vec<SequenceFrame>, PoseHistory) {
+    render_along((0..FRAMES).map(|i| {
+        Isometry3::from_parts(
+            Translation3::new(0.0005 * i as f64, 0.0001 * i as f64, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.001 * i as f64, 0.0),
+        )
+    }))
+}
+
+/// Frame i at pose i of `poses`, one frame period apart, with the kinematics sampled at
+/// the frames; depth units as in [`sequence`].
+fn render_along(poses: impl Iterator<Item = Isometry3<f64>>) -> (Vec<SequenceFrame>, PoseHistory) {
     let (cam, plane) = (camera(), Plane::new());
     let mut kinematics = PoseHistory::new(1000);
     let mut frames = Vec::new();
-    for i in 0..FRAMES {
-        let pose = Isometry3::from_parts(
-            Translation3::new(0.0005 * i as f64, 0.0001 * i as f64, 0.0),
-            UnitQuaternion::from_euler_angles(0.0, 0.001 * i as f64, 0.0),
-        );
+    for (i, pose) in poses.enumerate() {
         let stamp = 1_000_000_000 + i as i64 * FRAME_NS;
         let (rgb, depth) = plane.render(&cam, &pose);
         let unit = (1.0 / 40.0) * (1.0 + 0.02 * i as f64);
@@ -234,6 +241,24 @@ fn the_stream_waits_for_its_inputs_and_refuses_bad_ones() {
     assert!(out[12].scale.is_some());
     assert_eq!(stream.dropped(), 0);
 
+    // With an offset margin of one frame a frame also waits for the kinematics a frame
+    // later (the chain reads its motion there too): 0–4.
+    let margin = StereoChainConfig {
+        reference_offset_margin_ns: FRAME_NS,
+        ..cfg.clone()
+    };
+    let mut waiting = StereoStream::new(margin, 100, 1000).expect("config");
+    waiting.set_camera(camera()).expect("a camera");
+    let mut early = Vec::new();
+    for p in &poses[..8] {
+        early.extend(waiting.push_kinematics(*p).expect("kinematics"));
+    }
+    for i in 0..FRAMES {
+        early.extend(waiting.push_frame(frame(i)).expect("a frame"));
+    }
+    early.extend(waiting.set_offset(0).expect("offset"));
+    assert_eq!(early.len(), 5, "{early:?}");
+
     // Out of order, the wrong size.
     let err = stream.push_frame(frame(3)).expect_err("an old frame");
     assert!(err.to_string().contains("is not after"), "{err}");
@@ -279,6 +304,20 @@ fn the_stream_waits_for_its_inputs_and_refuses_bad_ones() {
                 ..cfg.clone()
             },
             "min_baseline",
+        ),
+        (
+            StereoChainConfig {
+                reference_offset_margin_ns: -1,
+                ..cfg.clone()
+            },
+            "stereo_reference_offset_margin",
+        ),
+        (
+            StereoChainConfig {
+                reference_max_offset_error: f64::NAN,
+                ..cfg.clone()
+            },
+            "stereo_reference_max_offset_error",
         ),
     ] {
         let err = StereoStream::new(bad, 10, 10).expect_err("a bad config");
@@ -508,4 +547,85 @@ fn stereo_frames_do_not_share_a_reference() {
         assert!(w[1].1 >= w[0].1 + 3, "{spaced:?}");
     }
     assert!(spaced.iter().all(|&(i, j)| i >= j + 6), "{spaced:?}");
+}
+
+/// The scope slides 0.6 mm a frame along x up to frame 13, then 0.03 mm a frame (it has
+/// all but stopped); depth units as in [`sequence`].
+fn stopping_sequence() -> (Vec<SequenceFrame>, PoseHistory) {
+    const KNEE: usize = 13;
+    render_along((0..30).map(|i: usize| {
+        let x = 0.0006 * i.min(KNEE) as f64 + 0.00003 * i.saturating_sub(KNEE) as f64;
+        Isometry3::translation(x, 0.0, 0.0)
+    }))
+}
+
+#[test]
+fn a_reference_whose_baseline_follows_the_offset_is_refused() {
+    let (frames, kinematics) = stopping_sequence();
+    let run = |margin_ms: i64, offset_ms: i64| {
+        let cfg = StereoChainConfig {
+            stereo_every: 3,
+            lookback: 10,
+            // 2.5 mm: frame 18's baseline as read 15 ms late, 2.94 mm, still counts.
+            min_baseline_m: 0.0025,
+            smoothing_samples: 0,
+            reference_spacing: 0,
+            reference_offset_margin_ns: margin_ms * 1_000_000,
+            reference_max_offset_error: 0.02,
+            ..StereoChainConfig::default()
+        };
+        let mut chain = StereoChain::new(camera(), cfg.clone()).expect("config");
+        frames
+            .iter()
+            .map(|(stamp, rgb, depth, _)| {
+                let f = StereoFrame::new(*stamp, rgb, depth.clone(), W, H, &cfg).expect("a frame");
+                chain
+                    .push(f, &kinematics, offset_ms * 1_000_000)
+                    .expect("valid input")
+            })
+            .collect::<Vec<_>>()
+    };
+    let error = |got: &[FrameScale], i: usize| got[i].scale.map(|s| s / frames[i].3 - 1.0);
+    // The kinematics read 15 ms late. Frame 15 (stopped) against its reference, frame 5
+    // (moving at 15 mm/s; 4.86 mm between them), reads a baseline short by 15 ms × 14.25
+    // mm/s = 0.21 mm: a scale 4.4 % low, which the chain carries on to frames 20 and 25.
+    // Frames 6, 9 and 12 and their references all move at 15 mm/s: the offset costs
+    // them nothing.
+    let plain = run(0, 15);
+    assert_eq!(reference_index(&frames, &plain[15]), Some(5));
+    let e = error(&plain, 15).expect("a stereo scale");
+    assert!((e + 0.044).abs() < 0.01, "frame 15: {e:+.4}, not −0.044");
+    for i in [20, 25] {
+        assert_eq!(
+            plain[i].links as usize,
+            i - 15,
+            "frame {i} carries frame 15's scale"
+        );
+        let e = error(&plain, i).expect("a chained scale");
+        assert!(e < -0.03, "frame {i}: {e:+.4}");
+    }
+    // With a margin of 10 ms its baseline changes by ±10 ms × 14.25 mm/s, 2.9 %, over the
+    // 2 % allowed, and it is not taken, nor is any other from the knee on; the moving
+    // frames' do not change and are taken as before, at the wrong offset and the right.
+    for offset_ms in [15, 0] {
+        let gated = run(10, offset_ms);
+        for (i, j) in [(6, 0), (9, 0), (12, 2)] {
+            assert_eq!(reference_index(&frames, &gated[i]), Some(j), "frame {i}");
+        }
+        for (i, f) in gated.iter().enumerate().skip(13) {
+            assert_eq!(reference_index(&frames, f), None, "frame {i}");
+        }
+    }
+    // What stops carries the moving frames' scales: stereo within 1 %, and at most three
+    // links of 5 frames from frame 12 to 27, each within 0.5 % (the link's lateral error of
+    // 0.2 mm moves its landing by under a pixel): within 2.5 %.
+    let gated = run(10, 15);
+    let mut carried = 0;
+    for i in 13..frames.len() {
+        if let Some(e) = error(&gated, i) {
+            assert!(e.abs() < 0.025, "frame {i}: {e:+.4}");
+            carried += 1;
+        }
+    }
+    assert!(carried >= 8, "{carried} frames carried");
 }

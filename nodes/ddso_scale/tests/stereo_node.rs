@@ -167,11 +167,19 @@ fn stereo_scale_of_the_shipped_bag() {
         assert!(errors[errors.len() / 2] < 0.01, "{mode}: {errors:?}");
         assert!(errors[errors.len() - 1] < 0.03, "{mode}: {errors:?}");
     }
-    // A prior range that is no widening factor, or a reference rule the node does not
-    // know: refused at start, by name.
+    // A prior range that is no widening factor, a reference rule the node does not know,
+    // a negative offset margin or no allowed offset error: refused at start, by name.
     for (param, name) in [
         ("stereo_prior_range:=0.8", "stereo_prior_range"),
         ("stereo_reference_rule:=newest", "stereo_reference_rule"),
+        (
+            "stereo_reference_offset_margin:=-0.01",
+            "stereo_reference_offset_margin",
+        ),
+        (
+            "stereo_reference_max_offset_error:=0.0",
+            "stereo_reference_max_offset_error",
+        ),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
             .args(["--input", input.to_str().expect("utf8")])

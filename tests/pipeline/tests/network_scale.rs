@@ -1307,7 +1307,26 @@ fn stereo_chain_scales(
     offset: i64,
     stereo_every: usize,
 ) -> (Vec<Option<f64>>, Vec<Option<f64>>) {
-    use ddso_scale::stereo_chain::{ScaleSource, StereoChainConfig, StereoFrame, StereoStream};
+    use ddso_scale::stereo_chain::ScaleSource;
+    let out = stereo_chain_frames(scene, r, offset, stereo_every);
+    let stereo = out
+        .iter()
+        .map(|f| match f.source {
+            Some(ScaleSource::Stereo { stereo, .. }) => Some(stereo.scale),
+            _ => None,
+        })
+        .collect();
+    (out.iter().map(|f| f.scale).collect(), stereo)
+}
+
+/// [`stereo_chain_scales`]' chain, each frame's result as the chain gives it.
+fn stereo_chain_frames(
+    scene: &Scene,
+    r: &Run,
+    offset: i64,
+    stereo_every: usize,
+) -> Vec<ddso_scale::stereo_chain::FrameScale> {
+    use ddso_scale::stereo_chain::{StereoChainConfig, StereoFrame, StereoStream};
     let cam = scene.cam;
     let (w, h) = (cam.width as usize, cam.height as usize);
     let d = StereoChainConfig::default();
@@ -1334,6 +1353,18 @@ fn stereo_chain_scales(
         whole_window: whole_window_setting(),
         reference_spacing: reference_spacing_setting(),
         reference_rule: reference_rule_setting(),
+        // `STEREO_OFFSET_MARGIN_MS=ms` and `STEREO_MAX_OFFSET_ERROR=fraction` for the
+        // tuning printouts (references whose baseline holds when the offset is off).
+        reference_offset_margin_ns: std::env::var("STEREO_OFFSET_MARGIN_MS")
+            .ok()
+            .map_or(d.reference_offset_margin_ns, |v| {
+                (v.parse::<f64>().expect("STEREO_OFFSET_MARGIN_MS: ms") * 1e6) as i64
+            }),
+        reference_max_offset_error: std::env::var("STEREO_MAX_OFFSET_ERROR")
+            .ok()
+            .map_or(d.reference_max_offset_error, |v| {
+                v.parse().expect("STEREO_MAX_OFFSET_ERROR: a fraction")
+            }),
         ..d
     };
     let mut stream =
@@ -1350,14 +1381,7 @@ fn stereo_chain_scales(
     }
     out.extend(stream.finish(offset).expect("stereo chain"));
     assert_eq!(out.len(), scene.frames.len(), "a result per frame");
-    let stereo = out
-        .iter()
-        .map(|f| match f.source {
-            Some(ScaleSource::Stereo { stereo, .. }) => Some(stereo.scale),
-            _ => None,
-        })
-        .collect();
-    (out.iter().map(|f| f.scale).collect(), stereo)
+    out
 }
 
 /// A per-frame scale against the truth: the sequence's error (median of the frames with
@@ -1495,6 +1519,11 @@ fn stereo_against_ddso(
         "true" => Some((r.true_offset_ns, f64::NAN)),
         _ => offset_of(&r, &r.offset_poses),
     };
+    // `OFFSET_SHIFT_MS=x`: that offset moved by x ms (what an offset error costs).
+    let shift_ns = std::env::var("OFFSET_SHIFT_MS").ok().map_or(0, |v| {
+        (v.parse::<f64>().expect("OFFSET_SHIFT_MS: ms") * 1e6) as i64
+    });
+    let found = found.map(|(o, c)| (o + shift_ns, c));
     let Some((offset, _)) = found else {
         return (
             format!("{scenario:?} {style:?} {seed}: no offset"),
@@ -1720,6 +1749,18 @@ fn kinematic_stereo_unshared_references_on_a_fresh_block() {
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn offset_by_image_motion_on_a_fresh_block() {
     print_fatty_block(seeds::TEST.start + 971);
+}
+
+/// The same on a block never run before, 5981–5988, scored once after stereo references
+/// whose baseline follows the offset's error were refused (`stereo_reference_offset_margin`
+/// 10 ms, `stereo_reference_max_offset_error` 2 %), frozen on the tuning scenes (printed;
+/// `cargo test -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// offset_margin_on_a_fresh_block`, once as shipped and once with
+/// `STEREO_OFFSET_MARGIN_MS=0`, the rule before; `STEREO_DENSE=off`; ADR 0020).
+#[test]
+#[ignore = "printout (one tracking per scene, 8 scenes)"]
+fn stereo_reference_offset_margin_on_a_fresh_block() {
+    print_fatty_block(seeds::TEST.start + 981);
 }
 
 /// Where a stereo frame's scale error comes from (printed; `cargo test -p
@@ -2396,3 +2437,64 @@ const PRECISION_VARIANTS: [&str; 8] = [
     "mean of rotation and image motion (true z)",
     "image motion (true z)",
 ];
+
+/// What an error in the time offset does to the stereo chain, frame by frame (printed;
+/// `CHAIN_TRACE=seed,… cargo test -p metriscope_pipeline_tests --test network_scale --
+/// --ignored --nocapture chain_offset_trace`; tuning or spent seeds of `fatty` only):
+/// per frame, where its scale came from (stereo, or the links since the last stereo
+/// frame) and its error at the true offset −10, ±0 and +10 ms, with the true camera's
+/// velocity (mm/s, in the camera frame) and turn rate (°/s).
+#[test]
+#[ignore = "experiment printout"]
+fn chain_offset_trace() {
+    use ddso_scale::stereo_chain::ScaleSource;
+    for seed in numbers_from_env("CHAIN_TRACE") {
+        let scenario = held_out_block(seed - (seed - seeds::TEST.start - 1) % 10)
+            .into_iter()
+            .find(|s| s.1 == seed)
+            .expect("a fatty block seed")
+            .0;
+        let scene = render_scene(scenario, Style::Fatty, seed);
+        let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
+        let every = sparse_stereo_every();
+        let runs: Vec<_> = [-10i64, 0, 10]
+            .iter()
+            .map(|ms| stereo_chain_frames(&scene, &r, r.true_offset_ns + ms * 1_000_000, every))
+            .collect();
+        eprintln!(
+            "{scenario:?} {seed}: frame, source at ±0, error at −10 / ±0 / +10 ms, v (mm/s), turn (°/s)"
+        );
+        for t in 0..scene.frames.len() {
+            let (v, w) = if t > 0 && t + 1 < scene.frames.len() {
+                let m = r.camera_poses[t - 1].inverse() * r.camera_poses[t + 1];
+                let dt = (r.stamps[t + 1] - r.stamps[t - 1]) as f64 * 1e-9;
+                (
+                    m.translation.vector * 1e3 / dt,
+                    m.rotation.angle().to_degrees() / dt,
+                )
+            } else {
+                (nalgebra::Vector3::zeros(), 0.0)
+            };
+            let src = match runs[1][t].source {
+                Some(ScaleSource::Stereo { .. }) => "S".to_owned(),
+                Some(ScaleSource::Chained { .. }) => format!("C{}", runs[1][t].links),
+                None => "-".to_owned(),
+            };
+            let err = |k: usize| {
+                runs[k][t].scale.map_or("   —  ".to_owned(), |c| {
+                    format!("{:+6.1}", (c / r.true_scales[t] - 1.0) * 100.0)
+                })
+            };
+            eprintln!(
+                "{t:3} {src:4} {} {} {} | v {:+6.1} {:+6.1} {:+6.1} turn {:5.1}",
+                err(0),
+                err(1),
+                err(2),
+                v.x,
+                v.y,
+                v.z,
+                w
+            );
+        }
+    }
+}
