@@ -79,6 +79,11 @@
     # block (ADR 0020).
     stereo_reference_offset_margin: 0.0
     stereo_reference_max_offset_error: 0.02
+    # A stereo reference's baseline over the time between the two frames must be at least
+    # this (m/s; 0: any): the kinematics' drift is a share of a baseline of its velocity
+    # over the scope's. 0.005 put the chain's worst tuning scene from 9.9 to 6.4 % but left
+    # slow scenes without a scale (ADR 0021), so it is off.
+    stereo_min_reference_speed: 0.0
     chain_step: 5
     chain_link: fixed_step
     highlight_threshold: 245

@@ -319,6 +319,8 @@ fn stereo_config(node: &Node) -> anyhow::Result<StereoChainConfig> {
             "stereo_reference_max_offset_error",
             d.reference_max_offset_error,
         )?,
+        min_reference_speed_m_per_s: node
+            .param("stereo_min_reference_speed", d.min_reference_speed_m_per_s)?,
         chain_step: node.param("chain_step", d.chain_step)?,
         link: match node.param_opt::<String>("chain_link")? {
             Some(v) => v.parse().map_err(anyhow::Error::msg)?,

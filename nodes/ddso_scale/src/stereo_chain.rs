@@ -66,6 +66,11 @@ pub struct StereoChainConfig {
     /// accurate on a fresh block (ADR 0020).
     pub reference_offset_margin_ns: i64,
     pub reference_max_offset_error: f64,
+    /// A candidate reference's baseline over the time between the two frames must be at
+    /// least this (m/s; 0: any). The kinematics' drift adds its velocity times that time
+    /// to the baseline, so its share of the baseline, and of the scale, is the drift's
+    /// velocity over the scope's: slow baselines carry the most.
+    pub min_reference_speed_m_per_s: f64,
     /// How far back a chained frame's link reaches (frames), and which frame it takes.
     pub chain_step: usize,
     pub link: ChainLink,
@@ -97,6 +102,7 @@ impl Default for StereoChainConfig {
             reference_rule: ReferenceRule::MostMotion,
             reference_offset_margin_ns: 0,
             reference_max_offset_error: 0.02,
+            min_reference_speed_m_per_s: 0.0,
             chain_step: 5,
             link: ChainLink::FixedStep,
             chain_stride: 4,
@@ -192,6 +198,11 @@ impl StereoChainConfig {
         {
             return bad("stereo_reference_offset_margin must be at least 0 and \
                  stereo_reference_max_offset_error a positive fraction");
+        }
+        if !(self.min_reference_speed_m_per_s.is_finite()
+            && self.min_reference_speed_m_per_s >= 0.0)
+        {
+            return bad("stereo_min_reference_speed must be at least 0 (m/s)");
         }
         if let Some(r) = self.prior_range
             && !(r.is_finite() && r > 1.0)
@@ -442,7 +453,8 @@ impl StereoChain {
         let mut reference_index = None;
         if index.is_multiple_of(self.cfg.stereo_every)
             && whole(frame.stamp_ns)
-            && let Some((reference, motion)) = self.reference(index, &stereo_motion_to)
+            && let Some((reference, motion)) =
+                self.reference(index, frame.stamp_ns, &stereo_motion_to)
             && let Some(stereo) = frame_scale(
                 &self.cam,
                 &frame.image,
@@ -507,6 +519,7 @@ impl StereoChain {
     fn reference(
         &self,
         index: usize,
+        stamp_ns: i64,
         motion_to: &dyn Fn(&Held, i64) -> Option<Isometry3<f64>>,
     ) -> Option<(&Held, Isometry3<f64>)> {
         let flow_of = |v: nalgebra::Vector3<f64>| v.xy().norm() + v.z.abs() / 3.0;
@@ -538,6 +551,10 @@ impl StereoChain {
             .filter_map(|j| {
                 motion_to(j, 0)
                     .filter(|m| m.translation.vector.norm() >= self.cfg.min_baseline_m)
+                    .filter(|m| {
+                        let dt = (stamp_ns - j.frame.stamp_ns) as f64 * 1e-9;
+                        m.translation.vector.norm() >= self.cfg.min_reference_speed_m_per_s * dt
+                    })
                     .filter(|m| steady(j, m))
                     .map(|m| (j, m))
             });

@@ -629,3 +629,33 @@ fn a_reference_whose_baseline_follows_the_offset_is_refused() {
     }
     assert!(carried >= 8, "{carried} frames carried");
 }
+
+#[test]
+fn a_reference_slower_than_the_least_speed_is_not_taken() {
+    // The scope moves 0.5 mm a frame, 12.5 mm/s, so every baseline is that fast whatever
+    // its length: a least speed of 10 mm/s changes nothing, 15 mm/s refuses every
+    // reference, and the chain then has no scale at all.
+    let (frames, kinematics) = sequence();
+    let cfg = |speed: f64| StereoChainConfig {
+        stereo_every: 4,
+        smoothing_samples: 0,
+        min_reference_speed_m_per_s: speed,
+        ..StereoChainConfig::default()
+    };
+    let without = run_chain(&frames, &kinematics, &cfg(0.0));
+    assert!(
+        without
+            .iter()
+            .any(|f| matches!(f.source, Some(ScaleSource::Stereo { .. }))),
+        "{without:?}"
+    );
+    assert_eq!(run_chain(&frames, &kinematics, &cfg(0.010)), without);
+    let refused = run_chain(&frames, &kinematics, &cfg(0.015));
+    assert!(refused.iter().all(|f| f.scale.is_none()), "{refused:?}");
+    // Not a speed: refused by name.
+    let err = StereoChain::new(camera(), cfg(-0.001)).expect_err("a negative speed");
+    assert!(
+        err.to_string().contains("stereo_min_reference_speed"),
+        "{err}"
+    );
+}

@@ -168,7 +168,8 @@ fn stereo_scale_of_the_shipped_bag() {
         assert!(errors[errors.len() - 1] < 0.03, "{mode}: {errors:?}");
     }
     // A prior range that is no widening factor, a reference rule the node does not know,
-    // a negative offset margin or no allowed offset error: refused at start, by name.
+    // a negative offset margin, no allowed offset error or a negative least reference
+    // speed: refused at start, by name.
     for (param, name) in [
         ("stereo_prior_range:=0.8", "stereo_prior_range"),
         ("stereo_reference_rule:=newest", "stereo_reference_rule"),
@@ -179,6 +180,10 @@ fn stereo_scale_of_the_shipped_bag() {
         (
             "stereo_reference_max_offset_error:=0.0",
             "stereo_reference_max_offset_error",
+        ),
+        (
+            "stereo_min_reference_speed:=-0.005",
+            "stereo_min_reference_speed",
         ),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))

@@ -1350,6 +1350,13 @@ fn stereo_chain_frames(
             .map_or(d.prior_range, |v| {
                 Some(v.parse().expect("STEREO_PRIOR_RANGE: a factor"))
             }),
+        // `STEREO_MIN_SPEED=mm/s` for the tuning printouts (a reference's baseline over
+        // the time between the two frames).
+        min_reference_speed_m_per_s: std::env::var("STEREO_MIN_SPEED")
+            .ok()
+            .map_or(d.min_reference_speed_m_per_s, |v| {
+                v.parse::<f64>().expect("STEREO_MIN_SPEED: mm/s") * 1e-3
+            }),
         whole_window: whole_window_setting(),
         reference_spacing: reference_spacing_setting(),
         reference_rule: reference_rule_setting(),
@@ -1509,7 +1516,19 @@ fn stereo_against_ddso(
     seed: u64,
 ) -> (String, [Option<PerFrameScore>; 5]) {
     let scene = render_scene(scenario, style, seed);
-    let r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
+    let mut r = track_scene(&scene, TrackerConfig::network_depth(), DepthSource::Network);
+    // `KINEMATIC_TERM_OFF=drift|jitter|hand_eye`: the chain and DDSO read kinematics
+    // without that term of the seed's error (the tracking and the offset search are
+    // unchanged; with `OFFSET_SIGNAL=true` the offset is exact): what the term costs.
+    if let Ok(term) = std::env::var("KINEMATIC_TERM_OFF") {
+        r.kinematics = kinematics_with((scenario, style, seed), |e| match term.as_str() {
+            "drift" => e.drift_per_s = [0.0; 4],
+            "jitter" => e.jitter = (0.0, 0.0),
+            "hand_eye" => e.hand_eye = nalgebra::Isometry3::identity(),
+            other => panic!("KINEMATIC_TERM_OFF: drift, jitter or hand_eye, not {other}"),
+        })
+        .0;
+    }
     // `OFFSET_SIGNAL=rotation`: the offset from the rotation alone (before ADR 0019);
     // `OFFSET_SIGNAL=true`: the true offset (what the offset's error costs).
     let signal = std::env::var("OFFSET_SIGNAL").unwrap_or_default();
@@ -1761,6 +1780,17 @@ fn offset_by_image_motion_on_a_fresh_block() {
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn stereo_reference_offset_margin_on_a_fresh_block() {
     print_fatty_block(seeds::TEST.start + 981);
+}
+
+/// The same on a block never run before, 5991–5998, scored once with and once without a
+/// least speed of 5 mm/s for a stereo reference's baseline (`STEREO_MIN_SPEED=5`), frozen
+/// on the tuning scenes (printed; `cargo test -p metriscope_pipeline_tests --test
+/// network_scale -- --ignored --nocapture min_reference_speed_on_a_fresh_block`;
+/// `STEREO_DENSE=off`; ADR 0021).
+#[test]
+#[ignore = "printout (one tracking per scene, 8 scenes)"]
+fn stereo_min_reference_speed_on_a_fresh_block() {
+    print_fatty_block(seeds::TEST.start + 991);
 }
 
 /// Where a stereo frame's scale error comes from (printed; `cargo test -p
@@ -2497,4 +2527,123 @@ fn chain_offset_trace() {
             );
         }
     }
+}
+
+/// What one fixed-step link (`chain_step` frames back) adds to the scale it carries, on
+/// the roll gate's tuning scenes (printed; `LINK=seed,…` picks scenes; `cargo test -p
+/// metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// chain_link_bias`; ADR 0021). Each link carries frame j's true scale to frame t, and its
+/// error against t's true scale is the link's own: with the network's depth and the
+/// smoothed kinematics at the true offset (as the chain runs), with the network's depth
+/// and the true motion, and with the true depth and the true motion (the link's
+/// arithmetic alone). Per scene the median and mean link error, split by whether the
+/// scope translated under 0.5 mm over the link, and the median compounded over 20 links
+/// (100 frames, a stretch without parallax).
+#[test]
+#[ignore = "experiment printout (no tracking, 34 scenes)"]
+fn chain_link_bias() {
+    /// One link's error, carried with the kinematics, with the true motion, and with the
+    /// true depth and motion; whether the scope moved under 0.5 mm over it.
+    struct LinkError {
+        kinematics: Option<f64>,
+        true_motion: Option<f64>,
+        true_depth_and_motion: Option<f64>,
+        still: bool,
+    }
+    use ddso_scale::stereo_chain::{StereoChainConfig, chain_scale};
+    let cfg = StereoChainConfig::default();
+    let step = cfg.chain_step;
+    let rows = on_two_threads(&picked_tuning_scenes("LINK"), |&(scenario, style, seed)| {
+        let scene = render_scene(scenario, style, seed);
+        let cam = scene.cam;
+        let true_scale = |f: &SceneFrame| {
+            let (mut gt, mut pr): (Vec<f64>, Vec<f64>) = f
+                .depth
+                .iter()
+                .zip(&f.relative)
+                .filter(|(d, r)| d.is_finite() && **d > 0.0 && r.is_finite() && **r > 0.0)
+                .map(|(&d, &r)| (f64::from(d), f64::from(r)))
+                .unzip();
+            median(&mut gt) / median(&mut pr)
+        };
+        let scales: Vec<f64> = scene.frames.iter().map(true_scale).collect();
+        let mut links: Vec<LinkError> = Vec::new();
+        for t in step..scene.frames.len() {
+            let (ft, fj) = (&scene.frames[t], &scene.frames[t - step]);
+            let truth = fj.camera_pose.inverse() * ft.camera_pose;
+            let kin = scene.kinematics.smoothed_relative(
+                fj.stamp_ns + scene.true_offset_ns,
+                ft.stamp_ns + scene.true_offset_ns,
+                cfg.smoothing_samples,
+            );
+            let link = |dt: &[f32], dj: &[f32], m: &nalgebra::Isometry3<f64>, sj: f64, st: f64| {
+                chain_scale(
+                    &cam,
+                    dt,
+                    dj,
+                    m,
+                    sj,
+                    sj,
+                    cfg.chain_stride,
+                    cfg.min_chain_pixels,
+                )
+                .map(|s| s / st - 1.0)
+            };
+            let (st, sj) = (scales[t], scales[t - step]);
+            links.push(LinkError {
+                kinematics: kin.and_then(|m| link(&ft.relative, &fj.relative, &m, sj, st)),
+                true_motion: link(&ft.relative, &fj.relative, &truth, sj, st),
+                true_depth_and_motion: link(&ft.depth, &fj.depth, &truth, 1.0, 1.0),
+                still: truth.translation.vector.norm() < 0.0005,
+            });
+        }
+        let stats = |pick: &dyn Fn(&LinkError) -> Option<f64>, still: Option<bool>| {
+            let mut v: Vec<f64> = links
+                .iter()
+                .filter(|l| still.is_none_or(|s| l.still == s))
+                .filter_map(pick)
+                .collect();
+            if v.is_empty() {
+                return (f64::NAN, f64::NAN, 0);
+            }
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            (median(&mut v), mean, v.len())
+        };
+        let kin = stats(&|l| l.kinematics, None);
+        let kin_moving = stats(&|l| l.kinematics, Some(false));
+        let kin_still = stats(&|l| l.kinematics, Some(true));
+        let net_true = stats(&|l| l.true_motion, None);
+        let gt_true = stats(&|l| l.true_depth_and_motion, None);
+        let line = format!(
+            "{scenario:?} {style:?} {seed}: link error, median / mean (%): kinematics \
+             {:+.2} / {:+.2} (moving {:+.2} on {}, still {:+.2} on {}; over 20 links \
+             {:+.1}); true motion {:+.2} / {:+.2}; true depth and motion {:+.3} / {:+.3}",
+            kin.0 * 100.0,
+            kin.1 * 100.0,
+            kin_moving.0 * 100.0,
+            kin_moving.2,
+            kin_still.0 * 100.0,
+            kin_still.2,
+            ((1.0 + kin.0).powi(20) - 1.0) * 100.0,
+            net_true.0 * 100.0,
+            net_true.1 * 100.0,
+            gt_true.0 * 100.0,
+            gt_true.1 * 100.0,
+        );
+        eprintln!("{line}");
+        (kin.0, net_true.0, gt_true.0)
+    });
+    let mean = |f: &dyn Fn(&(f64, f64, f64)) -> f64| {
+        rows.iter().map(f).filter(|x| x.is_finite()).sum::<f64>() / rows.len() as f64 * 100.0
+    };
+    eprintln!(
+        "over {} scenes, the mean of the scenes' median link error: kinematics {:+.2} %, \
+         true motion {:+.2} %, true depth and motion {:+.3} %; mean |median| with the \
+         kinematics {:.2} %",
+        rows.len(),
+        mean(&|r| r.0),
+        mean(&|r| r.1),
+        mean(&|r| r.2),
+        mean(&|r| r.0.abs()),
+    );
 }
