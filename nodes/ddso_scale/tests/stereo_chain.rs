@@ -632,9 +632,9 @@ fn a_reference_whose_baseline_follows_the_offset_is_refused() {
 
 #[test]
 fn a_reference_slower_than_the_least_speed_is_not_taken() {
-    // The scope moves 0.5 mm a frame, 12.5 mm/s, so every baseline is that fast whatever
-    // its length: a least speed of 10 mm/s changes nothing, 15 mm/s refuses every
-    // reference, and the chain then has no scale at all.
+    // The scope moves 0.5 mm a frame along x and 0.1 mm along y, 12.7 mm/s at 25 frames a
+    // second, so every baseline is that fast whatever its length: a least speed of 10 mm/s
+    // changes nothing, 15 mm/s refuses every reference, and the chain then has no scale.
     let (frames, kinematics) = sequence();
     let cfg = |speed: f64| StereoChainConfig {
         stereo_every: 4,
