@@ -1308,7 +1308,7 @@ fn stereo_chain_scales(
     stereo_every: usize,
 ) -> (Vec<Option<f64>>, Vec<Option<f64>>) {
     use ddso_scale::stereo_chain::ScaleSource;
-    let out = stereo_chain_frames(scene, r, offset, stereo_every);
+    let out = stereo_chain_frames(scene, &r.kinematics, offset, stereo_every);
     let stereo = out
         .iter()
         .map(|f| match f.source {
@@ -1322,7 +1322,7 @@ fn stereo_chain_scales(
 /// [`stereo_chain_scales`]' chain, each frame's result as the chain gives it.
 fn stereo_chain_frames(
     scene: &Scene,
-    r: &Run,
+    kinematics: &PoseHistory,
     offset: i64,
     stereo_every: usize,
 ) -> Vec<ddso_scale::stereo_chain::FrameScale> {
@@ -1377,7 +1377,7 @@ fn stereo_chain_frames(
     let mut stream =
         StereoStream::new(cfg.clone(), scene.frames.len(), usize::MAX).expect("config");
     stream.set_camera(cam).expect("a camera");
-    for p in r.kinematics.iter() {
+    for p in kinematics.iter() {
         stream.push_kinematics(*p).expect("kinematics");
     }
     let mut out = stream.set_offset(offset).expect("offset");
@@ -2489,7 +2489,14 @@ fn chain_offset_trace() {
         let every = sparse_stereo_every();
         let runs: Vec<_> = [-10i64, 0, 10]
             .iter()
-            .map(|ms| stereo_chain_frames(&scene, &r, r.true_offset_ns + ms * 1_000_000, every))
+            .map(|ms| {
+                stereo_chain_frames(
+                    &scene,
+                    &r.kinematics,
+                    r.true_offset_ns + ms * 1_000_000,
+                    every,
+                )
+            })
             .collect();
         eprintln!(
             "{scenario:?} {seed}: frame, source at ±0, error at −10 / ±0 / +10 ms, v (mm/s), turn (°/s)"
@@ -2556,17 +2563,7 @@ fn chain_link_bias() {
     let rows = on_two_threads(&picked_tuning_scenes("LINK"), |&(scenario, style, seed)| {
         let scene = render_scene(scenario, style, seed);
         let cam = scene.cam;
-        let true_scale = |f: &SceneFrame| {
-            let (mut gt, mut pr): (Vec<f64>, Vec<f64>) = f
-                .depth
-                .iter()
-                .zip(&f.relative)
-                .filter(|(d, r)| d.is_finite() && **d > 0.0 && r.is_finite() && **r > 0.0)
-                .map(|(&d, &r)| (f64::from(d), f64::from(r)))
-                .unzip();
-            median(&mut gt) / median(&mut pr)
-        };
-        let scales: Vec<f64> = scene.frames.iter().map(true_scale).collect();
+        let scales = true_scales_of(&scene);
         let mut links: Vec<LinkError> = Vec::new();
         for t in step..scene.frames.len() {
             let (ft, fj) = (&scene.frames[t], &scene.frames[t - step]);
@@ -2645,5 +2642,153 @@ fn chain_link_bias() {
         mean(&|r| r.1),
         mean(&|r| r.2),
         mean(&|r| r.0.abs()),
+    );
+}
+
+/// Each frame's true scale, median(true depth) / median(relative depth), as [`Run`]'s.
+fn true_scales_of(scene: &Scene) -> Vec<f64> {
+    scene
+        .frames
+        .iter()
+        .map(|f| {
+            let (mut gt, mut pr): (Vec<f64>, Vec<f64>) = f
+                .depth
+                .iter()
+                .zip(&f.relative)
+                .filter(|(d, r)| d.is_finite() && **d > 0.0 && r.is_finite() && **r > 0.0)
+                .map(|(&d, &r)| (f64::from(d), f64::from(r)))
+                .unzip();
+            median(&mut gt) / median(&mut pr)
+        })
+        .collect()
+}
+
+/// How much of each stereo frame's error is the kinematics' drift, and whether a first
+/// order model predicts it (printed; `STEREO_DRIFT=seed,…` picks scenes; `cargo test -p
+/// metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// stereo_drift_share`; ADR 0021). The chain as shipped runs at the true offset on the
+/// seed's kinematics (no tracking). Each stereo frame is matched again against its
+/// reference with the same seed's kinematics without the drift: the difference of the
+/// two log scales is what the drift did. The model: the drift adds δ to the baseline b,
+/// so the scale reads ln(1 + δ·b/|b|²) high. Per scene: the stereo frames' median error
+/// with and without the drift, the median drift effect and the model's, their
+/// correlation over the frames, and the slope of effect on model (1: the model is
+/// right).
+#[test]
+#[ignore = "experiment printout (no tracking, 34 scenes)"]
+fn stereo_drift_share() {
+    use ddso_scale::kinematic_stereo::frame_scale;
+    use ddso_scale::stereo_chain::{ScaleSource, StereoChainConfig, StereoFrame};
+    let cfg = StereoChainConfig::default();
+    let rows = on_two_threads(
+        &picked_tuning_scenes("STEREO_DRIFT"),
+        |&(scenario, style, seed)| {
+            let scene = render_scene(scenario, style, seed);
+            let cam = scene.cam;
+            let (w, h) = (cam.width as usize, cam.height as usize);
+            let scales = true_scales_of(&scene);
+            let (no_drift, no_drift_offset) =
+                kinematics_with((scenario, style, seed), |e| e.drift_per_s = [0.0; 4]);
+            assert_eq!(no_drift_offset, scene.true_offset_ns, "the same latency");
+            let out = stereo_chain_frames(&scene, &scene.kinematics, scene.true_offset_ns, 3);
+            let index = |ns: i64| {
+                scene
+                    .frames
+                    .iter()
+                    .position(|f| f.stamp_ns == ns)
+                    .expect("a frame")
+            };
+            let frame = |i: usize| {
+                let f = &scene.frames[i];
+                StereoFrame::new(f.stamp_ns, &f.rgb, f.relative.clone(), w, h, &cfg)
+                    .expect("an RGB8 frame and its depth")
+            };
+            // Per stereo frame: error with the drift, without it, the effect, the model.
+            let mut rows: Vec<[f64; 4]> = Vec::new();
+            for (t, f) in out.iter().enumerate() {
+                let Some(ScaleSource::Stereo {
+                    reference_ns,
+                    stereo,
+                }) = f.source
+                else {
+                    continue;
+                };
+                let j = index(reference_ns);
+                let at = |k: &PoseHistory| {
+                    k.smoothed_relative(
+                        reference_ns + scene.true_offset_ns,
+                        scene.frames[t].stamp_ns + scene.true_offset_ns,
+                        cfg.smoothing_samples,
+                    )
+                };
+                let (Some(with), Some(without)) = (at(&scene.kinematics), at(&no_drift)) else {
+                    continue;
+                };
+                let (ft, fj) = (frame(t), frame(j));
+                let Some(clean) = frame_scale(
+                    &cam,
+                    &ft.image,
+                    &ft.depth,
+                    &fj.image,
+                    &without,
+                    None,
+                    &cfg.stereo,
+                )
+                .expect("stereo") else {
+                    continue;
+                };
+                let b = without.translation.vector;
+                let delta = with.translation.vector - b;
+                let truth = scales[t];
+                rows.push([
+                    (stereo.scale / truth).ln(),
+                    (clean.scale / truth).ln(),
+                    (stereo.scale / clean.scale).ln(),
+                    (1.0 + delta.dot(&b) / b.norm_squared()).ln(),
+                ]);
+            }
+            let col = |c: usize| rows.iter().map(|r| r[c]).collect::<Vec<_>>();
+            let pairs: Vec<(f64, f64)> = rows.iter().map(|r| (r[3], r[2])).collect();
+            let slope = {
+                let (sxy, sxx) = pairs
+                    .iter()
+                    .fold((0.0, 0.0), |(a, b), (x, y)| (a + x * y, b + x * x));
+                sxy / sxx
+            };
+            let med = |c: usize| {
+                if rows.is_empty() {
+                    f64::NAN
+                } else {
+                    median(&mut col(c)) * 100.0
+                }
+            };
+            eprintln!(
+                "{scenario:?} {style:?} {seed}: {} stereo frames; error {:+.2} %, without \
+                 the drift {:+.2} %; drift effect {:+.2} %, model {:+.2} %; correlation \
+                 {:+.2}, slope {:.2}",
+                rows.len(),
+                med(0),
+                med(1),
+                med(2),
+                med(3),
+                correlation(&pairs),
+                slope,
+            );
+            rows
+        },
+    );
+    let all: Vec<[f64; 4]> = rows.into_iter().flatten().collect();
+    let pairs: Vec<(f64, f64)> = all.iter().map(|r| (r[3], r[2])).collect();
+    let rms =
+        |c: usize| (all.iter().map(|r| r[c] * r[c]).sum::<f64>() / all.len() as f64).sqrt() * 100.0;
+    eprintln!(
+        "over {} stereo frames: rms error {:.2} %, without the drift {:.2} %; rms drift \
+         effect {:.2} %, model {:.2} %; correlation of effect and model {:+.2}",
+        all.len(),
+        rms(0),
+        rms(1),
+        rms(2),
+        rms(3),
+        correlation(&pairs),
     );
 }
