@@ -2673,7 +2673,7 @@ fn true_scales_of(scene: &Scene) -> Vec<f64> {
 /// so the scale reads ln(1 + δ·b/|b|²) high. Per scene: the stereo frames' median error
 /// with and without the drift, the median drift effect and the model's, their
 /// correlation over the frames, and the slope of effect on model (1: the model is
-/// right).
+/// right). `DRIFT_SIGN=-1` negates the seed's drift rates (the effect follows them).
 #[test]
 #[ignore = "experiment printout (no tracking, 34 scenes)"]
 fn stereo_drift_share() {
@@ -2690,7 +2690,17 @@ fn stereo_drift_share() {
             let (no_drift, no_drift_offset) =
                 kinematics_with((scenario, style, seed), |e| e.drift_per_s = [0.0; 4]);
             assert_eq!(no_drift_offset, scene.true_offset_ns, "the same latency");
-            let out = stereo_chain_frames(&scene, &scene.kinematics, scene.true_offset_ns, 3);
+            // `DRIFT_SIGN=-1`: the seed's drift with every joint's rate negated, the rest of
+            // its error as drawn (does the effect follow the drift's sign?).
+            let kinematics = if std::env::var("DRIFT_SIGN").is_ok_and(|v| v == "-1") {
+                kinematics_with((scenario, style, seed), |e| {
+                    e.drift_per_s = e.drift_per_s.map(|d| -d)
+                })
+                .0
+            } else {
+                scene.kinematics.clone()
+            };
+            let out = stereo_chain_frames(&scene, &kinematics, scene.true_offset_ns, 3);
             let index = |ns: i64| {
                 scene
                     .frames
@@ -2721,7 +2731,7 @@ fn stereo_drift_share() {
                         cfg.smoothing_samples,
                     )
                 };
-                let (Some(with), Some(without)) = (at(&scene.kinematics), at(&no_drift)) else {
+                let (Some(with), Some(without)) = (at(&kinematics), at(&no_drift)) else {
                     continue;
                 };
                 let (ft, fj) = (frame(t), frame(j));
