@@ -94,4 +94,13 @@
     # tuning scenes it put 19 of 34 sequences within 3 % against 21, 17 per frame against
     # 15; deep views lose pixels whose scale lies outside the window (ADR 0017).
     stereo_prior_range: 0.0
+    # How a stereo frame's scale is read from its matched pixels: a least-squares model of
+    # log(metric / relative depth) over them, then the frame's median metric over median
+    # relative depth. line: linear in log relative depth (a relief too flat or too
+    # steep); plane: also linear in the image position; quadratic: also x², xy, y² (the
+    # network's error varies over the image, and the textured pixels that match do not
+    # sample it evenly). stereo_position_ridge: the position terms' ridge per pixel.
+    # Chosen on tuning scenes: ADR 0022.
+    stereo_scale_model: quadratic
+    stereo_position_ridge: 0.01
     input_binning: 1

@@ -48,7 +48,9 @@ pub mod seeds {
     /// comparison), 5881–5884 surfel fusion from metric depth, 5891–5892 tracking and fusion of binned
     /// 640×512 input, 5931–5938 the kinematic stereo scale's first score, 5941–5948 its
     /// score in the node (`scale_source: kinematic_stereo`), 5951–5958 its score with and
-    /// without `stereo_prior_range`. Used up (run while a setting was
+    /// without `stereo_prior_range`, 5961–5998 its later fresh blocks (ADR 0018–0021),
+    /// 5611–5618 its score with and without `stereo_scale_model: quadratic` (ADR 0022).
+    /// Used up (run while a setting was
     /// being chosen, no longer held out): 5001–5523 (the DDSO filter), 5801–5808 (a
     /// choice between two weight sets), 5821–5828 (seen while the tracker's restart went
     /// into the chain check), 5831–5838 and 5901–5908 (the chain check's blocks that chose

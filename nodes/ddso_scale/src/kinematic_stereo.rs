@@ -18,7 +18,10 @@
 //! and the frame's scale is exactly their c *at the median d*. So the scale is read there,
 //! from a robust line through log c against log d, and not as the matched pixels' own
 //! median: the pixels that match are the textured, well-resolved ones, which need not
-//! lie at the frame's median depth.
+//! lie at the frame's median depth. Nor do they sample the image evenly, and the
+//! network's error also varies across the image, so the shipped reading
+//! ([`ScaleModel::Quadratic`], [`scale_over_frame`]) fits log c in log d *and* the
+//! pixel's place, and reads the scale over every pixel of the frame (ADR 0022).
 //!
 //! This is plane-sweep stereo with the kinematics as the baseline. What it cannot
 //! escape: an error of the kinematic translation along the parallax enters the scale in
@@ -143,6 +146,53 @@ pub struct StereoConfig {
     pub min_parallax_px: f64,
     /// Least matched pixels for a frame's scale.
     pub min_pixels: usize,
+    /// How the frame's scale is read from the matched pixels' scales ([`ScaleModel`]).
+    pub scale_model: ScaleModel,
+    /// [`scale_over_frame`]'s ridge on the image-position terms, per pixel (log units²
+    /// per unit of position, the image spanning −1…1).
+    pub position_ridge: f64,
+}
+
+/// The model of a pixel's scale c (metric / relative depth) that the matched pixels are
+/// fitted with before the frame's scale, median metric / median relative depth, is read
+/// from it ([`scale_over_frame`]). The network's relative depth is not the metric depth
+/// times one number: its error varies with depth (a relief too flat or too steep) and
+/// over the image (a wall's tilt misjudged), and the matched pixels, the textured ones,
+/// do not sample the frame evenly, so their own median scale is not the frame's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScaleModel {
+    /// log c linear in log relative depth: a power-law relief ([`scale_at_median`]).
+    Line,
+    /// ... plus linear in the image position x, y.
+    Plane,
+    /// ... plus x², xy and y².
+    Quadratic,
+}
+
+impl ScaleModel {
+    /// The model's terms: 1, log(d/m), x, y, x², xy, y², the first this many.
+    fn terms(self) -> usize {
+        match self {
+            Self::Line => 2,
+            Self::Plane => 4,
+            Self::Quadratic => 7,
+        }
+    }
+}
+
+impl std::str::FromStr for ScaleModel {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "line" => Ok(Self::Line),
+            "plane" => Ok(Self::Plane),
+            "quadratic" => Ok(Self::Quadratic),
+            other => Err(format!(
+                "stereo_scale_model must be line, plane or quadratic, not {other:?}"
+            )),
+        }
+    }
 }
 
 impl Default for StereoConfig {
@@ -161,6 +211,8 @@ impl Default for StereoConfig {
             coarse_stride: 12,
             min_parallax_px: 2.0,
             min_pixels: 100,
+            scale_model: ScaleModel::Quadratic,
+            position_ridge: 0.01,
         }
     }
 }
@@ -168,9 +220,9 @@ impl Default for StereoConfig {
 /// One frame's kinematic stereo scale.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StereoScale {
-    /// The scale at the frame's median relative depth: metric depth / relative depth
-    /// there, from a robust line through the matched pixels' log scale against their log
-    /// relative depth (see [`frame_scale`]).
+    /// The frame's scale, median metric depth / median relative depth, read from the
+    /// matched pixels through `scale_model` ([`scale_over_frame`]; for the line, the
+    /// line's level at the median relative depth, [`scale_at_median`]).
     pub scale: f64,
     /// The median over the matched pixels of their scale.
     pub median_ratio: f64,
@@ -375,6 +427,7 @@ pub fn frame_scale(
     else {
         return Ok(None);
     };
+    let w = cam.width as usize;
     let mut scales: Vec<f64> = matched.iter().map(|x| x.scale).collect();
     scales.sort_by(f64::total_cmp);
     let median = quantile(&scales, 0.5);
@@ -385,8 +438,16 @@ pub fn frame_scale(
             .collect::<Vec<_>>(),
         m,
     );
+    // The other models need three matches a term (21 at most; `min_pixels` is 100), and
+    // their normal equations are regular by the ridge: the line is only a guard.
+    let scale = match cfg.scale_model {
+        ScaleModel::Line => at_median,
+        model => {
+            scale_over_frame(&matched, depth, w, model, cfg.position_ridge).unwrap_or(at_median)
+        }
+    };
     Ok(Some(StereoScale {
-        scale: at_median,
+        scale,
         median_ratio: median,
         relief_slope: slope,
         pixels: scales.len(),
@@ -424,6 +485,12 @@ pub fn frame_matches(
         return Err(DdsoError::Config(
             "kinematic stereo: step, coarse_step and search_range must be above 1".into(),
         ));
+    }
+    if !(cfg.position_ridge.is_finite() && cfg.position_ridge >= 0.0) {
+        return Err(DdsoError::Config(format!(
+            "kinematic stereo: position_ridge must be at least 0, not {}",
+            cfg.position_ridge
+        )));
     }
     if cfg.stride == 0 || cfg.coarse_stride == 0 || 2 * cfg.patch_radius + 2 > w.min(h) {
         return Err(DdsoError::Config(format!(
@@ -511,4 +578,96 @@ pub fn scale_at_median(matched: &[(f64, f64)], m: f64) -> (f64, f64) {
     let limit = 3.0 * 1.4826 * quantile(&res, 0.5);
     let (a, b) = fit(&|p| (p.1 - a - b * p.0).abs() <= limit);
     (a.exp(), b)
+}
+
+/// The frame's scale, median metric depth / median relative depth, from the matched
+/// pixels through `model`: log c = θ·basis(p) with basis 1, log(d/m), x, y, x², xy, y²
+/// (the first `model.terms()`; x, y the pixel's place, −1…1 across the image; m the
+/// median relative depth), fitted by least squares twice, the second time without the
+/// pixels beyond 3 robust σ of the first (false matches). The position terms carry a
+/// ridge of `position_ridge` per pixel, so that matches bunched in one part of the image
+/// do not extrapolate a steep tilt to the rest; the slope carries the line's. Then
+/// every other pixel of the frame (both ways) gets its metric depth exp(θ·basis)·d, and
+/// the scale is their median over the median d. For [`ScaleModel::Line`] that is the
+/// line's level at the median, as [`scale_at_median`] reads it (up to the medians being
+/// taken over every other pixel), which is why [`frame_scale`] calls that one for the
+/// line. None for an empty `depth` or too few matches to fit (three per term).
+///
+/// Why over the image: the network's relative depth errs differently in different parts
+/// of a view (a wall's tilt, one fold's depth), and the pixels that match, the textured
+/// ones, bunch where the texture is. On the 34 tuning scenes, reading the pixels' *true*
+/// scales through the line left the scene's stereo frames 2.35 % rms off the frame's true
+/// scale; through the quadratic 0.96 % (ADR 0022).
+pub fn scale_over_frame(
+    matched: &[PixelMatch],
+    depth: &[f32],
+    width: usize,
+    model: ScaleModel,
+    position_ridge: f64,
+) -> Option<f64> {
+    use nalgebra::{SMatrix, SVector};
+    const MAX: usize = 7;
+    if width == 0 || !depth.len().is_multiple_of(width) {
+        return None;
+    }
+    let height = depth.len() / width;
+    let terms = model.terms();
+    let valid: Vec<(usize, usize, f64)> = (0..height)
+        .step_by(2)
+        .flat_map(|v| (0..width).step_by(2).map(move |u| (u, v)))
+        .filter_map(|(u, v)| {
+            let d = f64::from(depth[v * width + u]);
+            (d.is_finite() && d > 0.0).then_some((u, v, d))
+        })
+        .collect();
+    if valid.is_empty() {
+        return None;
+    }
+    let median_of = |mut v: Vec<f64>| {
+        let mid = v.len() / 2;
+        *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    let m = median_of(valid.iter().map(|p| p.2).collect());
+    let (half_w, half_h) = (width as f64 / 2.0, height as f64 / 2.0);
+    let basis = |u: usize, v: usize, d: f64| -> SVector<f64, MAX> {
+        let x = (u as f64 - half_w) / half_w;
+        let y = (v as f64 - half_h) / half_h;
+        let all = SVector::<f64, MAX>::from([1.0, (d / m).ln(), x, y, x * x, x * y, y * y]);
+        // Terms beyond the model's are zero; their ridge keeps the system regular.
+        SVector::from_fn(|k, _| if k < terms { all[k] } else { 0.0 })
+    };
+    // A matched pixel's basis and log scale.
+    type Row = (SVector<f64, MAX>, f64);
+    let pts: Vec<Row> = matched
+        .iter()
+        .filter(|p| p.scale.is_finite() && p.scale > 0.0 && p.relative_depth > 0.0)
+        .map(|p| (basis(p.u, p.v, p.relative_depth), p.scale.ln()))
+        .collect();
+    if pts.len() < 3 * terms {
+        return None;
+    }
+    let fit = |keep: &dyn Fn(&Row) -> bool| {
+        let mut a = SMatrix::<f64, MAX, MAX>::zeros();
+        let mut b = SVector::<f64, MAX>::zeros();
+        let mut n = 0.0;
+        for (z, y) in pts.iter().filter(|p| keep(p)) {
+            a += z * z.transpose();
+            b += z * *y;
+            n += 1.0;
+        }
+        a[(1, 1)] += SLOPE_RIDGE * n;
+        for k in 2..MAX {
+            a[(k, k)] += if k < terms { position_ridge * n } else { 1.0 };
+        }
+        a.cholesky().map(|c| c.solve(&b))
+    };
+    let theta = fit(&|_| true)?;
+    let residual = |p: &Row| (p.1 - theta.dot(&p.0)).abs();
+    let limit = 3.0 * 1.4826 * median_of(pts.iter().map(residual).collect());
+    let theta = fit(&|p| residual(p) <= limit)?;
+    let metric: Vec<f64> = valid
+        .iter()
+        .map(|&(u, v, d)| theta.dot(&basis(u, v, d)).exp() * d)
+        .collect();
+    Some(median_of(metric) / m).filter(|s| s.is_finite() && *s > 0.0)
 }

@@ -293,6 +293,11 @@ fn stereo_config(node: &Node) -> anyhow::Result<StereoChainConfig> {
         stereo: StereoConfig {
             stride: node.param("stereo_stride", d.stereo.stride)?,
             min_zncc: node.param("stereo_min_correlation", d.stereo.min_zncc)?,
+            scale_model: match node.param_opt::<String>("stereo_scale_model")? {
+                Some(v) => v.parse().map_err(anyhow::Error::msg)?,
+                None => d.stereo.scale_model,
+            },
+            position_ridge: node.param("stereo_position_ridge", d.stereo.position_ridge)?,
             ..d.stereo
         },
         stereo_every: node.param("stereo_every", d.stereo_every)?,

@@ -204,6 +204,9 @@ impl StereoChainConfig {
         {
             return bad("stereo_min_reference_speed must be at least 0 (m/s)");
         }
+        if !(self.stereo.position_ridge.is_finite() && self.stereo.position_ridge >= 0.0) {
+            return bad("stereo_position_ridge must be at least 0");
+        }
         if let Some(r) = self.prior_range
             && !(r.is_finite() && r > 1.0)
         {

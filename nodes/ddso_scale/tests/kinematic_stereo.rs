@@ -3,7 +3,8 @@
 //! and there is none without parallax.
 
 use ddso_scale::kinematic_stereo::{
-    StereoConfig, StereoImage, frame_matches, frame_scale, scale_at_median,
+    PixelMatch, ScaleModel, StereoConfig, StereoImage, frame_matches, frame_scale, scale_at_median,
+    scale_over_frame,
 };
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
@@ -64,8 +65,8 @@ fn the_scale_comes_back_from_a_known_motion() {
     assert!((with_prior.scale / UNIT - 1.0).abs() < 0.01);
 
     // The matched pixels behind it: on the stride's grid, each at its own relative depth
-    // and near the true scale, and the line through them at the median depth is the
-    // frame's scale, bit for bit.
+    // and near the true scale, and the shipped model through them, read over the frame,
+    // is the frame's scale, bit for bit (with the line model, the line at the median).
     let rel = relative(&depth);
     let (matched, m) = frame_matches(&cam, &t, &rel, &j, &motion, None, &cfg)
         .expect("valid input")
@@ -83,7 +84,82 @@ fn the_scale_comes_back_from_a_known_motion() {
         .iter()
         .map(|p| (p.relative_depth, p.scale))
         .collect();
-    assert_eq!(scale_at_median(&pairs, m).0, est.scale);
+    assert_eq!(
+        scale_over_frame(&matched, &rel, W, cfg.scale_model, cfg.position_ridge),
+        Some(est.scale)
+    );
+    let line = StereoConfig {
+        scale_model: ScaleModel::Line,
+        ..cfg.clone()
+    };
+    let est_line = frame_scale(&cam, &t, &rel, &j, &motion, None, &line)
+        .expect("valid input")
+        .expect("a scale");
+    assert_eq!(scale_at_median(&pairs, m).0, est_line.scale);
+    // The plane's relief is right, so every model reads the same scale: within the 1 %
+    // the test asks of the line.
+    assert!((est_line.scale / UNIT - 1.0).abs() < 0.01);
+}
+
+/// A relief error that varies across the image (relative depth off by e^(0.2 x), x = −1
+/// at the left edge, 1 at the right: a wall's tilt misjudged), with the matched pixels
+/// nine times as dense on the left half as on the right (texture is not even). The line
+/// model reads about the matched pixels' mean x, −0.4 here, so about 8 % low; the
+/// quadratic model has the tilt, and its ridge (0.01 per pixel against the matched
+/// pixels' spread of x, variance about 0.12) shrinks the tilt by about 8 %, which at the
+/// median (x ≈ 0 against a mean of −0.4) is 0.6 %; the matches carry ±2 % of noise,
+/// 0.06 % over their 600. So: the quadratic within 1 %, the line more than 4 % off.
+#[test]
+fn a_relief_error_across_the_image_is_read_with_the_image_position() {
+    let (w, h) = (W, H);
+    let unit = 0.02;
+    let x_of = |u: usize| (u as f64 - w as f64 / 2.0) / (w as f64 / 2.0);
+    // Relative depth varies down the image (so it does not stand in for x).
+    let depth: Vec<f32> = (0..h)
+        .flat_map(|v| (0..w).map(move |_| (2.0 + v as f64 / h as f64) as f32))
+        .collect();
+    let scale_at = |u: usize| unit * (0.2 * x_of(u)).exp();
+    let mut matched = Vec::new();
+    for v in (4..h - 4).step_by(4) {
+        for u in (4..w - 4).step_by(4) {
+            if u < w / 2 || (u % 12 == 4 && v % 12 == 4) {
+                matched.push(PixelMatch {
+                    u,
+                    v,
+                    relative_depth: f64::from(depth[v * w + u]),
+                    // Matching noise, −2 … +2 % in steps of 1 % (deterministic): without
+                    // it the outlier pass would take the ridge's small systematic
+                    // residuals, largest on the sparse right half, for false matches.
+                    scale: scale_at(u) * (0.01 * (((u * 7 + v * 13) % 5) as f64 - 2.0)).exp(),
+                });
+            }
+        }
+    }
+    // The frame's true scale over the same pixels `scale_over_frame` reads (every other
+    // one both ways): median metric / median relative depth.
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (mut metric, mut rel) = (Vec::new(), Vec::new());
+    for v in (0..h).step_by(2) {
+        for u in (0..w).step_by(2) {
+            let d = f64::from(depth[v * w + u]);
+            metric.push(scale_at(u) * d);
+            rel.push(d);
+        }
+    }
+    let truth = median(metric) / median(rel);
+    let read =
+        |model| scale_over_frame(&matched, &depth, w, model, 0.01).expect("a scale") / truth - 1.0;
+    let (line, quadratic) = (read(ScaleModel::Line), read(ScaleModel::Quadratic));
+    assert!(quadratic.abs() < 0.01, "quadratic {quadratic:+.4}");
+    assert!(line < -0.04, "line {line:+.4}");
+    // Too few matches to fit the terms: none.
+    assert_eq!(
+        scale_over_frame(&matched[..20], &depth, w, ScaleModel::Quadratic, 0.01),
+        None
+    );
 }
 
 #[test]

@@ -168,8 +168,9 @@ fn stereo_scale_of_the_shipped_bag() {
         assert!(errors[errors.len() - 1] < 0.03, "{mode}: {errors:?}");
     }
     // A prior range that is no widening factor, a reference rule the node does not know,
-    // a negative offset margin, no allowed offset error or a negative least reference
-    // speed: refused at start, by name.
+    // a negative offset margin, no allowed offset error, a negative least reference
+    // speed, a scale model it does not know or a negative position ridge: refused at
+    // start, by name.
     for (param, name) in [
         ("stereo_prior_range:=0.8", "stereo_prior_range"),
         ("stereo_reference_rule:=newest", "stereo_reference_rule"),
@@ -185,6 +186,8 @@ fn stereo_scale_of_the_shipped_bag() {
             "stereo_min_reference_speed:=-0.005",
             "stereo_min_reference_speed",
         ),
+        ("stereo_scale_model:=cubic", "stereo_scale_model"),
+        ("stereo_position_ridge:=-0.01", "stereo_position_ridge"),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
             .args(["--input", input.to_str().expect("utf8")])
