@@ -3,12 +3,14 @@
 //! with the true depth as relative depth and the simulated kinematics (a real arm's
 //! error): the time of a frame with a stereo scale, of a chained one, and per frame over
 //! the sequence with stereo tried on every frame and on every third (the shipped
-//! `stereo_every`), and on every third searching within 1.25 × the previous frame's scale
-//! (`prior_range`, ADR 0017). The first frames wait for 3 mm of motion and cost almost
-//! nothing.
+//! `stereo_every`), on every third searching within 1.25 × the previous frame's scale
+//! (`prior_range`, ADR 0017), and on every third with the frame's scale read through the
+//! line instead of the shipped quadratic (`scale_model`, ADR 0022: what the reading
+//! costs). The first frames wait for 3 mm of motion and cost almost nothing.
 
 use std::time::Instant;
 
+use ddso_scale::kinematic_stereo::{ScaleModel, StereoConfig};
 use ddso_scale::stereo_chain::{ScaleSource, StereoChain, StereoChainConfig, StereoFrame};
 use ddso_scale::{PoseHistory, StampedPose};
 use metriscope_sim::{Scenario, SimConfig, Simulation};
@@ -23,9 +25,9 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
 
 fn main() {
     println!(
-        "| scenario | stereo_every | prior range | frames | stereo frames | stereo ms (p50 / p95) | chained ms (p50 / p95) | ms per frame |"
+        "| scenario | stereo_every | prior range | scale model | frames | stereo frames | stereo ms (p50 / p95) | chained ms (p50 / p95) | ms per frame |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for scenario in [Scenario::Abdomen, Scenario::Folds, Scenario::Cavity] {
         let n = 90;
         let mut sim = Simulation::new(SimConfig {
@@ -48,11 +50,22 @@ fn main() {
                 .expect("kinematics");
         }
         let offset = (sim.kinematic_error.latency_s * 1e9).round() as i64;
-        for (every, prior_range) in [(1, None), (3, None), (3, Some(1.25))] {
+        let shipped = StereoConfig::default().scale_model;
+        for (every, prior_range, scale_model) in [
+            (1, None, shipped),
+            (3, None, shipped),
+            (3, Some(1.25), shipped),
+            (3, None, ScaleModel::Line),
+        ] {
+            let d = StereoChainConfig::default();
             let cfg = StereoChainConfig {
                 stereo_every: every,
                 prior_range,
-                ..StereoChainConfig::default()
+                stereo: StereoConfig {
+                    scale_model,
+                    ..d.stereo.clone()
+                },
+                ..d
             };
             let mut chain = StereoChain::new(cam, cfg.clone()).expect("config");
             let (mut stereo_ms, mut chained_ms) = (Vec::new(), Vec::new());
@@ -73,7 +86,7 @@ fn main() {
             let per_frame = started.elapsed().as_secs_f64() * 1e3 / n as f64;
             let stereo_frames = stereo_ms.len();
             println!(
-                "| {scenario:?} | {every} | {} | {n} | {stereo_frames} | {:.0} / {:.0} | {:.1} / {:.1} | {per_frame:.1} |",
+                "| {scenario:?} | {every} | {} | {scale_model:?} | {n} | {stereo_frames} | {:.0} / {:.0} | {:.1} / {:.1} | {per_frame:.1} |",
                 prior_range.map_or("—".to_owned(), |r| format!("{r}")),
                 percentile(&mut stereo_ms, 0.5),
                 percentile(&mut stereo_ms, 0.95),
