@@ -3250,3 +3250,106 @@ fn stereo_scale_readers() {
         );
     }
 }
+
+/// Where the chain loses against its own stereo frames (printed; `CHAIN_LOSS=seed,…`
+/// picks scenes; `cargo test -p metriscope_pipeline_tests --test network_scale --
+/// --ignored --nocapture chain_error_by_links`; ADR 0022). The chain as shipped at the
+/// true offset (no tracking). Each chained frame is traced back along its links to the
+/// stereo frame its scale came from (its anchor). Per scene, each frame against its own
+/// true scale (signed medians): the stereo frames alone; every frame with its anchor's
+/// error (what the chain would give with perfect links: the anchors weighted by the
+/// frames they carry); the chain. Over all chained frames, what the links add to the
+/// anchor's log error, by the number of links back to it.
+#[test]
+#[ignore = "diagnostic printout (no tracking, 34 scenes)"]
+fn chain_error_by_links() {
+    use ddso_scale::stereo_chain::ScaleSource;
+    const BINS: [(u32, u32); 4] = [(1, 2), (3, 5), (6, 12), (13, u32::MAX)];
+    let rows = on_two_threads(
+        &picked_tuning_scenes("CHAIN_LOSS"),
+        |&(scenario, style, seed)| {
+            let scene = render_scene(scenario, style, seed);
+            let truth = true_scales_of(&scene);
+            let out = stereo_chain_frames(&scene, &scene.kinematics, scene.true_offset_ns, 3);
+            let index = |ns: i64| {
+                scene
+                    .frames
+                    .iter()
+                    .position(|f| f.stamp_ns == ns)
+                    .expect("a frame")
+            };
+            // Per frame: (its log error, its anchor's log error, links back to it).
+            let mut traced: Vec<Option<(f64, f64, u32)>> = vec![None; out.len()];
+            for (t, f) in out.iter().enumerate() {
+                let Some(s) = f.scale else { continue };
+                let e = (s / truth[t]).ln();
+                traced[t] = match f.source {
+                    Some(ScaleSource::Stereo { .. }) => Some((e, e, 0)),
+                    Some(ScaleSource::Chained { from_ns }) => {
+                        traced[index(from_ns)].map(|(_, anchor, links)| (e, anchor, links + 1))
+                    }
+                    None => None,
+                };
+            }
+            let have: Vec<(f64, f64, u32)> = traced.iter().flatten().copied().collect();
+            let med = |v: Vec<f64>| {
+                if v.is_empty() {
+                    f64::NAN
+                } else {
+                    median(&mut v.clone())
+                }
+            };
+            let stereo = med(have.iter().filter(|x| x.2 == 0).map(|x| x.0).collect());
+            let anchored = med(have.iter().map(|x| x.1).collect());
+            let chain = med(have.iter().map(|x| x.0).collect());
+            eprintln!(
+                "{scenario:?} {style:?} {seed}: stereo frames {:+.1} %, anchors weighted by \
+                 the frames they carry {:+.1} %, chain {:+.1} % ({} frames)",
+                stereo * 100.0,
+                anchored * 100.0,
+                chain * 100.0,
+                have.len()
+            );
+            (stereo, anchored, chain, have)
+        },
+    );
+    let within = |v: &[f64]| v.iter().filter(|e| e.abs() <= 0.03).count();
+    for (name, pick) in [("stereo frames", 0), ("anchors, weighted", 1), ("chain", 2)] {
+        let v: Vec<f64> = rows
+            .iter()
+            .map(|r| [r.0, r.1, r.2][pick])
+            .filter(|e| e.is_finite())
+            .collect();
+        let rms = (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
+        eprintln!(
+            "{name:18}: within 3 % on {} of {}, rms {:.2} %",
+            within(&v),
+            v.len(),
+            rms * 100.0
+        );
+    }
+    let all: Vec<(f64, f64, u32)> = rows.iter().flat_map(|r| r.3.iter().copied()).collect();
+    for (lo, hi) in BINS {
+        let mut added: Vec<f64> = all
+            .iter()
+            .filter(|x| x.2 >= lo && x.2 <= hi)
+            .map(|x| x.0 - x.1)
+            .collect();
+        if added.is_empty() {
+            continue;
+        }
+        let n = added.len();
+        let mut abs: Vec<f64> = added.iter().map(|e| e.abs()).collect();
+        eprintln!(
+            "links {lo}–{}: {n} frames, added to the anchor's error: median {:+.2} %, median \
+             |·| {:.2} %",
+            if hi == u32::MAX {
+                "".to_owned()
+            } else {
+                hi.to_string()
+            },
+            median(&mut added) * 100.0,
+            median(&mut abs) * 100.0
+        );
+    }
+}
