@@ -151,6 +151,40 @@ struct Scene {
     kinematics: PoseHistory,
 }
 
+impl Scene {
+    /// The index of the frame stamped `stamp_ns` (a stamp the chain gave back).
+    fn index_of(&self, stamp_ns: i64) -> usize {
+        self.frames
+            .iter()
+            .position(|f| f.stamp_ns == stamp_ns)
+            .expect("a frame of the scene")
+    }
+
+    /// Frame `i` prepared for the stereo chain: its image and its network depth.
+    fn stereo_frame(
+        &self,
+        i: usize,
+        cfg: &ddso_scale::stereo_chain::StereoChainConfig,
+    ) -> ddso_scale::stereo_chain::StereoFrame {
+        let f = &self.frames[i];
+        let (w, h) = (self.cam.width as usize, self.cam.height as usize);
+        ddso_scale::stereo_chain::StereoFrame::new(
+            f.stamp_ns,
+            &f.rgb,
+            f.relative.clone(),
+            w,
+            h,
+            cfg,
+        )
+        .expect("an RGB8 frame and its depth")
+    }
+}
+
+/// The root mean square of `values` (NaN for none).
+fn rms(values: &[f64]) -> f64 {
+    (values.iter().map(|e| e * e).sum::<f64>() / values.len() as f64).sqrt()
+}
+
 struct SceneFrame {
     stamp_ns: i64,
     rgb: Vec<u8>,
@@ -520,8 +554,8 @@ const HELD_OUT_SCALE_GUARD: f64 = 0.35;
 /// ADR 0022's reading of a stereo frame's scale (`stereo_scale_model: quadratic`, chosen
 /// on the tuning scenes and a fresh block, then frozen) within 3 % on three (−1.1, +0.0,
 /// −2.0 %), abdomen 5922 −3.5 % and cavity 5924 +3.5 % just outside, wall 5921 −7.5 %,
-/// cavity 5928 +6.5 %: a scene fewer than the line's four, the per-frame errors level
-/// (ADR 0022). The guards hold that level; the three within 3 % are at least 1.0 point
+/// cavity 5928 +6.5 %: a scene fewer than the line's four (per frame 2 against 3, the
+/// per-frame median 3.6 % either way; ADR 0022). The guards hold that level; the three within 3 % are at least 1.0 point
 /// inside it.
 const HELD_OUT_MIN_STEREO_SCALES: usize = 8;
 const HELD_OUT_MIN_STEREO_WITHIN: usize = 3;
@@ -2727,14 +2761,13 @@ fn true_scales_of(scene: &Scene) -> Vec<f64> {
 #[ignore = "experiment printout (no tracking, 34 scenes)"]
 fn stereo_drift_share() {
     use ddso_scale::kinematic_stereo::frame_scale;
-    use ddso_scale::stereo_chain::{ScaleSource, StereoChainConfig, StereoFrame};
+    use ddso_scale::stereo_chain::{ScaleSource, StereoChainConfig};
     let cfg = StereoChainConfig::default();
     let rows = on_two_threads(
         &picked_tuning_scenes("STEREO_DRIFT"),
         |&(scenario, style, seed)| {
             let scene = render_scene(scenario, style, seed);
             let cam = scene.cam;
-            let (w, h) = (cam.width as usize, cam.height as usize);
             let scales = true_scales_of(&scene);
             let (no_drift, no_drift_offset) =
                 kinematics_with((scenario, style, seed), |e| e.drift_per_s = [0.0; 4]);
@@ -2750,18 +2783,8 @@ fn stereo_drift_share() {
                 scene.kinematics.clone()
             };
             let out = stereo_chain_frames(&scene, &kinematics, scene.true_offset_ns, 3);
-            let index = |ns: i64| {
-                scene
-                    .frames
-                    .iter()
-                    .position(|f| f.stamp_ns == ns)
-                    .expect("a frame")
-            };
-            let frame = |i: usize| {
-                let f = &scene.frames[i];
-                StereoFrame::new(f.stamp_ns, &f.rgb, f.relative.clone(), w, h, &cfg)
-                    .expect("an RGB8 frame and its depth")
-            };
+            let index = |ns: i64| scene.index_of(ns);
+            let frame = |i: usize| scene.stereo_frame(i, &cfg);
             // Per stereo frame: error with the drift, without it, the effect, the model.
             let mut rows: Vec<[f64; 4]> = Vec::new();
             for (t, f) in out.iter().enumerate() {
@@ -2963,13 +2986,7 @@ fn stereo_drift_fit() {
                     unit[t] = Some(u_prev + (s / s_prev).ln());
                 }
             }
-            let index = |ns: i64| {
-                scene
-                    .frames
-                    .iter()
-                    .position(|f| f.stamp_ns == ns)
-                    .expect("a frame")
-            };
+            let index = |ns: i64| scene.index_of(ns);
             // The four variants' per-frame scales: (links, oracle) × (corrected, fitted).
             let mut scales = vec![vec![None; n]; 4];
             for (v, oracle) in [(0, false), (2, true)] {
@@ -3070,7 +3087,6 @@ fn stereo_drift_fit() {
             rows.iter().map(|r| r[v].map(|s| s.matched)),
         );
         let have: Vec<f64> = seq.iter().flatten().copied().collect();
-        let rms = (have.iter().map(|e| e * e).sum::<f64>() / have.len() as f64).sqrt();
         let per_frame: Vec<f64> = rows
             .iter()
             .filter_map(|r| r[v].map(|s| s.per_frame))
@@ -3078,7 +3094,7 @@ fn stereo_drift_fit() {
         eprintln!(
             "{:30}  rms {:.2} %, per-frame median error, mean over scenes {:.2} %",
             "",
-            rms * 100.0,
+            rms(&have) * 100.0,
             per_frame.iter().sum::<f64>() / per_frame.len() as f64 * 100.0
         );
     }
@@ -3101,7 +3117,7 @@ fn stereo_drift_fit() {
 #[ignore = "experiment printout (no tracking, 34 scenes)"]
 fn stereo_scale_readers() {
     use ddso_scale::kinematic_stereo::{PixelMatch, ScaleModel, frame_matches, scale_over_frame};
-    use ddso_scale::stereo_chain::{ScaleSource, StereoChainConfig, StereoFrame};
+    use ddso_scale::stereo_chain::{ScaleSource, StereoChainConfig};
     let cfg = StereoChainConfig::default();
     let ridge: f64 = std::env::var("STEREO_READ_RIDGE")
         .ok()
@@ -3112,7 +3128,7 @@ fn stereo_scale_readers() {
         |&(scenario, style, seed)| {
             let scene = render_scene(scenario, style, seed);
             let cam = scene.cam;
-            let (w, h) = (cam.width as usize, cam.height as usize);
+            let w = cam.width as usize;
             let truth_scales = true_scales_of(&scene);
             let off = scene.true_offset_ns;
             let out = stereo_chain_frames(&scene, &scene.kinematics, off, 3);
@@ -3123,11 +3139,7 @@ fn stereo_scale_readers() {
                 let Some(ScaleSource::Stereo { reference_ns, .. }) = f.source else {
                     continue;
                 };
-                let j = scene
-                    .frames
-                    .iter()
-                    .position(|f| f.stamp_ns == reference_ns)
-                    .expect("a frame");
+                let j = scene.index_of(reference_ns);
                 let Some(motion) = scene.kinematics.smoothed_relative(
                     reference_ns + off,
                     scene.frames[t].stamp_ns + off,
@@ -3135,12 +3147,7 @@ fn stereo_scale_readers() {
                 ) else {
                     continue;
                 };
-                let frame = |i: usize| {
-                    let f = &scene.frames[i];
-                    StereoFrame::new(f.stamp_ns, &f.rgb, f.relative.clone(), w, h, &cfg)
-                        .expect("an RGB8 frame and its depth")
-                };
-                let (ft, fj) = (frame(t), frame(j));
+                let (ft, fj) = (scene.stereo_frame(t, &cfg), scene.stereo_frame(j, &cfg));
                 let Some((matched, _)) = frame_matches(
                     &cam,
                     &ft.image,
@@ -3235,17 +3242,15 @@ fn stereo_scale_readers() {
                 .filter_map(|r| if k == 0 { r[v].0 } else { r[v].1 })
                 .collect()
         };
-        let rms = |x: &[f64]| (x.iter().map(|e| e * e).sum::<f64>() / x.len() as f64).sqrt();
-        let within = |x: &[f64]| x.iter().filter(|e| e.abs() <= 0.03).count();
         let (s, o) = (col(0), col(1));
         eprintln!(
             "{name:10}: scenes {}; stereo rms {:.2} %, within 3 % on {}; oracle rms {:.2} %, \
              within 3 % on {}; stereo frames {}",
             s.len(),
             rms(&s) * 100.0,
-            within(&s),
+            within_3_percent(&s),
             rms(&o) * 100.0,
-            within(&o),
+            within_3_percent(&o),
             per_scene.iter().map(|r| r[v].2).sum::<usize>(),
         );
     }
@@ -3271,13 +3276,7 @@ fn chain_error_by_links() {
             let scene = render_scene(scenario, style, seed);
             let truth = true_scales_of(&scene);
             let out = stereo_chain_frames(&scene, &scene.kinematics, scene.true_offset_ns, 3);
-            let index = |ns: i64| {
-                scene
-                    .frames
-                    .iter()
-                    .position(|f| f.stamp_ns == ns)
-                    .expect("a frame")
-            };
+            let index = |ns: i64| scene.index_of(ns);
             // Per frame: (its log error, its anchor's log error, links back to it).
             let mut traced: Vec<Option<(f64, f64, u32)>> = vec![None; out.len()];
             for (t, f) in out.iter().enumerate() {
@@ -3292,11 +3291,11 @@ fn chain_error_by_links() {
                 };
             }
             let have: Vec<(f64, f64, u32)> = traced.iter().flatten().copied().collect();
-            let med = |v: Vec<f64>| {
+            let med = |mut v: Vec<f64>| {
                 if v.is_empty() {
                     f64::NAN
                 } else {
-                    median(&mut v.clone())
+                    median(&mut v)
                 }
             };
             let stereo = med(have.iter().filter(|x| x.2 == 0).map(|x| x.0).collect());
@@ -3313,19 +3312,17 @@ fn chain_error_by_links() {
             (stereo, anchored, chain, have)
         },
     );
-    let within = |v: &[f64]| v.iter().filter(|e| e.abs() <= 0.03).count();
     for (name, pick) in [("stereo frames", 0), ("anchors, weighted", 1), ("chain", 2)] {
         let v: Vec<f64> = rows
             .iter()
             .map(|r| [r.0, r.1, r.2][pick])
             .filter(|e| e.is_finite())
             .collect();
-        let rms = (v.iter().map(|e| e * e).sum::<f64>() / v.len() as f64).sqrt();
         eprintln!(
             "{name:18}: within 3 % on {} of {}, rms {:.2} %",
-            within(&v),
+            within_3_percent(&v),
             v.len(),
-            rms * 100.0
+            rms(&v) * 100.0
         );
     }
     let all: Vec<(f64, f64, u32)> = rows.iter().flat_map(|r| r.3.iter().copied()).collect();
