@@ -103,4 +103,11 @@
     # Chosen on tuning scenes: ADR 0022.
     stereo_scale_model: quadratic
     stereo_position_ridge: 0.01
+    # With a window above 0 (frames), a frame's scale is the median of the scales of the
+    # stereo frames that far back, each carried to it through links of chain_step and
+    # stereo_every frames (the fewest links), instead of the one scale its link carries.
+    # 0: off. On tuning scenes a vote over the whole sequence put 20 sequences of 34
+    # within 3 % against 18, but each frame was further off its true scale than with the
+    # latest stereo frame's alone (rms over scenes 3.25 against 2.77 %; ADR 0023).
+    stereo_vote_window: 0
     input_binning: 1

@@ -6,7 +6,9 @@
 //! `stereo_every`), on every third searching within 1.25 × the previous frame's scale
 //! (`prior_range`, ADR 0017), and on every third with the frame's scale read through the
 //! line instead of the shipped quadratic (`scale_model`, ADR 0022: what the reading
-//! costs). The first frames wait for 3 mm of motion and cost almost nothing.
+//! costs), and on every third with a vote of the stereo frames over 200 frames
+//! (`vote_window`, ADR 0023: two links a frame). The first frames wait for 3 mm of motion
+//! and cost almost nothing.
 
 use std::time::Instant;
 
@@ -25,9 +27,9 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
 
 fn main() {
     println!(
-        "| scenario | stereo_every | prior range | scale model | frames | stereo frames | stereo ms (p50 / p95) | chained ms (p50 / p95) | ms per frame |"
+        "| scenario | stereo_every | prior range | scale model | vote window | frames | stereo frames | stereo ms (p50 / p95) | chained or voted ms (p50 / p95) | ms per frame |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for scenario in [Scenario::Abdomen, Scenario::Folds, Scenario::Cavity] {
         let n = 90;
         let mut sim = Simulation::new(SimConfig {
@@ -51,16 +53,18 @@ fn main() {
         }
         let offset = (sim.kinematic_error.latency_s * 1e9).round() as i64;
         let shipped = StereoConfig::default().scale_model;
-        for (every, prior_range, scale_model) in [
-            (1, None, shipped),
-            (3, None, shipped),
-            (3, Some(1.25), shipped),
-            (3, None, ScaleModel::Line),
+        for (every, prior_range, scale_model, vote_window) in [
+            (1, None, shipped, 0),
+            (3, None, shipped, 0),
+            (3, Some(1.25), shipped, 0),
+            (3, None, ScaleModel::Line, 0),
+            (3, None, shipped, 200),
         ] {
             let d = StereoChainConfig::default();
             let cfg = StereoChainConfig {
                 stereo_every: every,
                 prior_range,
+                vote_window,
                 stereo: StereoConfig {
                     scale_model,
                     ..d.stereo.clone()
@@ -79,14 +83,16 @@ fn main() {
                 let ms = t0.elapsed().as_secs_f64() * 1e3;
                 match r.source {
                     Some(ScaleSource::Stereo { .. }) => stereo_ms.push(ms),
-                    Some(ScaleSource::Chained { .. }) => chained_ms.push(ms),
+                    Some(ScaleSource::Chained { .. } | ScaleSource::Voted { .. }) => {
+                        chained_ms.push(ms)
+                    }
                     None => {}
                 }
             }
             let per_frame = started.elapsed().as_secs_f64() * 1e3 / n as f64;
             let stereo_frames = stereo_ms.len();
             println!(
-                "| {scenario:?} | {every} | {} | {scale_model:?} | {n} | {stereo_frames} | {:.0} / {:.0} | {:.1} / {:.1} | {per_frame:.1} |",
+                "| {scenario:?} | {every} | {} | {scale_model:?} | {vote_window} | {n} | {stereo_frames} | {:.0} / {:.0} | {:.1} / {:.1} | {per_frame:.1} |",
                 prior_range.map_or("—".to_owned(), |r| format!("{r}")),
                 percentile(&mut stereo_ms, 0.5),
                 percentile(&mut stereo_ms, 0.95),

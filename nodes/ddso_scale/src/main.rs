@@ -205,6 +205,15 @@ impl State {
                     f.stamp_ns,
                     f.scale.unwrap_or(f64::NAN)
                 ),
+                Some(ScaleSource::Voted {
+                    stereo_frames,
+                    newest_ns,
+                }) => log::debug!(
+                    "frame {}: scale {:.5}, the median of {stereo_frames} stereo frames \
+                     carried to it (the newest {newest_ns})",
+                    f.stamp_ns,
+                    f.scale.unwrap_or(f64::NAN)
+                ),
                 None => log::debug!("frame {}: no scale", f.stamp_ns),
             }
             self.out.publish(stereo_message(f, &self.frame_id))?;
@@ -331,6 +340,7 @@ fn stereo_config(node: &Node) -> anyhow::Result<StereoChainConfig> {
             Some(v) => v.parse().map_err(anyhow::Error::msg)?,
             None => d.link,
         },
+        vote_window: node.param("stereo_vote_window", d.vote_window)?,
         highlight_threshold: threshold.min(257) as u16,
         highlight_dilation: node.param("highlight_dilation", d.highlight_dilation)?,
         // 0 (the params file's) is off.

@@ -74,6 +74,18 @@ pub struct StereoChainConfig {
     /// How far back a chained frame's link reaches (frames), and which frame it takes.
     pub chain_step: usize,
     pub link: ChainLink,
+    /// With `vote_window` above 0, a frame's scale is the median of the scales of the
+    /// stereo frames within this many frames back (its own included), each carried to it
+    /// through links of `chain_step` and of `stereo_every` frames (the path with the
+    /// fewest links); the single link above is used only where no stereo frame in the
+    /// window reaches the frame. A vote keeps one stereo frame that is off (a jittered
+    /// baseline) from being carried alone through every frame that chains from it.
+    /// Links of a few frames see nearly the whole image in both frames; one long link
+    /// sees only the part that stays in view, where the network's relative depth errs
+    /// differently (direct links from each stereo frame measured worse). 0 (shipped): no
+    /// vote. On the tuning scenes the latest stereo frame's scale was closer to each
+    /// frame's truth than any vote's (a scene's stereo frames err together; ADR 0023).
+    pub vote_window: usize,
     /// Every `chain_stride`-th pixel in each direction is carried through the link, and
     /// at least `min_chain_pixels` must land on valid depth.
     pub chain_stride: usize,
@@ -105,6 +117,7 @@ impl Default for StereoChainConfig {
             min_reference_speed_m_per_s: 0.0,
             chain_step: 5,
             link: ChainLink::FixedStep,
+            vote_window: 0,
             chain_stride: 4,
             min_chain_pixels: 100,
             highlight_threshold: 245,
@@ -277,6 +290,20 @@ pub fn chain_scale(
     Some(*m).filter(|m| m.is_finite() && *m > 0.0)
 }
 
+/// The median (the mean of the middle two of an even count); None when empty.
+fn median_of(values: &mut [f64]) -> Option<f64> {
+    let n = values.len();
+    if n == 0 {
+        return None;
+    }
+    values.sort_unstable_by(f64::total_cmp);
+    Some(if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        (values[n / 2 - 1] + values[n / 2]) / 2.0
+    })
+}
+
 /// One frame for the chain: its image prepared for matching and its relative depth.
 #[derive(Debug, Clone)]
 pub struct StereoFrame {
@@ -326,6 +353,9 @@ pub enum ScaleSource {
     },
     /// Carried from the frame stamped `from_ns`.
     Chained { from_ns: i64 },
+    /// The median of `stereo_frames` stereo frames' scales carried to it (`vote_window`),
+    /// the newest stamped `newest_ns`.
+    Voted { stereo_frames: u32, newest_ns: i64 },
 }
 
 /// One frame's result.
@@ -338,6 +368,9 @@ pub struct FrameScale {
     pub source: Option<ScaleSource>,
     /// Frames since the last stereo scale (0 on a stereo frame).
     pub links: u32,
+    /// With `vote_window`, how many stereo frames' scales the scale is the median of (its
+    /// own included); 0 without a vote (a stereo frame's scale is then its own).
+    pub votes: u32,
 }
 
 /// A frame the chain keeps for later references and links.
@@ -346,7 +379,20 @@ struct Held {
     frame: StereoFrame,
     index: usize,
     scale: Option<f64>,
-    stereo: bool,
+    /// Its own stereo scale, where it has one.
+    stereo_scale: Option<f64>,
+    /// With `vote_window`: the stereo scales carried to it, by stereo frame.
+    votes: Vec<Vote>,
+}
+
+/// A stereo frame's scale carried to a later frame.
+#[derive(Debug, Clone, Copy)]
+struct Vote {
+    /// The stereo frame's index and stamp.
+    origin: usize,
+    origin_ns: i64,
+    log_scale: f64,
+    links: u32,
 }
 
 /// The causal chain over frames given in stamp order, with the kinematics and the time
@@ -445,6 +491,7 @@ impl StereoChain {
             links: self
                 .last_stereo_index
                 .map_or(u32::MAX, |s| (index - s).min(u32::MAX as usize) as u32),
+            votes: 0,
         };
         let previous_scale = self
             .held
@@ -479,6 +526,12 @@ impl StereoChain {
         if reference_index.is_some() {
             self.last_reference_index = reference_index;
         }
+        let stereo_scale = result.scale;
+        let votes = if self.cfg.vote_window > 0 {
+            self.vote(index, &frame, previous_scale, &motion_to, &mut result)
+        } else {
+            Vec::new()
+        };
         if result.scale.is_none()
             && let Some((from, scale_j)) = self.link(index)
             && let Some(motion) = motion_to(from)
@@ -500,17 +553,21 @@ impl StereoChain {
                 });
             }
         }
-        let stereo = matches!(result.source, Some(ScaleSource::Stereo { .. }));
-        if stereo {
+        if stereo_scale.is_some() {
             self.last_stereo_index = Some(index);
         }
         self.held.push_back(Held {
             frame,
             index,
             scale: result.scale,
-            stereo,
+            stereo_scale,
+            votes,
         });
-        let keep = self.cfg.lookback.max(self.cfg.chain_step);
+        let keep = self
+            .cfg
+            .lookback
+            .max(self.cfg.chain_step)
+            .max(self.cfg.stereo_every);
         while self.held.len() > keep {
             self.held.pop_front();
         }
@@ -570,6 +627,95 @@ impl StereoChain {
         }
     }
 
+    /// `vote_window`'s median: the frame's own stereo scale (in `result`, if any) and
+    /// the votes of the frames `chain_step` and `stereo_every` back, each carried here
+    /// by its link; of two ways from one stereo frame the one with fewer links. Sets
+    /// `result`'s scale where there is a vote and returns the frame's votes.
+    fn vote(
+        &self,
+        index: usize,
+        frame: &StereoFrame,
+        previous_scale: Option<f64>,
+        motion_to: &dyn Fn(&Held) -> Option<Isometry3<f64>>,
+        result: &mut FrameScale,
+    ) -> Vec<Vote> {
+        let mut votes: Vec<Vote> = result
+            .scale
+            .map(|s| Vote {
+                origin: index,
+                origin_ns: frame.stamp_ns,
+                log_scale: s.ln(),
+                links: 0,
+            })
+            .into_iter()
+            .collect();
+        let mut steps = vec![self.cfg.chain_step, self.cfg.stereo_every];
+        steps.dedup();
+        for step in steps {
+            let Some(parent) = self.held_back(index, step) else {
+                continue;
+            };
+            let Some(scale_p) = parent.scale else {
+                continue;
+            };
+            if parent.votes.is_empty() {
+                continue;
+            }
+            let Some(motion) = motion_to(parent) else {
+                continue;
+            };
+            // The link's ratio at the parent's scale carries every vote: the axial
+            // translation's term is a fraction of a percent of the ratio, and the votes
+            // differ by a few percent, so the ratio at a vote differs by far less.
+            let Some(carried) = chain_scale(
+                &self.cam,
+                &frame.depth,
+                &parent.frame.depth,
+                &motion,
+                scale_p,
+                result.scale.or(previous_scale).unwrap_or(scale_p),
+                self.cfg.chain_stride,
+                self.cfg.min_chain_pixels,
+            ) else {
+                continue;
+            };
+            let log_ratio = (carried / scale_p).ln();
+            for v in &parent.votes {
+                if index - v.origin > self.cfg.vote_window {
+                    continue;
+                }
+                let v = Vote {
+                    origin: v.origin,
+                    origin_ns: v.origin_ns,
+                    log_scale: v.log_scale + log_ratio,
+                    links: v.links + 1,
+                };
+                match votes.iter_mut().find(|w| w.origin == v.origin) {
+                    Some(w) if w.links > v.links => *w = v,
+                    Some(_) => {}
+                    None => votes.push(v),
+                }
+            }
+        }
+        let mut logs: Vec<f64> = votes.iter().map(|v| v.log_scale).collect();
+        let Some(median) = median_of(&mut logs) else {
+            return votes;
+        };
+        if result.scale.is_none() {
+            result.source =
+                votes
+                    .iter()
+                    .max_by_key(|v| v.origin)
+                    .map(|newest| ScaleSource::Voted {
+                        stereo_frames: votes.len() as u32,
+                        newest_ns: newest.origin_ns,
+                    });
+        }
+        result.scale = Some(median.exp());
+        result.votes = votes.len() as u32;
+        votes
+    }
+
     /// The link for frame `index` ([`ChainLink`]), if that frame has a scale.
     fn link(&self, index: usize) -> Option<(&Held, f64)> {
         let step = self.cfg.chain_step;
@@ -580,15 +726,18 @@ impl StereoChain {
                 .iter()
                 .rev()
                 .take_while(|j| index - j.index <= step)
-                .find(|j| j.stereo),
+                .find(|j| j.stereo_scale.is_some()),
         };
-        let from = recent_stereo.or_else(|| {
-            self.held
-                .iter()
-                .rev()
-                .find(|j| index.checked_sub(step) == Some(j.index))
-        })?;
+        let from = recent_stereo.or_else(|| self.held_back(index, step))?;
         Some((from, from.scale?))
+    }
+
+    /// The held frame `step` frames before frame `index`, if it is still held.
+    fn held_back(&self, index: usize, step: usize) -> Option<&Held> {
+        self.held
+            .iter()
+            .rev()
+            .find(|j| index.checked_sub(step) == Some(j.index))
     }
 }
 

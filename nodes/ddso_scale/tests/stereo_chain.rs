@@ -659,3 +659,72 @@ fn a_reference_slower_than_the_least_speed_is_not_taken() {
         "{err}"
     );
 }
+
+#[test]
+fn a_vote_of_the_stereo_frames_outvotes_one_bad_baseline() {
+    // 48 frames of `sequence`'s motion; the kinematics put frame 24 0.4 mm further along
+    // x than it was (one sample's jitter), so that its stereo baseline, and those that
+    // take it as reference, are 0.4 mm off a few mm: its scale ~10 % off.
+    const N: usize = 48;
+    const BAD: usize = 24;
+    let pose = |i: usize| {
+        Isometry3::from_parts(
+            Translation3::new(0.0005 * i as f64, 0.0001 * i as f64, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.001 * i as f64, 0.0),
+        )
+    };
+    let (frames, _) = render_along((0..N).map(pose));
+    let mut kinematics = PoseHistory::new(1000);
+    for (i, f) in frames.iter().enumerate() {
+        let jitter = if i == BAD { 0.0004 } else { 0.0 };
+        kinematics
+            .push(StampedPose {
+                stamp_ns: f.0,
+                pose: Translation3::new(jitter, 0.0, 0.0) * pose(i),
+            })
+            .expect("a pose");
+    }
+    let run = |vote_window: usize| {
+        let cfg = StereoChainConfig {
+            stereo_every: 4,
+            smoothing_samples: 0,
+            vote_window,
+            ..StereoChainConfig::default()
+        };
+        run_chain(&frames, &kinematics, &cfg)
+    };
+    let error = |f: &FrameScale, i: usize| f.scale.map(|s| s / frames[i].3 - 1.0);
+    // Without a vote the frames that chain from the bad stereo frame carry its error.
+    let chain = run(0);
+    let bad = error(&chain[BAD], BAD).expect("a stereo scale at the bad frame");
+    assert!(bad.abs() > 0.05, "the bad baseline gives {:+.3}", bad);
+    let carried = (BAD + 1..N)
+        .filter(|&i| error(&chain[i], i).is_some_and(|e| e.abs() > 0.04))
+        .count();
+    assert!(carried >= 2, "{carried} frames carry the bad scale");
+    // With a vote over 24 frames (6 stereo frames, some taking the bad one's pose as
+    // a reference), every frame from the bad one on is within 1 % of its unit: stereo
+    // within 1 % (the tests above), and each link adds under 0.5 %. A stereo frame keeps
+    // its own scale in its source (what `/scale` carries as the raw ratio).
+    let voted = run(24);
+    for (i, f) in voted.iter().enumerate().skip(BAD) {
+        let e = error(f, i).unwrap_or_else(|| panic!("frame {i} has no scale: {f:?}"));
+        assert!(e.abs() < 0.01, "frame {i}: {e:+.4} ({f:?})");
+        assert!(f.votes >= 2, "frame {i}: {f:?}");
+        match f.source {
+            Some(ScaleSource::Stereo { stereo, .. }) => {
+                let own = chain[i].source.map(|s| match s {
+                    ScaleSource::Stereo { stereo, .. } => stereo.scale,
+                    _ => f64::NAN,
+                });
+                assert_eq!(Some(stereo.scale), own, "frame {i}");
+            }
+            Some(ScaleSource::Voted { stereo_frames, .. }) => {
+                assert_eq!(stereo_frames, f.votes, "frame {i}")
+            }
+            other => panic!("frame {i}: {other:?}"),
+        }
+    }
+    // Before any stereo frame there is nothing to vote with.
+    assert!(voted[..8].iter().all(|f| f.scale.is_none() && f.votes == 0));
+}

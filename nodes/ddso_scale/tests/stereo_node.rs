@@ -169,8 +169,8 @@ fn stereo_scale_of_the_shipped_bag() {
     }
     // A prior range that is no widening factor, a reference rule the node does not know,
     // a negative offset margin, no allowed offset error, a negative least reference
-    // speed, a scale model it does not know or a negative position ridge: refused at
-    // start, by name.
+    // speed, a scale model it does not know, a negative position ridge or a negative
+    // vote window: refused at start, by name.
     for (param, name) in [
         ("stereo_prior_range:=0.8", "stereo_prior_range"),
         ("stereo_reference_rule:=newest", "stereo_reference_rule"),
@@ -188,6 +188,7 @@ fn stereo_scale_of_the_shipped_bag() {
         ),
         ("stereo_scale_model:=cubic", "stereo_scale_model"),
         ("stereo_position_ridge:=-0.01", "stereo_position_ridge"),
+        ("stereo_vote_window:=-30", "stereo_vote_window"),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
             .args(["--input", input.to_str().expect("utf8")])

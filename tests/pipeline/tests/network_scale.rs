@@ -1346,16 +1346,19 @@ fn stereo_chain_scales(
     offset: i64,
     stereo_every: usize,
 ) -> (Vec<Option<f64>>, Vec<Option<f64>>) {
-    use ddso_scale::stereo_chain::ScaleSource;
     let out = stereo_chain_frames(scene, &r.kinematics, offset, stereo_every);
-    let stereo = out
-        .iter()
+    (out.iter().map(|f| f.scale).collect(), stereo_only(&out))
+}
+
+/// The frames' own stereo scales (None on the others).
+fn stereo_only(out: &[ddso_scale::stereo_chain::FrameScale]) -> Vec<Option<f64>> {
+    use ddso_scale::stereo_chain::ScaleSource;
+    out.iter()
         .map(|f| match f.source {
             Some(ScaleSource::Stereo { stereo, .. }) => Some(stereo.scale),
             _ => None,
         })
-        .collect();
-    (out.iter().map(|f| f.scale).collect(), stereo)
+        .collect()
 }
 
 /// [`stereo_chain_scales`]' chain, each frame's result as the chain gives it.
@@ -1365,9 +1368,7 @@ fn stereo_chain_frames(
     offset: i64,
     stereo_every: usize,
 ) -> Vec<ddso_scale::stereo_chain::FrameScale> {
-    use ddso_scale::stereo_chain::{StereoChainConfig, StereoFrame, StereoStream};
-    let cam = scene.cam;
-    let (w, h) = (cam.width as usize, cam.height as usize);
+    use ddso_scale::stereo_chain::StereoChainConfig;
     let d = StereoChainConfig::default();
     let cfg = StereoChainConfig {
         // `STEREO_STRIDE=px` for the tuning printouts (matched pixels' spacing),
@@ -1423,8 +1424,26 @@ fn stereo_chain_frames(
             .map_or(d.reference_max_offset_error, |v| {
                 v.parse().expect("STEREO_MAX_OFFSET_ERROR: a fraction")
             }),
+        // `STEREO_VOTE=frames` for the tuning printouts (the median of the stereo frames
+        // within that many frames, carried to each frame).
+        vote_window: std::env::var("STEREO_VOTE")
+            .ok()
+            .map_or(d.vote_window, |v| v.parse().expect("STEREO_VOTE: frames")),
         ..d
     };
+    run_stereo_chain(scene, kinematics, offset, &cfg)
+}
+
+/// The chain over a scene's frames with `cfg`, one result per frame.
+fn run_stereo_chain(
+    scene: &Scene,
+    kinematics: &PoseHistory,
+    offset: i64,
+    cfg: &ddso_scale::stereo_chain::StereoChainConfig,
+) -> Vec<ddso_scale::stereo_chain::FrameScale> {
+    use ddso_scale::stereo_chain::{StereoFrame, StereoStream};
+    let cam = scene.cam;
+    let (w, h) = (cam.width as usize, cam.height as usize);
     let mut stream =
         StereoStream::new(cfg.clone(), scene.frames.len(), usize::MAX).expect("config");
     stream.set_camera(cam).expect("a camera");
@@ -1433,7 +1452,7 @@ fn stereo_chain_frames(
     }
     let mut out = stream.set_offset(offset).expect("offset");
     for f in &scene.frames {
-        let frame = StereoFrame::new(f.stamp_ns, &f.rgb, f.relative.clone(), w, h, &cfg)
+        let frame = StereoFrame::new(f.stamp_ns, &f.rgb, f.relative.clone(), w, h, cfg)
             .expect("an RGB8 frame and its depth");
         out.extend(stream.push_frame(frame).expect("stereo chain"));
     }
@@ -2598,6 +2617,7 @@ fn chain_offset_trace() {
             let src = match runs[1][t].source {
                 Some(ScaleSource::Stereo { .. }) => "S".to_owned(),
                 Some(ScaleSource::Chained { .. }) => format!("C{}", runs[1][t].links),
+                Some(ScaleSource::Voted { stereo_frames, .. }) => format!("V{stereo_frames}"),
                 None => "-".to_owned(),
             };
             let err = |k: usize| {
@@ -3030,7 +3050,8 @@ fn stereo_drift_fit() {
                         Some(ScaleSource::Chained { from_ns }) => {
                             factor[t] = factor[index(from_ns)];
                         }
-                        None => {}
+                        // The drift fit is of the chain without a vote.
+                        Some(ScaleSource::Voted { .. }) | None => {}
                     }
                     scales[v][t] = out[t].scale.map(|s| s * factor[t]);
                     scales[v + 1][t] = latest.zip(u_t).map(|((mu, _), u)| (mu + u).exp());
@@ -3287,7 +3308,8 @@ fn chain_error_by_links() {
                     Some(ScaleSource::Chained { from_ns }) => {
                         traced[index(from_ns)].map(|(_, anchor, links)| (e, anchor, links + 1))
                     }
-                    None => None,
+                    // A vote has no one anchor.
+                    Some(ScaleSource::Voted { .. }) | None => None,
                 };
             }
             let have: Vec<(f64, f64, u32)> = traced.iter().flatten().copied().collect();
@@ -3348,5 +3370,391 @@ fn chain_error_by_links() {
             median(&mut added) * 100.0,
             median(&mut abs) * 100.0
         );
+    }
+}
+
+/// Over scenes' scores: how many within 3 % over the sequence and matched, their worst
+/// and rms, and the median per-frame error (the printouts' summary lines).
+fn score_summary(got: &[PerFrameScore]) -> String {
+    let seq: Vec<f64> = got.iter().map(|s| s.sequence).collect();
+    let matched: Vec<f64> = got.iter().map(|s| s.matched).collect();
+    let mut per_frame: Vec<f64> = got.iter().map(|s| s.per_frame).collect();
+    format!(
+        "sequence within 3 % on {} of {} (worst {:.1} %, rms {:.2} %), matched within 3 % on \
+         {} (worst {:.1} %, rms {:.2} %), per frame median {:.2} %",
+        within_3_percent(&seq),
+        got.len(),
+        worst_error(&seq) * 100.0,
+        rms(&seq) * 100.0,
+        within_3_percent(&matched),
+        worst_error(&matched) * 100.0,
+        rms(&matched) * 100.0,
+        median(&mut per_frame) * 100.0
+    )
+}
+
+/// A chain setting of [`stereo_chain_variants`]: its label and what it changes.
+#[derive(Debug, Clone)]
+struct ChainVariant {
+    label: String,
+    vote_window: usize,
+}
+
+impl ChainVariant {
+    /// `vote=frames` (the rest as shipped; ADR 0023's weak-stereo patch adds `baseline=mm`
+    /// and `speed=mm/s`).
+    fn parse(text: &str) -> Self {
+        let d = ddso_scale::stereo_chain::StereoChainConfig::default();
+        let mut v = Self {
+            label: text.trim().to_owned(),
+            vote_window: d.vote_window,
+        };
+        for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let (key, value) = part
+                .split_once('=')
+                .unwrap_or_else(|| panic!("STEREO_VARIANTS: key=value, not {part:?}"));
+            let number = || -> f64 {
+                value
+                    .parse()
+                    .unwrap_or_else(|_| panic!("STEREO_VARIANTS: {key}={value} is no number"))
+            };
+            match key {
+                "vote" => v.vote_window = number() as usize,
+                other => panic!("STEREO_VARIANTS: vote, not {other:?}"),
+            }
+        }
+        v
+    }
+
+    /// Its label, or "as shipped" for the empty one.
+    fn name(&self) -> &str {
+        if self.label.is_empty() {
+            "as shipped"
+        } else {
+            &self.label
+        }
+    }
+
+    fn config(
+        &self,
+        base: &ddso_scale::stereo_chain::StereoChainConfig,
+    ) -> ddso_scale::stereo_chain::StereoChainConfig {
+        ddso_scale::stereo_chain::StereoChainConfig {
+            vote_window: self.vote_window,
+            ..base.clone()
+        }
+    }
+}
+
+/// Tuning printout (true offsets, the scenes' own kinematics, no tracking): chain settings
+/// side by side, each frame against its own true scale (`matched`, `per frame`) and the
+/// sequence's median against the median truth. `STEREO_VARIANTS` lists the settings,
+/// `;`-separated, each as [`ChainVariant::parse`] reads it (an empty one is the shipped
+/// chain); without it `STEREO_VOTES=frames,…` gives one per vote window (0: the shipped
+/// chain). The first setting is the one the others are also scored against on its
+/// frames. `VOTE_SCENES=seed,…` picks tuning scenes.
+#[test]
+#[ignore = "tuning printout, minutes"]
+fn stereo_chain_variants() {
+    let variants: Vec<ChainVariant> = match std::env::var("STEREO_VARIANTS") {
+        Ok(list) => list.split(';').map(ChainVariant::parse).collect(),
+        Err(_) => std::env::var("STEREO_VOTES")
+            .unwrap_or_else(|_| "0,15,30,45".into())
+            .split(',')
+            .map(|w| ChainVariant::parse(&format!("vote={}", w.trim())))
+            .collect(),
+    };
+    let rows = on_two_threads(
+        &picked_tuning_scenes("VOTE_SCENES"),
+        |&(scenario, style, seed)| {
+            let scene = render_scene(scenario, style, seed);
+            let truth = true_scales_of(&scene);
+            let base = ddso_scale::stereo_chain::StereoChainConfig {
+                reference_rule: reference_rule_setting(),
+                ..Default::default()
+            };
+            // Per setting: each frame's scale, and each frame's own stereo scale.
+            type Scales = Vec<Option<f64>>;
+            let scores: Vec<(Scales, Scales)> = variants
+                .iter()
+                .map(|w| {
+                    let cfg = w.config(&base);
+                    let out =
+                        run_stereo_chain(&scene, &scene.kinematics, scene.true_offset_ns, &cfg);
+                    let scales: Vec<Option<f64>> = out.iter().map(|f| f.scale).collect();
+                    (scales, stereo_only(&out))
+                })
+                .collect();
+            // The stereo frames' own scales (the same in every setting), and each setting's
+            // scales on the frames where the first setting's have one (the vote reaches frames
+            // that the chain does not: those alone would move the scores).
+            let stereo = PerFrameScore::of_truth(&scores[0].1, &truth);
+            let on_first: Vec<Option<PerFrameScore>> = scores
+                .iter()
+                .map(|(s, _)| {
+                    let same: Vec<Option<f64>> = s
+                        .iter()
+                        .zip(&scores[0].0)
+                        .map(|(v, first)| first.and(*v))
+                        .collect();
+                    PerFrameScore::of_truth(&same, &truth)
+                })
+                .collect();
+            let scores: Vec<(Option<PerFrameScore>, Option<PerFrameScore>)> = scores
+                .iter()
+                .zip(on_first)
+                .map(|((s, _), f)| (PerFrameScore::of_truth(s, &truth), f))
+                .collect();
+            let line = variants
+                .iter()
+                .zip(&scores)
+                .map(|(w, s)| {
+                    format!(
+                        "{}: {}, on the first's frames matched {}",
+                        w.name(),
+                        PerFrameScore::show(s.0),
+                        s.1.map_or("none".into(), |f| format!("{:+.1} %", f.matched * 100.0))
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join(" | ");
+            eprintln!(
+                "{scenario:?} {style:?} {seed}: stereo frames {} | {line}",
+                PerFrameScore::show(stereo)
+            );
+            scores
+        },
+    );
+    for (i, w) in variants.iter().enumerate() {
+        let got: Vec<PerFrameScore> = rows.iter().filter_map(|r| r[i].0).collect();
+        let on_first: Vec<f64> = rows
+            .iter()
+            .filter_map(|r| r[i].1)
+            .map(|f| f.matched)
+            .collect();
+        eprintln!(
+            "{:24}: {}; on the first's frames matched within 3 % on {} (rms {:.2} %)",
+            w.name(),
+            score_summary(&got),
+            within_3_percent(&on_first),
+            rms(&on_first) * 100.0
+        );
+    }
+}
+
+/// Tuning printout (true offsets, the scenes' own kinematics, no tracking; `BASELINE_SCENES=seed,…`
+/// picks scenes): the shipped chain's stereo frames binned by their kinematic baseline
+/// and by its speed (baseline over the time to the reference), each bin's error against
+/// the frame's true scale, and how many frames a bin's stereo frames carry (themselves
+/// included; each chained frame traced back along its links to its stereo frame), with
+/// the rms over those frames of their stereo frame's error. Which stereo frames the chain
+/// leans on, and whether those are the worse ones.
+#[test]
+#[ignore = "tuning printout, minutes"]
+fn stereo_error_by_baseline() {
+    use ddso_scale::stereo_chain::{ScaleSource, StereoChainConfig};
+    let half = StereoChainConfig::default().smoothing_samples;
+    // Per stereo frame: (log error, baseline m, speed m/s, frames it carries).
+    type Row = (f64, f64, f64, usize);
+    let rows = on_two_threads(
+        &picked_tuning_scenes("BASELINE_SCENES"),
+        |&(scenario, style, seed)| {
+            let scene = render_scene(scenario, style, seed);
+            let truth = true_scales_of(&scene);
+            let offset = scene.true_offset_ns;
+            let out = stereo_chain_frames(&scene, &scene.kinematics, offset, 3);
+            let mut anchor: Vec<Option<usize>> = vec![None; out.len()];
+            let mut carried = vec![0usize; out.len()];
+            let mut stereo = Vec::new();
+            for (t, f) in out.iter().enumerate() {
+                match f.source {
+                    Some(ScaleSource::Stereo {
+                        reference_ns,
+                        stereo: s,
+                    }) => {
+                        anchor[t] = Some(t);
+                        let b = scene
+                            .kinematics
+                            .smoothed_relative(reference_ns + offset, f.stamp_ns + offset, half)
+                            .map_or(f64::NAN, |m| m.translation.vector.norm());
+                        let dt = (f.stamp_ns - reference_ns) as f64 * 1e-9;
+                        stereo.push((t, (s.scale / truth[t]).ln(), b, b / dt));
+                    }
+                    Some(ScaleSource::Chained { from_ns }) => {
+                        anchor[t] = anchor[scene.index_of(from_ns)];
+                    }
+                    _ => {}
+                }
+                if let Some(a) = anchor[t] {
+                    carried[a] += 1;
+                }
+            }
+            stereo
+                .into_iter()
+                .map(|(t, e, b, v)| (e, b, v, carried[t]))
+                .collect::<Vec<_>>()
+        },
+    );
+    let all: Vec<Row> = rows.into_iter().flatten().collect();
+    let show = |name: &str, pick: &dyn Fn(&Row) -> bool| {
+        let bin: Vec<&Row> = all.iter().filter(|x| pick(x)).collect();
+        if bin.is_empty() {
+            return;
+        }
+        let errors: Vec<f64> = bin.iter().map(|x| x.0).collect();
+        let frames: usize = bin.iter().map(|x| x.3).sum();
+        let weighted =
+            (bin.iter().map(|x| x.0 * x.0 * x.3 as f64).sum::<f64>() / frames.max(1) as f64).sqrt();
+        let mut abs: Vec<f64> = errors.iter().map(|e| e.abs()).collect();
+        eprintln!(
+            "{name:24}: {:4} stereo frames, rms {:.2} %, median |·| {:.2} %, mean {:+.2} %; \
+             they carry {frames} frames ({:.1} each), rms over those {:.2} %",
+            bin.len(),
+            rms(&errors) * 100.0,
+            median(&mut abs) * 100.0,
+            errors.iter().sum::<f64>() / errors.len() as f64 * 100.0,
+            frames as f64 / bin.len() as f64,
+            weighted * 100.0
+        );
+    };
+    show("all", &|_| true);
+    for (lo, hi) in [(3.0, 4.0), (4.0, 6.0), (6.0, 10.0), (10.0, f64::INFINITY)] {
+        show(&format!("baseline {lo}–{hi} mm"), &|x| {
+            x.1 * 1e3 >= lo && x.1 * 1e3 < hi
+        });
+    }
+    for (lo, hi) in [(0.0, 3.0), (3.0, 6.0), (6.0, 12.0), (12.0, f64::INFINITY)] {
+        show(&format!("speed {lo}–{hi} mm/s"), &|x| {
+            x.2 * 1e3 >= lo && x.2 * 1e3 < hi
+        });
+    }
+    for (lo, hi) in [(0, 3), (3, 6), (6, 15), (15, usize::MAX)] {
+        let name = if hi == usize::MAX {
+            format!("carrying {lo} frames or more")
+        } else {
+            format!("carrying {lo}–{hi} frames")
+        };
+        show(&name, &|x| x.3 >= lo && x.3 < hi);
+    }
+}
+
+/// Tuning printout (true offsets, the scenes' own kinematics, no tracking;
+/// `FILTER_SCENES=seed,…` picks scenes): the shipped chain against a filter of its own
+/// stereo frames, each weighed by the error its baseline predicts. Per frame the log scale
+/// is carried from the frame `chain_step` back through the same link the chain uses
+/// (variance + q² a link); a stereo frame's own scale updates it with variance
+/// (a / |b|)² + (c / speed)² + r0² (b its kinematic baseline, speed b over the time to
+/// its reference: the jitter's and the drift's shares, ADR 0023). `FILTER_SETS=a_mm,c_mm_per_s,r0,q;…`
+/// lists the parameter sets.
+#[test]
+#[ignore = "tuning printout, minutes"]
+fn stereo_weighted_filter() {
+    use ddso_scale::stereo_chain::{ScaleSource, StereoChainConfig, chain_scale};
+    let sets: Vec<[f64; 4]> = std::env::var("FILTER_SETS")
+        .unwrap_or_else(|_| "0.18,0.22,0.01,0.003".into())
+        .split(';')
+        .map(|set| {
+            let v: Vec<f64> = set
+                .split(',')
+                .map(|x| x.trim().parse().expect("FILTER_SETS: numbers"))
+                .collect();
+            [v[0] * 1e-3, v[1] * 1e-3, v[2], v[3]]
+        })
+        .collect();
+    let cfg = StereoChainConfig::default();
+    let rows = on_two_threads(
+        &picked_tuning_scenes("FILTER_SCENES"),
+        |&(scenario, style, seed)| {
+            let scene = render_scene(scenario, style, seed);
+            let truth = true_scales_of(&scene);
+            let offset = scene.true_offset_ns;
+            let out = stereo_chain_frames(&scene, &scene.kinematics, offset, 3);
+            let chain: Vec<Option<f64>> = out.iter().map(|f| f.scale).collect();
+            let motion = |from: usize, to: usize| {
+                scene.kinematics.smoothed_relative(
+                    scene.frames[from].stamp_ns + offset,
+                    scene.frames[to].stamp_ns + offset,
+                    cfg.smoothing_samples,
+                )
+            };
+            let mut scores = vec![PerFrameScore::of_truth(&chain, &truth)];
+            for &[a, c, r0, q] in &sets {
+                let n = out.len();
+                let mut state: Vec<Option<(f64, f64)>> = vec![None; n];
+                for t in 0..n {
+                    let step = cfg.chain_step;
+                    let predicted =
+                        (t >= step)
+                            .then(|| state[t - step])
+                            .flatten()
+                            .and_then(|(x, p)| {
+                                // The motion from frame t to the frame it links to.
+                                let m = motion(t - step, t)?;
+                                let s = chain_scale(
+                                    &scene.cam,
+                                    &scene.frames[t].relative,
+                                    &scene.frames[t - step].relative,
+                                    &m,
+                                    x.exp(),
+                                    x.exp(),
+                                    cfg.chain_stride,
+                                    cfg.min_chain_pixels,
+                                )?;
+                                Some((s.ln(), p + q * q))
+                            });
+                    let measured = match out[t].source {
+                        Some(ScaleSource::Stereo {
+                            reference_ns,
+                            stereo,
+                        }) => {
+                            let j = scene.index_of(reference_ns);
+                            motion(j, t).map(|m| {
+                                let b = m.translation.vector.norm();
+                                let dt = (scene.frames[t].stamp_ns - reference_ns) as f64 * 1e-9;
+                                let r = (a / b).powi(2) + (c * dt / b).powi(2) + r0 * r0;
+                                (stereo.scale.ln(), r)
+                            })
+                        }
+                        _ => None,
+                    };
+                    state[t] = match (predicted, measured) {
+                        (Some((x, p)), Some((z, r))) => {
+                            let k = p / (p + r);
+                            Some((x + k * (z - x), (1.0 - k) * p))
+                        }
+                        (Some(s), None) | (None, Some(s)) => Some(s),
+                        (None, None) => None,
+                    };
+                }
+                let filtered: Vec<Option<f64>> =
+                    state.iter().map(|s| s.map(|(x, _)| x.exp())).collect();
+                scores.push(PerFrameScore::of_truth(&filtered, &truth));
+            }
+            eprintln!(
+                "{scenario:?} {style:?} {seed}: {}",
+                scores
+                    .iter()
+                    .map(|s| PerFrameScore::show(*s))
+                    .collect::<Vec<_>>()
+                    .join(" | ")
+            );
+            scores
+        },
+    );
+    for i in 0..=sets.len() {
+        let got: Vec<PerFrameScore> = rows.iter().filter_map(|r| r[i]).collect();
+        let name = if i == 0 {
+            "the chain as shipped".to_owned()
+        } else {
+            let [a, c, r0, q] = sets[i - 1];
+            format!(
+                "a {:.2} mm, c {:.2} mm/s, r0 {:.1} %, q {:.2} %",
+                a * 1e3,
+                c * 1e3,
+                r0 * 100.0,
+                q * 100.0
+            )
+        };
+        eprintln!("{name:44}: {}", score_summary(&got));
     }
 }
