@@ -110,4 +110,16 @@
     # within 3 % against 18, but each frame was further off its true scale than with the
     # latest stereo frame's alone (rms over scenes 3.25 against 2.77 %; ADR 0023).
     stereo_vote_window: 0
+    # With stereo_filter: true, each frame's log scale is a Kalman filter's along its
+    # chain of chain_step links (chain_link must be fixed_step): the frame chain_step
+    # back carries its filtered scale through the link, with variance growing by
+    # stereo_filter_link² a link, and a stereo frame's own scale updates it with variance
+    # (jitter / b)² + (drift · dt / b)² + floor², b its smoothed kinematic baseline (m)
+    # and dt the time to its reference (s): short and slow baselines move it less. The
+    # four numbers were fitted on the tuning scenes (ADR 0024).
+    stereo_filter: false
+    stereo_filter_jitter: 0.00018
+    stereo_filter_drift: 0.00022
+    stereo_filter_floor: 0.01
+    stereo_filter_link: 0.01
     input_binning: 1

@@ -31,7 +31,7 @@ use std::rc::Rc;
 use anyhow::{Context as _, bail};
 use ddso_scale::kinematic_stereo::StereoConfig;
 use ddso_scale::stereo_chain::{
-    FrameScale, ScaleSource, StereoChainConfig, StereoFrame, StereoStream,
+    FrameScale, ScaleSource, StereoChainConfig, StereoFilter, StereoFrame, StereoStream,
 };
 use ddso_scale::stream::Output;
 use ddso_scale::{
@@ -193,12 +193,17 @@ impl State {
                     stereo,
                 }) => log::debug!(
                     "frame {}: stereo scale {:.5} against {reference_ns} ({} pixels, spread \
-                     {:.3}, relief slope {:+.3})",
+                     {:.3}, relief slope {:+.3}), scale {:.5}{}",
                     f.stamp_ns,
                     stereo.scale,
                     stereo.pixels,
                     stereo.spread,
-                    stereo.relief_slope
+                    stereo.relief_slope,
+                    f.scale.unwrap_or(f64::NAN),
+                    f.sigma.map_or(String::new(), |s| format!(
+                        " (filtered, ± {:.2} %)",
+                        s * 100.0
+                    ))
                 ),
                 Some(ScaleSource::Chained { from_ns }) => log::debug!(
                     "frame {}: scale {:.5} chained from {from_ns}",
@@ -341,6 +346,19 @@ fn stereo_config(node: &Node) -> anyhow::Result<StereoChainConfig> {
             None => d.link,
         },
         vote_window: node.param("stereo_vote_window", d.vote_window)?,
+        filter: {
+            let t = StereoFilter::TUNED;
+            let f = StereoFilter {
+                jitter_m: node.param("stereo_filter_jitter", t.jitter_m)?,
+                drift_m_per_s: node.param("stereo_filter_drift", t.drift_m_per_s)?,
+                floor: node.param("stereo_filter_floor", t.floor)?,
+                link_sigma: node.param("stereo_filter_link", t.link_sigma)?,
+            };
+            // Checked even when off: a value set wrong is wrong before it is switched on.
+            f.validate()?;
+            node.param("stereo_filter", d.filter.is_some())?
+                .then_some(f)
+        },
         highlight_threshold: threshold.min(257) as u16,
         highlight_dilation: node.param("highlight_dilation", d.highlight_dilation)?,
         // 0 (the params file's) is off.

@@ -86,6 +86,14 @@ pub struct StereoChainConfig {
     /// vote. On the tuning scenes the latest stereo frame's scale was closer to each
     /// frame's truth than any vote's (a scene's stereo frames err together; ADR 0023).
     pub vote_window: usize,
+    /// With `Some`, each frame's log scale is a Kalman filter's along its chain of
+    /// `chain_step` links, in place of the link and the vote: the frame `chain_step`
+    /// back carries its filtered scale here through the same link the chain uses, and a
+    /// stereo frame's own scale updates it, weighed by the error its baseline predicts
+    /// ([`StereoFilter`]). A short or slow baseline then moves the scale less than a
+    /// long one, and consecutive stereo frames average instead of each one replacing
+    /// the last. `None` (shipped): the latest stereo frame's scale is carried alone.
+    pub filter: Option<StereoFilter>,
     /// Every `chain_stride`-th pixel in each direction is carried through the link, and
     /// at least `min_chain_pixels` must land on valid depth.
     pub chain_stride: usize,
@@ -118,12 +126,69 @@ impl Default for StereoChainConfig {
             chain_step: 5,
             link: ChainLink::FixedStep,
             vote_window: 0,
+            filter: None,
             chain_stride: 4,
             min_chain_pixels: 100,
             highlight_threshold: 245,
             highlight_dilation: 2,
             prior_range: None,
         }
+    }
+}
+
+/// The variances of [`StereoChainConfig::filter`], in log scale (a fraction of the
+/// scale). A stereo frame with kinematic baseline b (smoothed, metres) taken over dt
+/// seconds has variance (jitter / b)² + (drift · dt / b)² + floor²: the jitter that
+/// smoothing leaves in the two poses enters the scale as its share of the baseline, the
+/// kinematics' drift as its velocity over the scope's, and the floor is the network's
+/// and the matching's own. Each link adds `link_sigma`².
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StereoFilter {
+    /// The jitter left in a smoothed baseline (m).
+    pub jitter_m: f64,
+    /// The kinematics' drift velocity (m/s).
+    pub drift_m_per_s: f64,
+    /// A stereo frame's error on any baseline (fraction, above 0).
+    pub floor: f64,
+    /// What one link adds (fraction).
+    pub link_sigma: f64,
+}
+
+impl StereoFilter {
+    /// The fit of `stereo_error_by_baseline` on the tuning scenes (ADR 0024): 0.18 mm
+    /// of jitter, 0.22 mm/s of drift, a 1 % floor, and 1 % a link.
+    pub const TUNED: Self = Self {
+        jitter_m: 0.000_18,
+        drift_m_per_s: 0.000_22,
+        floor: 0.01,
+        link_sigma: 0.01,
+    };
+
+    /// Refuses a negative or non-finite variance, and a floor of 0 (a stereo frame would
+    /// then override the chain entirely, and two of them divide 0 by 0).
+    pub fn validate(&self) -> Result<(), DdsoError> {
+        let non_negative = |x: f64| x.is_finite() && x >= 0.0;
+        if non_negative(self.jitter_m)
+            && non_negative(self.drift_m_per_s)
+            && non_negative(self.link_sigma)
+            && self.floor.is_finite()
+            && self.floor > 0.0
+        {
+            return Ok(());
+        }
+        Err(DdsoError::Config(format!(
+            "stereo chain: stereo_filter_jitter (m), stereo_filter_drift (m/s) and \
+             stereo_filter_link must be at least 0 and stereo_filter_floor above 0, not \
+             {} m, {} m/s, {} and {}",
+            self.jitter_m, self.drift_m_per_s, self.link_sigma, self.floor
+        )))
+    }
+
+    /// A stereo frame's variance (log scale) for baseline `baseline_m` over `dt_s`.
+    pub fn stereo_variance(&self, baseline_m: f64, dt_s: f64) -> f64 {
+        (self.jitter_m / baseline_m).powi(2)
+            + (self.drift_m_per_s * dt_s / baseline_m).powi(2)
+            + self.floor.powi(2)
     }
 }
 
@@ -226,6 +291,19 @@ impl StereoChainConfig {
             return Err(DdsoError::Config(format!(
                 "stereo chain: stereo_prior_range must be a factor above 1, not {r}"
             )));
+        }
+        if let Some(f) = &self.filter {
+            f.validate()?;
+            if self.link != ChainLink::FixedStep {
+                return bad("stereo_filter carries each frame's scale along fixed_step \
+                     links; set chain_link: fixed_step");
+            }
+            if self.vote_window > 0 {
+                return bad(
+                    "stereo_filter and stereo_vote_window are two ways to combine \
+                     stereo frames; set one",
+                );
+            }
         }
         if self.highlight_threshold > 256 {
             return bad("highlight_threshold must be 0–256 (256: no highlight mask)");
@@ -371,6 +449,9 @@ pub struct FrameScale {
     /// With `vote_window`, how many stereo frames' scales the scale is the median of (its
     /// own included); 0 without a vote (a stereo frame's scale is then its own).
     pub votes: u32,
+    /// With `filter`, the filter's standard deviation of the log scale (a fraction of
+    /// the scale); a stereo frame's scale is then the filtered one, its own in `source`.
+    pub sigma: Option<f64>,
 }
 
 /// A frame the chain keeps for later references and links.
@@ -383,6 +464,8 @@ struct Held {
     stereo_scale: Option<f64>,
     /// With `vote_window`: the stereo scales carried to it, by stereo frame.
     votes: Vec<Vote>,
+    /// With `filter`: the filter's log scale and its variance.
+    filtered: Option<(f64, f64)>,
 }
 
 /// A stereo frame's scale carried to a later frame.
@@ -492,6 +575,7 @@ impl StereoChain {
                 .last_stereo_index
                 .map_or(u32::MAX, |s| (index - s).min(u32::MAX as usize) as u32),
             votes: 0,
+            sigma: None,
         };
         let previous_scale = self
             .held
@@ -501,6 +585,8 @@ impl StereoChain {
         let prior = self.prior_stereo.as_ref().zip(previous_scale);
         let stereo_cfg = prior.map_or(&self.cfg.stereo, |p| p.0);
         let mut reference_index = None;
+        // The stereo frame's smoothed baseline (m) and the time to its reference (s).
+        let mut stereo_baseline = None;
         if index.is_multiple_of(self.cfg.stereo_every)
             && whole(frame.stamp_ns)
             && let Some((reference, motion)) =
@@ -522,6 +608,10 @@ impl StereoChain {
             });
             result.links = 0;
             reference_index = Some(reference.index);
+            stereo_baseline = Some((
+                motion.translation.vector.norm(),
+                (frame.stamp_ns - reference.frame.stamp_ns) as f64 * 1e-9,
+            ));
         }
         if reference_index.is_some() {
             self.last_reference_index = reference_index;
@@ -532,7 +622,22 @@ impl StereoChain {
         } else {
             Vec::new()
         };
+        let filtered = self.cfg.filter.and_then(|f| {
+            let measured = stereo_scale
+                .zip(stereo_baseline)
+                .map(|(s, (b, dt))| (s.ln(), f.stereo_variance(b, dt)));
+            self.filter(
+                index,
+                &frame,
+                &f,
+                measured,
+                previous_scale,
+                &motion_to,
+                &mut result,
+            )
+        });
         if result.scale.is_none()
+            && self.cfg.filter.is_none()
             && let Some((from, scale_j)) = self.link(index)
             && let Some(motion) = motion_to(from)
         {
@@ -562,6 +667,7 @@ impl StereoChain {
             scale: result.scale,
             stereo_scale,
             votes,
+            filtered,
         });
         let keep = self
             .cfg
@@ -714,6 +820,60 @@ impl StereoChain {
         result.scale = Some(median.exp());
         result.votes = votes.len() as u32;
         votes
+    }
+
+    /// `filter`'s step for frame `index`: the filtered log scale of the frame
+    /// `chain_step` back carried here through its link (the link's ratio read at that
+    /// scale, its variance grown by `link_sigma`²), updated by the frame's own stereo
+    /// scale `measured` (log scale, variance). The link's pixels are placed with the
+    /// previous frame's scale, as the chain's are (`guess`: five frames back is a few
+    /// percent further off where the scale changes along the sequence). Sets `result`'s
+    /// scale and returns the frame's state; None where neither exists.
+    #[allow(clippy::too_many_arguments)]
+    fn filter(
+        &self,
+        index: usize,
+        frame: &StereoFrame,
+        f: &StereoFilter,
+        measured: Option<(f64, f64)>,
+        previous_scale: Option<f64>,
+        motion_to: &dyn Fn(&Held) -> Option<Isometry3<f64>>,
+        result: &mut FrameScale,
+    ) -> Option<(f64, f64)> {
+        let predicted = self
+            .held_back(index, self.cfg.chain_step)
+            .and_then(|parent| {
+                let (x, p) = parent.filtered?;
+                let motion = motion_to(parent)?;
+                let s = chain_scale(
+                    &self.cam,
+                    &frame.depth,
+                    &parent.frame.depth,
+                    &motion,
+                    x.exp(),
+                    previous_scale.unwrap_or(x.exp()),
+                    self.cfg.chain_stride,
+                    self.cfg.min_chain_pixels,
+                )?;
+                Some((parent.frame.stamp_ns, s.ln(), p + f.link_sigma.powi(2)))
+            });
+        let state = match (predicted, measured) {
+            (Some((_, x, p)), Some((z, r))) => {
+                let gain = p / (p + r);
+                Some((x + gain * (z - x), (1.0 - gain) * p))
+            }
+            (Some((_, x, p)), None) => Some((x, p)),
+            (None, Some(m)) => Some(m),
+            (None, None) => None,
+        };
+        if measured.is_none()
+            && let Some((from_ns, ..)) = predicted
+        {
+            result.source = Some(ScaleSource::Chained { from_ns });
+        }
+        result.scale = state.map(|(x, _)| x.exp());
+        result.sigma = state.map(|(_, p)| p.sqrt());
+        state
     }
 
     /// The link for frame `index` ([`ChainLink`]), if that frame has a scale.

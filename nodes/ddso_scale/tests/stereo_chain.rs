@@ -4,8 +4,8 @@
 //! kinematics, drops (and counts) what overflows, and refuses bad input by name.
 
 use ddso_scale::stereo_chain::{
-    ChainLink, FrameScale, ScaleSource, StereoChain, StereoChainConfig, StereoFrame, StereoStream,
-    chain_scale,
+    ChainLink, FrameScale, ScaleSource, StereoChain, StereoChainConfig, StereoFilter, StereoFrame,
+    StereoStream, chain_scale,
 };
 use ddso_scale::{PoseHistory, StampedPose};
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion};
@@ -727,4 +727,193 @@ fn a_vote_of_the_stereo_frames_outvotes_one_bad_baseline() {
     }
     // Before any stereo frame there is nothing to vote with.
     assert!(voted[..8].iter().all(|f| f.scale.is_none() && f.votes == 0));
+}
+
+#[test]
+fn a_filter_weighs_a_jittered_baseline_against_the_scale_carried_to_it() {
+    // The vote test's sequence: frame 28's kinematic pose 0.4 mm off along x (a stereo
+    // frame whose fixed-step chain, 8, 13, …, 23, already carries a scale).
+    const N: usize = 48;
+    const BAD: usize = 28;
+    let pose = |i: usize| {
+        Isometry3::from_parts(
+            Translation3::new(0.0005 * i as f64, 0.0001 * i as f64, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.001 * i as f64, 0.0),
+        )
+    };
+    let (frames, _) = render_along((0..N).map(pose));
+    let mut kinematics = PoseHistory::new(1000);
+    for (i, f) in frames.iter().enumerate() {
+        let jitter = if i == BAD { 0.0004 } else { 0.0 };
+        kinematics
+            .push(StampedPose {
+                stamp_ns: f.0,
+                pose: Translation3::new(jitter, 0.0, 0.0) * pose(i),
+            })
+            .expect("a pose");
+    }
+    let config = |filter: Option<StereoFilter>| StereoChainConfig {
+        stereo_every: 4,
+        smoothing_samples: 0,
+        filter,
+        ..StereoChainConfig::default()
+    };
+    let error = |f: &FrameScale, i: usize| f.scale.map(|s| s / frames[i].3 - 1.0);
+    let chain = run_chain(&frames, &kinematics, &config(None));
+    let bad = error(&chain[BAD], BAD).expect("a stereo scale at the bad frame");
+    assert!(bad.abs() > 0.05, "the bad baseline gives {bad:+.3}");
+
+    let f = StereoFilter::TUNED;
+    let filtered = run_chain(&frames, &kinematics, &config(Some(f)));
+    let own = |x: &FrameScale| match x.source {
+        Some(ScaleSource::Stereo { stereo, .. }) => Some(stereo.scale),
+        _ => None,
+    };
+    let step = StereoChainConfig::default().chain_step;
+    for (i, x) in filtered.iter().enumerate() {
+        // Stereo does not depend on the chain's scale (no prior range): the filter
+        // takes the same stereo frames, and keeps each one's own scale in its source.
+        assert_eq!(own(x), own(&chain[i]), "frame {i}");
+        let Some(scale) = x.scale else {
+            assert!(x.sigma.is_none(), "frame {i}: {x:?}");
+            continue;
+        };
+        let sigma = x.sigma.expect("a filtered frame has a sigma");
+        let parent = (i >= step)
+            .then(|| &filtered[i - step])
+            .filter(|p| p.scale.is_some());
+        // What the frame `step` back carries here, recomputed through the public link,
+        // its pixels placed with the previous frame's scale.
+        let carried = parent.map(|p| {
+            let s_p = p.scale.expect("a parent with a scale");
+            let sigma_p = p.sigma.expect("a filtered parent has a sigma");
+            let guess = filtered[i - 1].scale.unwrap_or(s_p);
+            let motion = kinematics
+                .smoothed_relative(frames[i - step].0, frames[i].0, 0)
+                .expect("kinematics at both frames");
+            let s = chain_scale(
+                &camera(),
+                &frames[i].2,
+                &frames[i - step].2,
+                &motion,
+                s_p,
+                guess,
+                4,
+                100,
+            )
+            .expect("the link holds on the plane");
+            (s.ln(), sigma_p.powi(2) + f.link_sigma.powi(2))
+        });
+        match (carried, own(x)) {
+            (Some((x_c, p)), Some(z)) => {
+                // The update, re-derived: its variance r from the baseline to the
+                // reference, the gain p / (p + r), the posterior (1 − gain)·p.
+                let Some(ScaleSource::Stereo { reference_ns, .. }) = x.source else {
+                    unreachable!()
+                };
+                let motion = kinematics
+                    .smoothed_relative(reference_ns, frames[i].0, 0)
+                    .expect("kinematics");
+                let dt = (frames[i].0 - reference_ns) as f64 * 1e-9;
+                let r = f.stereo_variance(motion.translation.vector.norm(), dt);
+                let gain = p / (p + r);
+                let expected = x_c + gain * (z.ln() - x_c);
+                assert!(
+                    (scale.ln() - expected).abs() < 1e-9,
+                    "frame {i}: {scale} vs {}",
+                    expected.exp()
+                );
+                assert!(
+                    (sigma.powi(2) - (1.0 - gain) * p).abs() < 1e-12,
+                    "frame {i}"
+                );
+            }
+            (Some((x_c, p)), None) => {
+                assert!((scale.ln() - x_c).abs() < 1e-9, "frame {i}");
+                assert!((sigma.powi(2) - p).abs() < 1e-12, "frame {i}");
+                assert!(
+                    matches!(x.source, Some(ScaleSource::Chained { from_ns }) if from_ns == frames[i - step].0)
+                );
+            }
+            (None, Some(z)) => assert_eq!(scale, z, "frame {i}: the first of its chain"),
+            (None, None) => panic!("frame {i} has a scale from nowhere: {x:?}"),
+        }
+    }
+    // The jittered frame's own scale (about 6.5 mm to its reference over 0.52 s:
+    // variance (0.18/6.5)² + (0.22/12.5)² + 1 %², σ ≈ 3.4 %) meets the scale carried from
+    // frame 8, the last stereo frame of its fixed-step chain, through four links (frame
+    // 8's 4 mm over 0.32 s, σ ≈ 4.9 %, plus four link variances of 1 %²): the gain is
+    // about 0.7, so the filter keeps about 0.7 of the jitter's error, and the frames
+    // chained from it carry that. [0.55, 0.85] leaves room for the error the carried
+    // scale brings (0.1–0.2 %) and the stereo frames referenced to the jittered pose.
+    let worst_after = (BAD..N)
+        .filter_map(|i| error(&filtered[i], i))
+        .fold(0.0f64, |m, e| m.max(e.abs()));
+    let worst_chain = (BAD..N)
+        .filter_map(|i| error(&chain[i], i))
+        .fold(0.0f64, |m, e| m.max(e.abs()));
+    assert!(
+        (0.55 * worst_chain..0.85 * worst_chain).contains(&worst_after),
+        "filtered frames from {BAD} on are up to {worst_after:.4} off; the chain's {worst_chain:.4}"
+    );
+    // With links that carry nothing (a huge link variance) a stereo frame's scale is its own.
+    let forgetful = run_chain(
+        &frames,
+        &kinematics,
+        &config(Some(StereoFilter {
+            link_sigma: 10.0,
+            ..f
+        })),
+    );
+    for (i, x) in forgetful.iter().enumerate() {
+        if let Some(z) = own(x) {
+            assert!(
+                (x.scale.expect("a stereo frame has a scale") / z - 1.0).abs() < 1e-4,
+                "frame {i}: {x:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_filter_that_cannot_run_is_refused_by_name() {
+    let f = StereoFilter::TUNED;
+    for (cfg, name) in [
+        (
+            StereoChainConfig {
+                filter: Some(StereoFilter { floor: 0.0, ..f }),
+                ..StereoChainConfig::default()
+            },
+            "stereo_filter_floor",
+        ),
+        (
+            StereoChainConfig {
+                filter: Some(StereoFilter {
+                    jitter_m: f64::NAN,
+                    ..f
+                }),
+                ..StereoChainConfig::default()
+            },
+            "stereo_filter_jitter",
+        ),
+        (
+            StereoChainConfig {
+                filter: Some(f),
+                vote_window: 30,
+                ..StereoChainConfig::default()
+            },
+            "stereo_vote_window",
+        ),
+        (
+            StereoChainConfig {
+                filter: Some(f),
+                link: ChainLink::LatestStereo,
+                ..StereoChainConfig::default()
+            },
+            "fixed_step",
+        ),
+    ] {
+        let e = StereoChain::new(camera(), cfg).expect_err(name).to_string();
+        assert!(e.contains(name), "{name}: {e}");
+    }
 }

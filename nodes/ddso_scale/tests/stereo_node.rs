@@ -169,8 +169,9 @@ fn stereo_scale_of_the_shipped_bag() {
     }
     // A prior range that is no widening factor, a reference rule the node does not know,
     // a negative offset margin, no allowed offset error, a negative least reference
-    // speed, a scale model it does not know, a negative position ridge or a negative
-    // vote window: refused at start, by name.
+    // speed, a scale model it does not know, a negative position ridge, a negative
+    // vote window, or filter variances that cannot be (even with the filter off): refused
+    // at start, by name.
     for (param, name) in [
         ("stereo_prior_range:=0.8", "stereo_prior_range"),
         ("stereo_reference_rule:=newest", "stereo_reference_rule"),
@@ -189,6 +190,8 @@ fn stereo_scale_of_the_shipped_bag() {
         ("stereo_scale_model:=cubic", "stereo_scale_model"),
         ("stereo_position_ridge:=-0.01", "stereo_position_ridge"),
         ("stereo_vote_window:=-30", "stereo_vote_window"),
+        ("stereo_filter_floor:=0.0", "stereo_filter_floor"),
+        ("stereo_filter_link:=-0.01", "stereo_filter_link"),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
             .args(["--input", input.to_str().expect("utf8")])

@@ -1429,9 +1429,38 @@ fn stereo_chain_frames(
         vote_window: std::env::var("STEREO_VOTE")
             .ok()
             .map_or(d.vote_window, |v| v.parse().expect("STEREO_VOTE: frames")),
+        // `STEREO_FILTER=tuned|off|a_mm,c_mm_per_s,r0,q` for the tuning printouts (the
+        // filter of each chain's stereo frames, `StereoFilter`).
+        filter: std::env::var("STEREO_FILTER")
+            .ok()
+            .map_or(d.filter, |v| filter_setting(&v)),
         ..d
     };
     run_stereo_chain(scene, kinematics, offset, &cfg)
+}
+
+/// A `StereoFilter` as the printouts' settings spell it: `tuned` (its shipped numbers),
+/// `off`, or `a_mm,c_mm_per_s,r0,q` (jitter in mm, drift in mm/s, floor and link as
+/// fractions).
+fn filter_setting(text: &str) -> Option<ddso_scale::stereo_chain::StereoFilter> {
+    use ddso_scale::stereo_chain::StereoFilter;
+    match text.trim() {
+        "off" => None,
+        "tuned" => Some(StereoFilter::TUNED),
+        numbers => {
+            let v: Vec<f64> = numbers
+                .split(['/', ','])
+                .map(|x| x.trim().parse().expect("a filter: tuned, off or a,c,r0,q"))
+                .collect();
+            assert_eq!(v.len(), 4, "a filter: tuned, off or a,c,r0,q, not {text:?}");
+            Some(StereoFilter {
+                jitter_m: v[0] * 1e-3,
+                drift_m_per_s: v[1] * 1e-3,
+                floor: v[2],
+                link_sigma: v[3],
+            })
+        }
+    }
 }
 
 /// The chain over a scene's frames with `cfg`, one result per frame.
@@ -1893,6 +1922,18 @@ fn stereo_min_reference_speed_on_a_fresh_block() {
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn stereo_scale_model_on_a_fresh_block() {
     print_fatty_block(seeds::TEST.start + 611);
+}
+
+/// The same on a block never run before, 5621–5628, scored once with and once without
+/// the filter of each chain's stereo frames (`stereo_filter`, its numbers fitted and its
+/// rule for shipping written down on the tuning scenes before the run; printed; `cargo
+/// test -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// stereo_filter_on_a_fresh_block`, as shipped and with `STEREO_FILTER=tuned`;
+/// `STEREO_DENSE=off`; ADR 0024).
+#[test]
+#[ignore = "printout (one tracking per scene, 8 scenes)"]
+fn stereo_filter_on_a_fresh_block() {
+    print_fatty_block(seeds::TEST.start + 621);
 }
 
 /// Where a stereo frame's scale error comes from (printed; `cargo test -p
@@ -3398,16 +3439,19 @@ fn score_summary(got: &[PerFrameScore]) -> String {
 struct ChainVariant {
     label: String,
     vote_window: usize,
+    filter: Option<ddso_scale::stereo_chain::StereoFilter>,
 }
 
 impl ChainVariant {
-    /// `vote=frames` (the rest as shipped; ADR 0023's weak-stereo patch adds `baseline=mm`
-    /// and `speed=mm/s`).
+    /// `vote=frames`, `filter=tuned|off|a/c/r0/q` ([`filter_setting`] with `/` between the
+    /// numbers); the rest as shipped (ADR 0023's weak-stereo patch adds `baseline=mm` and
+    /// `speed=mm/s`).
     fn parse(text: &str) -> Self {
         let d = ddso_scale::stereo_chain::StereoChainConfig::default();
         let mut v = Self {
             label: text.trim().to_owned(),
             vote_window: d.vote_window,
+            filter: d.filter,
         };
         for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             let (key, value) = part
@@ -3420,7 +3464,8 @@ impl ChainVariant {
             };
             match key {
                 "vote" => v.vote_window = number() as usize,
-                other => panic!("STEREO_VARIANTS: vote, not {other:?}"),
+                "filter" => v.filter = filter_setting(value),
+                other => panic!("STEREO_VARIANTS: vote or filter, not {other:?}"),
             }
         }
         v
@@ -3441,6 +3486,7 @@ impl ChainVariant {
     ) -> ddso_scale::stereo_chain::StereoChainConfig {
         ddso_scale::stereo_chain::StereoChainConfig {
             vote_window: self.vote_window,
+            filter: self.filter,
             ..base.clone()
         }
     }
