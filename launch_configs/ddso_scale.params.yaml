@@ -115,8 +115,10 @@
     # back carries its filtered scale through the link, with variance growing by
     # stereo_filter_link² a link, and a stereo frame's own scale updates it with variance
     # (jitter / b)² + (drift · dt / b)² + floor², b its smoothed kinematic baseline (m)
-    # and dt the time to its reference (s): short and slow baselines move it less. The
-    # four numbers were fitted on the tuning scenes (ADR 0024).
+    # and dt the time to its reference (s): short and slow baselines move it less
+    # (stereo_vote_window must be 0). The four numbers were read off the tuning scenes'
+    # stereo errors by baseline (ADR 0023). Off: it passed its rule on the tuning scenes
+    # and failed it on a fresh block, one sequence fewer within 3 % (ADR 0024).
     stereo_filter: false
     stereo_filter_jitter: 0.00018
     stereo_filter_drift: 0.00022
