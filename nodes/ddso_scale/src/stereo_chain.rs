@@ -155,8 +155,10 @@ pub struct StereoFilter {
 }
 
 impl StereoFilter {
-    /// The fit of `stereo_error_by_baseline` on the tuning scenes (ADR 0024): 0.18 mm
-    /// of jitter, 0.22 mm/s of drift, a 1 % floor, and 1 % a link.
+    /// Read off the tuning scenes' stereo errors by baseline and speed (printout
+    /// `stereo_error_by_baseline`, ADR 0023), not fitted further: 0.18 mm of jitter,
+    /// 0.22 mm/s of drift, a 1 % floor, and 1 % a link. The node's defaults for its
+    /// `stereo_filter_*` parameters; the filter itself is off (ADR 0024).
     pub const TUNED: Self = Self {
         jitter_m: 0.000_18,
         drift_m_per_s: 0.000_22,

@@ -1439,7 +1439,7 @@ fn stereo_chain_frames(
     run_stereo_chain(scene, kinematics, offset, &cfg)
 }
 
-/// A `StereoFilter` as the printouts' settings spell it: `tuned` (its shipped numbers),
+/// A `StereoFilter` as the printouts' settings spell it: `tuned` (its default numbers),
 /// `off`, or `a_mm,c_mm_per_s,r0,q` (jitter in mm, drift in mm/s, floor and link as
 /// fractions).
 fn filter_setting(text: &str) -> Option<ddso_scale::stereo_chain::StereoFilter> {
@@ -1925,7 +1925,7 @@ fn stereo_scale_model_on_a_fresh_block() {
 }
 
 /// The same on a block never run before, 5621–5628, scored once with and once without
-/// the filter of each chain's stereo frames (`stereo_filter`, its numbers fitted and its
+/// the filter of each chain's stereo frames (`stereo_filter`, its numbers read off and its
 /// rule for shipping written down on the tuning scenes before the run; printed; `cargo
 /// test -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
 /// stereo_filter_on_a_fresh_block`, as shipped and with `STEREO_FILTER=tuned`;
