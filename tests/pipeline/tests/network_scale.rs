@@ -1391,6 +1391,16 @@ fn stereo_chain_frames(
             ..d.stereo.clone()
         },
         stereo_every,
+        // `STEREO_LOOKBACK=frames` and `STEREO_MIN_BASELINE_MM=mm` for the tuning printouts
+        // (how far back, and how far away, a stereo reference may be; ADR 0024).
+        lookback: std::env::var("STEREO_LOOKBACK")
+            .ok()
+            .map_or(d.lookback, |v| v.parse().expect("STEREO_LOOKBACK: frames")),
+        min_baseline_m: std::env::var("STEREO_MIN_BASELINE_MM")
+            .ok()
+            .map_or(d.min_baseline_m, |v| {
+                v.parse::<f64>().expect("STEREO_MIN_BASELINE_MM: mm") * 1e-3
+            }),
         // `STEREO_LINK=fixed_step|latest_stereo` for the tuning printouts.
         link: std::env::var("STEREO_LINK")
             .ok()
