@@ -660,23 +660,20 @@ fn a_reference_slower_than_the_least_speed_is_not_taken() {
     );
 }
 
-#[test]
-fn a_vote_of_the_stereo_frames_outvotes_one_bad_baseline() {
-    // 48 frames of `sequence`'s motion; the kinematics put frame 24 0.4 mm further along
-    // x than it was (one sample's jitter), so that its stereo baseline, and those that
-    // take it as reference, are 0.4 mm off a few mm: its scale ~10 % off.
-    const N: usize = 48;
-    const BAD: usize = 24;
+/// `n` frames of a slow sideways motion (0.5 mm a frame) rendered along the true poses,
+/// and kinematics that put frame `bad` 0.4 mm further along x than it was (one sample's
+/// jitter), so that its stereo baseline, and those that take it as reference, are off.
+fn jittered_sequence(n: usize, bad: usize) -> (Vec<SequenceFrame>, PoseHistory) {
     let pose = |i: usize| {
         Isometry3::from_parts(
             Translation3::new(0.0005 * i as f64, 0.0001 * i as f64, 0.0),
             UnitQuaternion::from_euler_angles(0.0, 0.001 * i as f64, 0.0),
         )
     };
-    let (frames, _) = render_along((0..N).map(pose));
+    let (frames, _) = render_along((0..n).map(pose));
     let mut kinematics = PoseHistory::new(1000);
     for (i, f) in frames.iter().enumerate() {
-        let jitter = if i == BAD { 0.0004 } else { 0.0 };
+        let jitter = if i == bad { 0.0004 } else { 0.0 };
         kinematics
             .push(StampedPose {
                 stamp_ns: f.0,
@@ -684,6 +681,17 @@ fn a_vote_of_the_stereo_frames_outvotes_one_bad_baseline() {
             })
             .expect("a pose");
     }
+    (frames, kinematics)
+}
+
+#[test]
+fn a_vote_of_the_stereo_frames_outvotes_one_bad_baseline() {
+    // 48 frames of `sequence`'s motion; the kinematics put frame 24 0.4 mm further along
+    // x than it was (one sample's jitter), so that its stereo baseline, and those that
+    // take it as reference, are 0.4 mm off a few mm: its scale ~10 % off.
+    const N: usize = 48;
+    const BAD: usize = 24;
+    let (frames, kinematics) = jittered_sequence(N, BAD);
     let run = |vote_window: usize| {
         let cfg = StereoChainConfig {
             stereo_every: 4,
@@ -735,23 +743,7 @@ fn a_filter_weighs_a_jittered_baseline_against_the_scale_carried_to_it() {
     // frame whose fixed-step chain, 8, 13, …, 23, already carries a scale).
     const N: usize = 48;
     const BAD: usize = 28;
-    let pose = |i: usize| {
-        Isometry3::from_parts(
-            Translation3::new(0.0005 * i as f64, 0.0001 * i as f64, 0.0),
-            UnitQuaternion::from_euler_angles(0.0, 0.001 * i as f64, 0.0),
-        )
-    };
-    let (frames, _) = render_along((0..N).map(pose));
-    let mut kinematics = PoseHistory::new(1000);
-    for (i, f) in frames.iter().enumerate() {
-        let jitter = if i == BAD { 0.0004 } else { 0.0 };
-        kinematics
-            .push(StampedPose {
-                stamp_ns: f.0,
-                pose: Translation3::new(jitter, 0.0, 0.0) * pose(i),
-            })
-            .expect("a pose");
-    }
+    let (frames, kinematics) = jittered_sequence(N, BAD);
     let config = |filter: Option<StereoFilter>| StereoChainConfig {
         stereo_every: 4,
         smoothing_samples: 0,
