@@ -59,7 +59,11 @@
     # the other frames (and stereo frames without parallax) take the scale of an earlier
     # frame carried through the motion and the two depths: with chain_link fixed_step the
     # frame chain_step back (keep stereo_every and chain_step without a common factor),
-    # with latest_stereo the latest stereo frame within chain_step. Specular highlights
+    # with latest_stereo the latest stereo frame within chain_step, with
+    # fixed_step_or_nearest the frame chain_step back where it has a scale, else the
+    # newest frame with one within chain_step (a scale on 86 % of the tuning scenes'
+    # frames against 76 %, but each frame a little further from its own truth; ADR
+    # 0025). Specular highlights
     # (any channel ≥ highlight_threshold, dilated by highlight_dilation px) are not
     # matched. input_binning: 1280×1024 frames are matched at 320×256 with 4. Frames wait
     # for the time offset at most max_waiting_frames (300 online, 2000 offline when not

@@ -235,6 +235,98 @@ pub struct StereoScale {
     pub spread: f64,
 }
 
+/// Why one pixel found no scale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum PixelMiss {
+    /// Its patch holds a specular highlight.
+    Glare,
+    /// Its patch is too flat (`min_texture`).
+    Flat,
+    /// No scale of the search lands its patch inside the reference image.
+    OutOfView,
+    /// The best match is below `min_zncc`.
+    Weak,
+    /// The best match is the search's first or last scale (the answer may lie beyond).
+    AtSearchEdge,
+    /// Another match elsewhere on the epipolar line is as good (`min_margin`).
+    Ambiguous,
+    /// The scale moves the landing pixel too little to be read (`min_parallax_px`).
+    NoParallax,
+}
+
+/// What became of the pixels one sweep tried, by the first test each failed: where a
+/// frame's stereo fails, which of the matching's tests left it too few pixels.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PixelTally {
+    pub matched: usize,
+    /// No valid relative depth.
+    pub no_depth: usize,
+    pub glare: usize,
+    /// Below `min_texture`.
+    pub flat: usize,
+    /// No scale of the search lands the patch inside the reference image.
+    pub out_of_view: usize,
+    /// Best match below `min_zncc`.
+    pub weak: usize,
+    /// Best match at the first or last scale searched.
+    pub at_search_edge: usize,
+    /// A rival match elsewhere on the epipolar line (`min_margin`).
+    pub ambiguous: usize,
+    /// Too little parallax (`min_parallax_px`).
+    pub no_parallax: usize,
+}
+
+impl PixelTally {
+    fn count(&mut self, miss: PixelMiss) {
+        *match miss {
+            PixelMiss::Glare => &mut self.glare,
+            PixelMiss::Flat => &mut self.flat,
+            PixelMiss::OutOfView => &mut self.out_of_view,
+            PixelMiss::Weak => &mut self.weak,
+            PixelMiss::AtSearchEdge => &mut self.at_search_edge,
+            PixelMiss::Ambiguous => &mut self.ambiguous,
+            PixelMiss::NoParallax => &mut self.no_parallax,
+        } += 1;
+    }
+
+    /// Every pixel tried.
+    pub fn tried(&self) -> usize {
+        self.matched
+            + self.no_depth
+            + self.glare
+            + self.flat
+            + self.out_of_view
+            + self.weak
+            + self.at_search_edge
+            + self.ambiguous
+            + self.no_parallax
+    }
+
+    /// The two tallies added (over frames).
+    pub fn add(&mut self, other: &Self) {
+        self.matched += other.matched;
+        self.no_depth += other.no_depth;
+        self.glare += other.glare;
+        self.flat += other.flat;
+        self.out_of_view += other.out_of_view;
+        self.weak += other.weak;
+        self.at_search_edge += other.at_search_edge;
+        self.ambiguous += other.ambiguous;
+        self.no_parallax += other.no_parallax;
+    }
+}
+
+/// Why a frame's kinematic stereo gave no scale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MatchMiss {
+    /// The relative depth has no valid pixel.
+    NoDepth,
+    /// The coarse pass (no prior) matched fewer than 10 pixels; its tally.
+    Coarse(PixelTally),
+    /// The search matched fewer than `min_pixels`; its tally.
+    TooFewPixels(PixelTally),
+}
+
 /// One frame pair to sweep.
 struct Sweep<'a> {
     cam: &'a Camera,
@@ -261,7 +353,7 @@ impl Sweep<'_> {
         d: f64,
         grid: &[f64],
         scratch: &mut Scratch,
-    ) -> Option<f64> {
+    ) -> Result<f64, PixelMiss> {
         let Self {
             cam,
             target,
@@ -278,7 +370,7 @@ impl Sweep<'_> {
             for dx in -r..=r {
                 let i = (v as isize + dy) as usize * w + (u as isize + dx) as usize;
                 if target.glare[i] {
-                    return None;
+                    return Err(PixelMiss::Glare);
                 }
                 patch.push(target.grey[i]);
             }
@@ -291,7 +383,7 @@ impl Sweep<'_> {
             norm += *p * *p;
         }
         if f64::from((norm / n).sqrt()) < cfg.min_texture {
-            return None;
+            return Err(PixelMiss::Flat);
         }
         let norm = norm.sqrt();
         // The point at scale c lands at c·a + t in frame j.
@@ -332,11 +424,30 @@ impl Sweep<'_> {
         let (best, &top) = scores
             .iter()
             .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))?;
-        if top < cfg.min_zncc || best == 0 || best + 1 == grid.len() {
-            return None;
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .ok_or(PixelMiss::OutOfView)?;
+        // −1 is what a scale whose patch leaves the reference image (or lands on a flat
+        // one) scores; every scale scoring it is no overlap, not a weak match.
+        if top <= -1.0 {
+            return Err(PixelMiss::OutOfView);
         }
-        let at = land(grid[best])?;
+        if top < cfg.min_zncc {
+            return Err(PixelMiss::Weak);
+        }
+        // Parallax before the search's edge: a pixel whose landing does not move with
+        // the scale scores alike at every scale, and its best is then any of them.
+        let c = grid[best];
+        let (p0, p1) = (
+            land(c / 1.1).ok_or(PixelMiss::OutOfView)?,
+            land(c * 1.1).ok_or(PixelMiss::OutOfView)?,
+        );
+        if ((p1.0 - p0.0).powi(2) + (p1.1 - p0.1).powi(2)).sqrt() < cfg.min_parallax_px {
+            return Err(PixelMiss::NoParallax);
+        }
+        if best == 0 || best + 1 == grid.len() {
+            return Err(PixelMiss::AtSearchEdge);
+        }
+        let at = land(grid[best]).ok_or(PixelMiss::OutOfView)?;
         let rival = grid
             .iter()
             .zip(scores.iter())
@@ -346,12 +457,7 @@ impl Sweep<'_> {
             .map(|(_, s)| *s)
             .fold(-1.0f64, f64::max);
         if top - rival < cfg.min_margin {
-            return None;
-        }
-        let c = grid[best];
-        let (p0, p1) = (land(c / 1.1)?, land(c * 1.1)?);
-        if ((p1.0 - p0.0).powi(2) + (p1.1 - p0.1).powi(2)).sqrt() < cfg.min_parallax_px {
-            return None;
+            return Err(PixelMiss::Ambiguous);
         }
         // A parabola through the three scores about the best, in log scale.
         let (sm, sp) = (scores[best - 1], scores[best + 1]);
@@ -361,32 +467,37 @@ impl Sweep<'_> {
         } else {
             0.0
         };
-        Some(c * (grid[best + 1] / c).powf(shift))
+        Ok(c * (grid[best + 1] / c).powf(shift))
     }
 
-    /// The matched pixels on a grid of pixels and scales.
-    fn run(&self, grid: &[f64], stride: usize) -> Vec<PixelMatch> {
+    /// The matched pixels on a grid of pixels and scales, and what became of every pixel
+    /// tried.
+    fn run(&self, grid: &[f64], stride: usize) -> (Vec<PixelMatch>, PixelTally) {
         let r = self.cfg.patch_radius;
         let (w, h) = (self.target.width, self.target.height);
         let mut scratch = Scratch::default();
         let mut out = Vec::new();
+        let mut tally = PixelTally::default();
         for v in (r..h - r).step_by(stride.max(1)) {
             for u in (r..w - r).step_by(stride.max(1)) {
                 let d = f64::from(self.depth[v * w + u]);
                 if !(d.is_finite() && d > 0.0) {
+                    tally.no_depth += 1;
                     continue;
                 }
-                if let Some(scale) = self.match_pixel((u, v), d, grid, &mut scratch) {
-                    out.push(PixelMatch {
+                match self.match_pixel((u, v), d, grid, &mut scratch) {
+                    Ok(scale) => out.push(PixelMatch {
                         u,
                         v,
                         relative_depth: d,
                         scale,
-                    });
+                    }),
+                    Err(miss) => tally.count(miss),
                 }
             }
         }
-        out
+        tally.matched = out.len();
+        (out, tally)
     }
 }
 
@@ -423,10 +534,24 @@ pub fn frame_scale(
     prior: Option<f64>,
     cfg: &StereoConfig,
 ) -> Result<Option<StereoScale>, DdsoError> {
-    let Some((matched, m)) = frame_matches(cam, target, depth, reference, t_to_j, prior, cfg)?
-    else {
-        return Ok(None);
-    };
+    Ok(frame_scale_or_miss(cam, target, depth, reference, t_to_j, prior, cfg)?.ok())
+}
+
+/// [`frame_scale`], and where it gives none, why ([`MatchMiss`]).
+pub fn frame_scale_or_miss(
+    cam: &Camera,
+    target: &StereoImage,
+    depth: &[f32],
+    reference: &StereoImage,
+    t_to_j: &Isometry3<f64>,
+    prior: Option<f64>,
+    cfg: &StereoConfig,
+) -> Result<Result<StereoScale, MatchMiss>, DdsoError> {
+    let (matched, m) =
+        match frame_matches_or_miss(cam, target, depth, reference, t_to_j, prior, cfg)? {
+            Ok(f) => (f.matched, f.median_depth),
+            Err(miss) => return Ok(Err(miss)),
+        };
     let w = cam.width as usize;
     let mut scales: Vec<f64> = matched.iter().map(|x| x.scale).collect();
     scales.sort_by(f64::total_cmp);
@@ -446,7 +571,7 @@ pub fn frame_scale(
             scale_over_frame(&matched, depth, w, model, cfg.position_ridge).unwrap_or(at_median)
         }
     };
-    Ok(Some(StereoScale {
+    Ok(Ok(StereoScale {
         scale,
         median_ratio: median,
         relief_slope: slope,
@@ -466,6 +591,34 @@ pub fn frame_matches(
     prior: Option<f64>,
     cfg: &StereoConfig,
 ) -> Result<Option<(Vec<PixelMatch>, f64)>, DdsoError> {
+    Ok(
+        frame_matches_or_miss(cam, target, depth, reference, t_to_j, prior, cfg)?
+            .ok()
+            .map(|f| (f.matched, f.median_depth)),
+    )
+}
+
+/// A frame's matched pixels ([`frame_matches_or_miss`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameMatches {
+    pub matched: Vec<PixelMatch>,
+    /// The relative depth's median over the frame.
+    pub median_depth: f64,
+    /// What became of every pixel the search tried.
+    pub tally: PixelTally,
+}
+
+/// [`frame_matches`] with the search's [`PixelTally`], and where too few pixels match,
+/// why ([`MatchMiss`]).
+pub fn frame_matches_or_miss(
+    cam: &Camera,
+    target: &StereoImage,
+    depth: &[f32],
+    reference: &StereoImage,
+    t_to_j: &Isometry3<f64>,
+    prior: Option<f64>,
+    cfg: &StereoConfig,
+) -> Result<Result<FrameMatches, MatchMiss>, DdsoError> {
     let (w, h) = (cam.width as usize, cam.height as usize);
     for (what, img) in [("image", target), ("reference image", reference)] {
         if img.width != w || img.height != h {
@@ -508,20 +661,17 @@ pub fn frame_matches(
         cfg,
     };
     let Some(m) = crate::median_depth(depth) else {
-        return Ok(None);
+        return Ok(Err(MatchMiss::NoDepth));
     };
     let centre = match prior {
         Some(c) if c.is_finite() && c > 0.0 => c,
         _ => {
             let (lo, hi) = cfg.depth_range_m;
             let grid = log_grid(lo / m, hi / m, cfg.coarse_step);
-            let mut coarse: Vec<f64> = sweep
-                .run(&grid, cfg.coarse_stride)
-                .into_iter()
-                .map(|x| x.scale)
-                .collect();
+            let (coarse, tally) = sweep.run(&grid, cfg.coarse_stride);
+            let mut coarse: Vec<f64> = coarse.into_iter().map(|x| x.scale).collect();
             if coarse.len() < 10 {
-                return Ok(None);
+                return Ok(Err(MatchMiss::Coarse(tally)));
             }
             coarse.sort_by(f64::total_cmp);
             quantile(&coarse, 0.5)
@@ -532,11 +682,15 @@ pub fn frame_matches(
         centre * cfg.search_range,
         cfg.step,
     );
-    let matched = sweep.run(&grid, cfg.stride);
+    let (matched, tally) = sweep.run(&grid, cfg.stride);
     if matched.len() < cfg.min_pixels {
-        return Ok(None);
+        return Ok(Err(MatchMiss::TooFewPixels(tally)));
     }
-    Ok(Some((matched, m)))
+    Ok(Ok(FrameMatches {
+        matched,
+        median_depth: m,
+        tally,
+    }))
 }
 
 /// Ridge on the slope of [`scale_at_median`]'s line, in (log units)² per pixel: it halves the

@@ -221,6 +221,9 @@ impl State {
                 ),
                 None => log::debug!("frame {}: no scale", f.stamp_ns),
             }
+            if let Some(miss) = &f.stereo_miss {
+                log::debug!("frame {}: no stereo scale: {miss}", f.stamp_ns);
+            }
             self.out.publish(stereo_message(f, &self.frame_id))?;
         }
         if let Some(st) = &mut self.stereo {

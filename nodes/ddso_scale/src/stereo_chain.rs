@@ -21,7 +21,9 @@ use std::collections::VecDeque;
 use metriscope_camera::Camera;
 use nalgebra::{Isometry3, Point3};
 
-use crate::kinematic_stereo::{StereoConfig, StereoImage, StereoScale, frame_scale};
+use crate::kinematic_stereo::{
+    MatchMiss, StereoConfig, StereoImage, StereoScale, frame_scale_or_miss,
+};
 use crate::{DdsoError, PoseHistory, StampedPose};
 
 /// The stereo chain's settings: the shipped ones (`launch_configs/ddso_scale.params.yaml`).
@@ -203,6 +205,12 @@ pub enum ChainLink {
     FixedStep,
     /// The latest stereo frame at most `chain_step` back, else the frame `chain_step` back.
     LatestStereo,
+    /// The frame `chain_step` back; where that one has no scale, the newest frame with
+    /// one at most `chain_step` back. With stereo on a few frames the fixed step leaves
+    /// the frames whose chain no stereo frame has reached without a scale (each stereo
+    /// frame seeds one chain of `chain_step`); here every frame after the first scale
+    /// has a frame to link to, and the chains that have one keep their long links.
+    FixedStepOrNearest,
 }
 
 impl std::str::FromStr for ChainLink {
@@ -212,8 +220,10 @@ impl std::str::FromStr for ChainLink {
         match s {
             "fixed_step" => Ok(Self::FixedStep),
             "latest_stereo" => Ok(Self::LatestStereo),
+            "fixed_step_or_nearest" => Ok(Self::FixedStepOrNearest),
             other => Err(format!(
-                "chain_link must be fixed_step or latest_stereo, not {other:?}"
+                "chain_link must be fixed_step, latest_stereo or fixed_step_or_nearest, not \
+                 {other:?}"
             )),
         }
     }
@@ -438,6 +448,93 @@ pub enum ScaleSource {
     Voted { stereo_frames: u32, newest_ns: i64 },
 }
 
+/// Why a frame that stereo was tried on (every `stereo_every`-th) has no stereo scale.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StereoMiss {
+    /// The kinematics do not hold a whole smoothing window about the frame
+    /// (`whole_window`).
+    PartialWindow,
+    /// No earlier frame passed the reference rules.
+    NoReference(ReferenceMiss),
+    /// A reference was found; matching against it failed.
+    Matching(MatchMiss),
+}
+
+/// The first of the reference rules ([`StereoChainConfig`]) that left no candidate, in
+/// the order they are applied.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReferenceMiss {
+    /// No earlier frame is held within `lookback` (the sequence's start).
+    NoEarlierFrame,
+    /// Every one comes less than `reference_spacing` frames after the previous stereo
+    /// frame's reference.
+    Spacing,
+    /// The kinematics (whole smoothing windows) cover none of them.
+    NoKinematics,
+    /// None is `min_baseline_m` away; the longest baseline there was (m).
+    Baseline { longest_m: f64 },
+    /// None moved at `min_reference_speed_m_per_s`.
+    Speed,
+    /// None kept its baseline with the offset `reference_offset_margin_ns` off.
+    OffsetMargin,
+}
+
+impl std::fmt::Display for StereoMiss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::PartialWindow => {
+                write!(
+                    f,
+                    "the kinematics do not hold a whole smoothing window here"
+                )
+            }
+            Self::NoReference(ReferenceMiss::NoEarlierFrame) => {
+                write!(f, "no earlier frame within the lookback")
+            }
+            Self::NoReference(ReferenceMiss::Spacing) => write!(
+                f,
+                "every earlier frame is too close to the previous stereo frame's reference"
+            ),
+            Self::NoReference(ReferenceMiss::NoKinematics) => {
+                write!(f, "the kinematics cover no earlier frame")
+            }
+            Self::NoReference(ReferenceMiss::Baseline { longest_m }) => write!(
+                f,
+                "no earlier frame is far enough (the longest baseline {:.2} mm)",
+                longest_m * 1e3
+            ),
+            Self::NoReference(ReferenceMiss::Speed) => {
+                write!(f, "no earlier frame's baseline is fast enough")
+            }
+            Self::NoReference(ReferenceMiss::OffsetMargin) => write!(
+                f,
+                "no earlier frame's baseline holds with the time offset off by the margin"
+            ),
+            Self::Matching(MatchMiss::NoDepth) => write!(f, "the depth has no valid pixel"),
+            Self::Matching(MatchMiss::Coarse(t)) => write!(
+                f,
+                "the coarse pass matched {} of {} pixels",
+                t.matched,
+                t.tried()
+            ),
+            Self::Matching(MatchMiss::TooFewPixels(t)) => write!(
+                f,
+                "{} of {} pixels matched ({} flat, {} glare, {} weak, {} ambiguous, {} \
+                 without parallax, {} at the search's edge, {} out of view)",
+                t.matched,
+                t.tried(),
+                t.flat,
+                t.glare,
+                t.weak,
+                t.ambiguous,
+                t.no_parallax,
+                t.at_search_edge,
+                t.out_of_view
+            ),
+        }
+    }
+}
+
 /// One frame's result.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameScale {
@@ -454,6 +551,8 @@ pub struct FrameScale {
     /// With `filter`, the filter's standard deviation of the log scale (a fraction of
     /// the scale); a stereo frame's scale is then the filtered one, its own in `source`.
     pub sigma: Option<f64>,
+    /// On a frame stereo was tried on and gave no scale, why.
+    pub stereo_miss: Option<StereoMiss>,
 }
 
 /// A frame the chain keeps for later references and links.
@@ -578,6 +677,7 @@ impl StereoChain {
                 .map_or(u32::MAX, |s| (index - s).min(u32::MAX as usize) as u32),
             votes: 0,
             sigma: None,
+            stereo_miss: None,
         };
         let previous_scale = self
             .held
@@ -589,20 +689,32 @@ impl StereoChain {
         let mut reference_index = None;
         // The stereo frame's smoothed baseline (m) and the time to its reference (s).
         let mut stereo_baseline = None;
-        if index.is_multiple_of(self.cfg.stereo_every)
-            && whole(frame.stamp_ns)
-            && let Some((reference, motion)) =
-                self.reference(index, frame.stamp_ns, &stereo_motion_to)
-            && let Some(stereo) = frame_scale(
-                &self.cam,
-                &frame.image,
-                &frame.depth,
-                &reference.frame.image,
-                &motion,
-                prior.map(|p| p.1),
-                stereo_cfg,
-            )?
-        {
+        let attempt = if !index.is_multiple_of(self.cfg.stereo_every) {
+            None
+        } else if !whole(frame.stamp_ns) {
+            Some(Err(StereoMiss::PartialWindow))
+        } else {
+            Some(
+                match self.reference(index, frame.stamp_ns, &stereo_motion_to) {
+                    Err(miss) => Err(StereoMiss::NoReference(miss)),
+                    Ok((reference, motion)) => frame_scale_or_miss(
+                        &self.cam,
+                        &frame.image,
+                        &frame.depth,
+                        &reference.frame.image,
+                        &motion,
+                        prior.map(|p| p.1),
+                        stereo_cfg,
+                    )?
+                    .map(|stereo| (reference, motion, stereo))
+                    .map_err(StereoMiss::Matching),
+                },
+            )
+        };
+        if let Some(Err(miss)) = attempt {
+            result.stereo_miss = Some(miss);
+        }
+        if let Some(Ok((reference, motion, stereo))) = attempt {
             result.scale = Some(stereo.scale);
             result.source = Some(ScaleSource::Stereo {
                 reference_ns: reference.frame.stamp_ns,
@@ -682,14 +794,15 @@ impl StereoChain {
         Ok(result)
     }
 
-    /// The stereo reference for frame `index` and the motion to it (frame t → frame j).
-    /// `motion_to(j, shift)`: the motion read with the offset moved by `shift` ns.
+    /// The stereo reference for frame `index` and the motion to it (frame t → frame j),
+    /// or the first rule that left none. `motion_to(j, shift)`: the motion read with the
+    /// offset moved by `shift` ns.
     fn reference(
         &self,
         index: usize,
         stamp_ns: i64,
         motion_to: &dyn Fn(&Held, i64) -> Option<Isometry3<f64>>,
-    ) -> Option<(&Held, Isometry3<f64>)> {
+    ) -> Result<(&Held, Isometry3<f64>), ReferenceMiss> {
         let flow_of = |v: nalgebra::Vector3<f64>| v.xy().norm() + v.z.abs() / 3.0;
         let flow = |m: &Isometry3<f64>| flow_of(m.translation.vector);
         let margin = self.cfg.reference_offset_margin_ns;
@@ -708,24 +821,58 @@ impl StereoChain {
                 _ => true,
             }
         };
-        let mut candidates = self
+        // The rules in order; each stage's survivors are counted so that an empty
+        // stage names the rule that emptied it.
+        let in_lookback: Vec<&Held> = self
             .held
             .iter()
             .filter(|j| index - j.index <= self.cfg.lookback)
+            .collect();
+        if in_lookback.is_empty() {
+            return Err(ReferenceMiss::NoEarlierFrame);
+        }
+        let spaced: Vec<&Held> = in_lookback
+            .into_iter()
             .filter(|j| {
                 self.last_reference_index
                     .is_none_or(|r| j.index >= r + self.cfg.reference_spacing)
             })
-            .filter_map(|j| {
-                motion_to(j, 0)
-                    .filter(|m| m.translation.vector.norm() >= self.cfg.min_baseline_m)
-                    .filter(|m| {
-                        let dt = (stamp_ns - j.frame.stamp_ns) as f64 * 1e-9;
-                        m.translation.vector.norm() >= self.cfg.min_reference_speed_m_per_s * dt
-                    })
-                    .filter(|m| steady(j, m))
-                    .map(|m| (j, m))
-            });
+            .collect();
+        if spaced.is_empty() {
+            return Err(ReferenceMiss::Spacing);
+        }
+        let moved: Vec<(&Held, Isometry3<f64>)> = spaced
+            .into_iter()
+            .filter_map(|j| motion_to(j, 0).map(|m| (j, m)))
+            .collect();
+        if moved.is_empty() {
+            return Err(ReferenceMiss::NoKinematics);
+        }
+        let longest_m = moved
+            .iter()
+            .map(|(_, m)| m.translation.vector.norm())
+            .fold(0.0, f64::max);
+        let far: Vec<(&Held, Isometry3<f64>)> = moved
+            .into_iter()
+            .filter(|(_, m)| m.translation.vector.norm() >= self.cfg.min_baseline_m)
+            .collect();
+        if far.is_empty() {
+            return Err(ReferenceMiss::Baseline { longest_m });
+        }
+        let fast: Vec<(&Held, Isometry3<f64>)> = far
+            .into_iter()
+            .filter(|(j, m)| {
+                let dt = (stamp_ns - j.frame.stamp_ns) as f64 * 1e-9;
+                m.translation.vector.norm() >= self.cfg.min_reference_speed_m_per_s * dt
+            })
+            .collect();
+        if fast.is_empty() {
+            return Err(ReferenceMiss::Speed);
+        }
+        let mut candidates = fast.into_iter().filter(|(j, m)| steady(j, m)).peekable();
+        if candidates.peek().is_none() {
+            return Err(ReferenceMiss::OffsetMargin);
+        }
         match self.cfg.reference_rule {
             ReferenceRule::MostMotion => {
                 candidates.max_by(|a, b| flow(&a.1).total_cmp(&flow(&b.1)))
@@ -733,6 +880,7 @@ impl StereoChain {
             // `held` is in time order.
             ReferenceRule::Oldest => candidates.next(),
         }
+        .ok_or(ReferenceMiss::OffsetMargin)
     }
 
     /// `vote_window`'s median: the frame's own stereo scale (in `result`, if any) and
@@ -881,16 +1029,22 @@ impl StereoChain {
     /// The link for frame `index` ([`ChainLink`]), if that frame has a scale.
     fn link(&self, index: usize) -> Option<(&Held, f64)> {
         let step = self.cfg.chain_step;
-        let recent_stereo = match self.cfg.link {
-            ChainLink::FixedStep => None,
-            ChainLink::LatestStereo => self
-                .held
+        let within_step = || {
+            self.held
                 .iter()
                 .rev()
-                .take_while(|j| index - j.index <= step)
-                .find(|j| j.stereo_scale.is_some()),
+                .take_while(move |j| index - j.index <= step)
         };
-        let from = recent_stereo.or_else(|| self.held_back(index, step))?;
+        let from = match self.cfg.link {
+            ChainLink::FixedStep => self.held_back(index, step),
+            ChainLink::LatestStereo => within_step()
+                .find(|j| j.stereo_scale.is_some())
+                .or_else(|| self.held_back(index, step)),
+            ChainLink::FixedStepOrNearest => self
+                .held_back(index, step)
+                .filter(|j| j.scale.is_some())
+                .or_else(|| within_step().find(|j| j.scale.is_some())),
+        }?;
         Some((from, from.scale?))
     }
 

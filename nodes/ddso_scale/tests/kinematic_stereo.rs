@@ -3,8 +3,8 @@
 //! and there is none without parallax.
 
 use ddso_scale::kinematic_stereo::{
-    PixelMatch, ScaleModel, StereoConfig, StereoImage, frame_matches, frame_scale, scale_at_median,
-    scale_over_frame,
+    MatchMiss, PixelMatch, PixelTally, ScaleModel, StereoConfig, StereoImage, frame_matches,
+    frame_matches_or_miss, frame_scale, frame_scale_or_miss, scale_at_median, scale_over_frame,
 };
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
@@ -235,6 +235,93 @@ fn no_parallax_gives_no_scale_and_bad_input_is_named() {
     )
     .expect_err("a patch larger than the image");
     assert!(err.to_string().contains("radius 64"), "{err}");
+}
+
+/// The pixels a sweep at `stride` tries: every `stride`-th from the patch radius to the
+/// patch radius before the edge, in each direction.
+fn grid_pixels(cfg: &StereoConfig, stride: usize) -> usize {
+    let r = cfg.patch_radius;
+    (W - 2 * r).div_ceil(stride) * (H - 2 * r).div_ceil(stride)
+}
+
+#[test]
+fn a_failed_match_says_which_test_its_pixels_failed() {
+    let cam = camera();
+    let cfg = StereoConfig::default();
+    let (t, depth, j, motion) = pair(Vector3::new(0.003, 0.001, 0.001));
+    let rel = relative(&depth);
+    // A match: the tally counts every pixel of the grid once, the matched ones as many
+    // as were returned.
+    let found = frame_matches_or_miss(&cam, &t, &rel, &j, &motion, None, &cfg)
+        .expect("valid input")
+        .expect("matches");
+    assert_eq!(found.tally.matched, found.matched.len());
+    assert_eq!(found.tally.tried(), grid_pixels(&cfg, cfg.stride));
+    assert_eq!(Some(found.median_depth), ddso_scale::median_depth(&rel));
+    assert_eq!(
+        frame_scale_or_miss(&cam, &t, &rel, &j, &motion, None, &cfg)
+            .expect("valid input")
+            .ok(),
+        frame_scale(&cam, &t, &rel, &j, &motion, None, &cfg).expect("valid input")
+    );
+
+    // A pure turn: no pixel's landing moves with its scale. Without a prior the coarse
+    // pass fails, with one the search; every pixel (the plane is textured all over)
+    // fails on parallax, but for those near the edge whose patch the turn's 3 px move
+    // takes out of the reference image at every scale.
+    let (t0, depth0, j0, turn) = pair(Vector3::zeros());
+    let rel0 = relative(&depth0);
+    let miss = |prior: Option<f64>| {
+        frame_scale_or_miss(&cam, &t0, &rel0, &j0, &turn, prior, &cfg)
+            .expect("valid input")
+            .expect_err("no parallax, no scale")
+    };
+    let no_parallax = |tally: &PixelTally, stride: usize| {
+        assert_eq!(tally.matched, 0, "{tally:?}");
+        assert_eq!(tally.tried(), grid_pixels(&cfg, stride), "{tally:?}");
+        assert_eq!(
+            tally.no_parallax + tally.out_of_view,
+            tally.tried(),
+            "{tally:?}"
+        );
+        assert!(
+            tally.no_parallax * 5 >= tally.tried() * 4,
+            "most pixels fail on parallax: {tally:?}"
+        );
+    };
+    match miss(None) {
+        MatchMiss::Coarse(tally) => no_parallax(&tally, cfg.coarse_stride),
+        other => panic!("the coarse pass should fail: {other:?}"),
+    }
+    match miss(Some(UNIT)) {
+        MatchMiss::TooFewPixels(tally) => no_parallax(&tally, cfg.stride),
+        other => panic!("the search should fail: {other:?}"),
+    }
+
+    // A flat grey image fails every pixel on texture, a saturated one on glare, a depth
+    // without one valid pixel before any matching.
+    for (grey, flat) in [(128u8, true), (250, false)] {
+        let plain =
+            StereoImage::from_rgb8(&vec![grey; W * H * 3], W, H, 245, 2).expect("an RGB8 image");
+        match frame_scale_or_miss(&cam, &plain, &rel, &j, &motion, Some(UNIT), &cfg)
+            .expect("valid input")
+        {
+            Err(MatchMiss::TooFewPixels(tally)) => {
+                let expected = PixelTally {
+                    flat: if flat { tally.tried() } else { 0 },
+                    glare: if flat { 0 } else { tally.tried() },
+                    ..PixelTally::default()
+                };
+                assert_eq!(tally, expected, "grey level {grey}");
+            }
+            other => panic!("grey level {grey}: {other:?}"),
+        }
+    }
+    assert_eq!(
+        frame_scale_or_miss(&cam, &t, &vec![f32::NAN; W * H], &j, &motion, None, &cfg)
+            .expect("valid input"),
+        Err(MatchMiss::NoDepth)
+    );
 }
 
 #[test]

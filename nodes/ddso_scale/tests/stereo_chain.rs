@@ -3,9 +3,10 @@
 //! from frame to frame, and the stream waits for the camera, the offset and the
 //! kinematics, drops (and counts) what overflows, and refuses bad input by name.
 
+use ddso_scale::kinematic_stereo::MatchMiss;
 use ddso_scale::stereo_chain::{
-    ChainLink, FrameScale, ScaleSource, StereoChain, StereoChainConfig, StereoFilter, StereoFrame,
-    StereoStream, chain_scale,
+    ChainLink, FrameScale, ReferenceMiss, ScaleSource, StereoChain, StereoChainConfig,
+    StereoFilter, StereoFrame, StereoMiss, StereoStream, chain_scale,
 };
 use ddso_scale::{PoseHistory, StampedPose};
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion};
@@ -148,6 +149,7 @@ fn the_chain_gives_each_moving_frame_its_own_scale() {
             let from = match link {
                 ChainLink::LatestStereo => (i >= 8).then(|| i - i % 4),
                 ChainLink::FixedStep => (i >= 13).then(|| i - 5),
+                ChainLink::FixedStepOrNearest => unreachable!("its own test"),
             };
             let unit = frames[i].3;
             if i >= 8 && i % 4 == 0 {
@@ -507,6 +509,7 @@ fn stereo_takes_no_frame_without_a_whole_smoothing_window() {
             "frame {i}: {:?}",
             whole[i]
         );
+        assert_eq!(whole[i].stereo_miss, Some(StereoMiss::PartialWindow));
         let s = whole[i].scale.expect("chained");
         assert!((s / frames[i].3 - 1.0).abs() < 0.015, "frame {i}: {s}");
     }
@@ -547,6 +550,142 @@ fn stereo_frames_do_not_share_a_reference() {
         assert!(w[1].1 >= w[0].1 + 3, "{spaced:?}");
     }
     assert!(spaced.iter().all(|&(i, j)| i >= j + 6), "{spaced:?}");
+}
+
+#[test]
+fn a_chain_no_stereo_frame_reached_links_to_the_nearest_frame_with_a_scale() {
+    let (frames, kinematics) = sequence();
+    // Stereo on frames 0, 7 and 14: frame 0 has nothing before it, 7 and 14 have frame
+    // 0 3.6 mm and more back. Each stereo frame seeds one fixed-step chain of 5.
+    let run = |link: ChainLink| {
+        let cfg = StereoChainConfig {
+            stereo_every: 7,
+            link,
+            smoothing_samples: 0,
+            ..StereoChainConfig::default()
+        };
+        run_chain(&frames, &kinematics, &cfg)
+    };
+    let stereo_at = |got: &[FrameScale]| -> Vec<usize> {
+        (0..FRAMES)
+            .filter(|&i| matches!(got[i].source, Some(ScaleSource::Stereo { .. })))
+            .collect()
+    };
+    let fixed = run(ChainLink::FixedStep);
+    assert_eq!(stereo_at(&fixed), [7, 14]);
+    let with_scale: Vec<usize> = (0..FRAMES).filter(|&i| fixed[i].scale.is_some()).collect();
+    assert_eq!(with_scale, [7, 12, 14], "{fixed:?}");
+    // Every frame from 7 on has one with the fallback: the fixed step where the frame 5
+    // back has a scale (12 from 7, 13 from 8, …), else the newest frame with one.
+    let nearest = run(ChainLink::FixedStepOrNearest);
+    assert_eq!(stereo_at(&nearest), [7, 14]);
+    for (i, f) in nearest.iter().enumerate() {
+        let from = match f.source {
+            Some(ScaleSource::Chained { from_ns }) => {
+                Some(frames.iter().position(|x| x.0 == from_ns).expect("a frame"))
+            }
+            _ => None,
+        };
+        match i {
+            0..=6 => assert_eq!(f.scale, None, "frame {i}"),
+            7 | 14 => assert_eq!(from, None, "frame {i}"),
+            8..=11 => assert_eq!(from, Some(i - 1), "frame {i}"),
+            _ => assert_eq!(from, Some(i - 5), "frame {i}"),
+        }
+        if i >= 7 {
+            // Links carry the drifting unit (2 % a frame) to within a link's error.
+            let s = f.scale.expect("a scale");
+            assert!((s / frames[i].3 - 1.0).abs() < 0.015, "frame {i}: {s}");
+        }
+    }
+    // The stereo frames are the same; frame 12 keeps its link (its landing is placed
+    // with frame 11's scale now, so its scale is not the same to the bit).
+    for i in [7, 14] {
+        assert_eq!(nearest[i].scale, fixed[i].scale, "frame {i}");
+    }
+    assert_eq!(nearest[12].source, fixed[12].source);
+}
+
+#[test]
+fn a_stereo_try_without_a_scale_says_why() {
+    let (frames, kinematics) = sequence();
+    let cfg = StereoChainConfig {
+        stereo_every: 1,
+        link: ChainLink::LatestStereo,
+        smoothing_samples: 0,
+        ..StereoChainConfig::default()
+    };
+    let got = run_chain(&frames, &kinematics, &cfg);
+    // Frame 0 has nothing before it. Frames 1–5 have frame 0 at most (0.5, 0.1) mm a
+    // frame away, under the 3 mm least baseline: the exact kinematics give that
+    // longest baseline to rounding.
+    assert_eq!(
+        got[0].stereo_miss,
+        Some(StereoMiss::NoReference(ReferenceMiss::NoEarlierFrame))
+    );
+    for (i, f) in got.iter().enumerate().take(6).skip(1) {
+        let expected = 0.0005f64.hypot(0.0001) * i as f64;
+        match f.stereo_miss {
+            Some(StereoMiss::NoReference(ReferenceMiss::Baseline { longest_m })) => assert!(
+                (longest_m - expected).abs() < 1e-12,
+                "frame {i}: {longest_m} m for {expected}"
+            ),
+            other => panic!("frame {i}: {other:?}"),
+        }
+    }
+    // From frame 6 on, a try is either a stereo frame or says why not: the spacing of 3
+    // keeps a stereo frame's successors from its reference's neighbours, the nearer
+    // ones under 3 mm away, and at 3 mm (frame 6) a 10 % change of scale moves a pixel
+    // 1.8 px, under the least parallax of 2 px, so that too few pixels match.
+    let (mut stereo, mut spaced, mut too_few) = (0, 0, 0);
+    for (i, f) in got.iter().enumerate().skip(6) {
+        match (f.source, f.stereo_miss) {
+            (Some(ScaleSource::Stereo { .. }), None) => stereo += 1,
+            (_, Some(StereoMiss::NoReference(ReferenceMiss::Baseline { longest_m }))) => {
+                assert!(longest_m < cfg.min_baseline_m, "frame {i}: {longest_m}");
+                spaced += 1;
+            }
+            (_, Some(StereoMiss::Matching(MatchMiss::TooFewPixels(t)))) => {
+                assert!(t.matched < cfg.stereo.min_pixels, "frame {i}: {t:?}");
+                assert!(t.no_parallax > t.tried() / 2, "frame {i}: {t:?}");
+                too_few += 1;
+            }
+            other => panic!("frame {i}: {other:?}"),
+        }
+    }
+    assert!(stereo >= 3 && spaced > 0 && too_few > 0, "{got:?}");
+    // Only the tries say why: with stereo on every fourth frame the others say nothing.
+    let every_4 = StereoChainConfig {
+        stereo_every: 4,
+        ..cfg.clone()
+    };
+    for (i, f) in run_chain(&frames, &kinematics, &every_4).iter().enumerate() {
+        if i % 4 != 0 {
+            assert_eq!(f.stereo_miss, None, "frame {i}");
+        }
+    }
+    // A flat grey image: the reference rules pass and the coarse pass matches nothing,
+    // every pixel too flat.
+    let grey: Vec<SequenceFrame> = frames
+        .iter()
+        .map(|(stamp, rgb, depth, unit)| (*stamp, vec![128; rgb.len()], depth.clone(), *unit))
+        .collect();
+    let flat = run_chain(&grey, &kinematics, &cfg);
+    for (i, f) in flat.iter().enumerate().skip(6) {
+        match f.stereo_miss {
+            Some(StereoMiss::Matching(MatchMiss::Coarse(tally))) => {
+                assert_eq!(tally.flat, tally.tried(), "frame {i}: {tally:?}");
+                assert!(tally.flat > 0);
+            }
+            Some(StereoMiss::NoReference(ReferenceMiss::Spacing)) => {
+                panic!("frame {i}: no stereo frame, so no reference to space from")
+            }
+            other => panic!("frame {i}: {other:?}"),
+        }
+        // The reason reads as what failed.
+        let text = f.stereo_miss.expect("a miss").to_string();
+        assert!(text.contains("coarse pass matched 0 of"), "{text}");
+    }
 }
 
 /// The scope slides 0.6 mm a frame along x up to frame 13, then 0.03 mm a frame (it has
@@ -652,6 +791,14 @@ fn a_reference_slower_than_the_least_speed_is_not_taken() {
     assert_eq!(run_chain(&frames, &kinematics, &cfg(0.010)), without);
     let refused = run_chain(&frames, &kinematics, &cfg(0.015));
     assert!(refused.iter().all(|f| f.scale.is_none()), "{refused:?}");
+    // Frame 8 on (3 mm back there is frame 2) the speed is what refuses them.
+    for i in (8..FRAMES).step_by(4) {
+        assert_eq!(
+            refused[i].stereo_miss,
+            Some(StereoMiss::NoReference(ReferenceMiss::Speed)),
+            "frame {i}"
+        );
+    }
     // Not a speed: refused by name.
     let err = StereoChain::new(camera(), cfg(-0.001)).expect_err("a negative speed");
     assert!(

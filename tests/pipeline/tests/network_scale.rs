@@ -3424,6 +3424,193 @@ fn chain_error_by_links() {
     }
 }
 
+/// What became of one scene's stereo tries and frames ([`stereo_misses`]).
+#[derive(Debug, Default, Clone)]
+struct StereoMisses {
+    frames: usize,
+    with_scale: usize,
+    /// Frames before the first with a scale, and after it without one.
+    before_first: usize,
+    gaps: usize,
+    tries: usize,
+    stereo: usize,
+    partial_window: usize,
+    no_earlier_frame: usize,
+    spacing: usize,
+    no_kinematics: usize,
+    /// The longest baseline (m) of each try that had none long enough.
+    short_baselines: Vec<f64>,
+    speed: usize,
+    offset_margin: usize,
+    no_depth: usize,
+    coarse: usize,
+    /// The matched pixels of each try with too few.
+    too_few: Vec<usize>,
+    /// The pixels of the tries that matched too few, by what became of them.
+    tally: ddso_scale::kinematic_stereo::PixelTally,
+    /// The stereo frames' matched pixels.
+    stereo_pixels: Vec<usize>,
+}
+
+impl StereoMisses {
+    fn of(out: &[ddso_scale::stereo_chain::FrameScale]) -> Self {
+        use ddso_scale::kinematic_stereo::MatchMiss;
+        use ddso_scale::stereo_chain::{ReferenceMiss, ScaleSource, StereoMiss};
+        let mut m = Self {
+            frames: out.len(),
+            ..Self::default()
+        };
+        let first = out.iter().position(|f| f.scale.is_some());
+        for (t, f) in out.iter().enumerate() {
+            match (f.scale, first) {
+                (Some(_), _) => m.with_scale += 1,
+                (None, Some(first)) if t > first => m.gaps += 1,
+                (None, _) => m.before_first += 1,
+            }
+            if let Some(ScaleSource::Stereo { stereo, .. }) = f.source {
+                m.tries += 1;
+                m.stereo += 1;
+                m.stereo_pixels.push(stereo.pixels);
+            }
+            let Some(miss) = f.stereo_miss else { continue };
+            m.tries += 1;
+            match miss {
+                StereoMiss::PartialWindow => m.partial_window += 1,
+                StereoMiss::NoReference(r) => match r {
+                    ReferenceMiss::NoEarlierFrame => m.no_earlier_frame += 1,
+                    ReferenceMiss::Spacing => m.spacing += 1,
+                    ReferenceMiss::NoKinematics => m.no_kinematics += 1,
+                    ReferenceMiss::Baseline { longest_m } => m.short_baselines.push(longest_m),
+                    ReferenceMiss::Speed => m.speed += 1,
+                    ReferenceMiss::OffsetMargin => m.offset_margin += 1,
+                },
+                StereoMiss::Matching(MatchMiss::NoDepth) => m.no_depth += 1,
+                StereoMiss::Matching(MatchMiss::Coarse(_)) => m.coarse += 1,
+                StereoMiss::Matching(MatchMiss::TooFewPixels(t)) => {
+                    m.too_few.push(t.matched);
+                    m.tally.add(&t);
+                }
+            }
+        }
+        m
+    }
+
+    fn add(&mut self, o: &Self) {
+        self.frames += o.frames;
+        self.with_scale += o.with_scale;
+        self.before_first += o.before_first;
+        self.gaps += o.gaps;
+        self.tries += o.tries;
+        self.stereo += o.stereo;
+        self.partial_window += o.partial_window;
+        self.no_earlier_frame += o.no_earlier_frame;
+        self.spacing += o.spacing;
+        self.no_kinematics += o.no_kinematics;
+        self.short_baselines.extend(&o.short_baselines);
+        self.speed += o.speed;
+        self.offset_margin += o.offset_margin;
+        self.no_depth += o.no_depth;
+        self.coarse += o.coarse;
+        self.too_few.extend(&o.too_few);
+        self.tally.add(&o.tally);
+        self.stereo_pixels.extend(&o.stereo_pixels);
+    }
+
+    fn line(&self) -> String {
+        let pc = |n: usize, of: usize| 100.0 * n as f64 / of.max(1) as f64;
+        let med = |v: &[f64]| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                median(&mut v.to_vec())
+            }
+        };
+        let as_f = |v: &[usize]| v.iter().map(|&x| x as f64).collect::<Vec<_>>();
+        format!(
+            "scale on {:.1} % of frames ({:.1} % before the first, {:.1} % in gaps); {} tries, \
+             stereo {:.1} %; no whole window {:.1} %; no reference: none held {:.1} %, \
+             spacing {:.1} %, no kinematics {:.1} %, baseline {:.1} % (longest median \
+             {:.2} mm), speed {:.1} %, margin {:.1} %; matching: no depth {:.1} %, coarse \
+             {:.1} %, too few pixels {:.1} % (median {} matched; stereo frames {})",
+            pc(self.with_scale, self.frames),
+            pc(self.before_first, self.frames),
+            pc(self.gaps, self.frames),
+            self.tries,
+            pc(self.stereo, self.tries),
+            pc(self.partial_window, self.tries),
+            pc(self.no_earlier_frame, self.tries),
+            pc(self.spacing, self.tries),
+            pc(self.no_kinematics, self.tries),
+            pc(self.short_baselines.len(), self.tries),
+            med(&self.short_baselines) * 1e3,
+            pc(self.speed, self.tries),
+            pc(self.offset_margin, self.tries),
+            pc(self.no_depth, self.tries),
+            pc(self.coarse, self.tries),
+            pc(self.too_few.len(), self.tries),
+            med(&as_f(&self.too_few)),
+            med(&as_f(&self.stereo_pixels)),
+        )
+    }
+}
+
+/// Why the stereo chain's tries give no scale, on the roll gate's tuning scenes at the
+/// true offset (printed; `cargo test -p metriscope_pipeline_tests --test network_scale --
+/// --ignored --nocapture stereo_misses`; `STEREO_MISSES=seed,…` picks scenes; the chain
+/// as [`stereo_chain_frames`] sets it, so that its knobs apply): per scene and over all,
+/// the frames with a scale and where those without lie, each try's outcome by the first
+/// rule or test that failed ([`ddso_scale::stereo_chain::StereoMiss`]), and, over the
+/// tries that matched too few pixels, what became of their pixels (ADR 0025).
+#[test]
+#[ignore = "diagnostic printout (no tracking, 34 scenes)"]
+fn stereo_misses() {
+    let rows = on_two_threads(
+        &picked_tuning_scenes("STEREO_MISSES"),
+        |&(scenario, style, seed)| {
+            let scene = render_scene(scenario, style, seed);
+            let out = stereo_chain_frames(
+                &scene,
+                &scene.kinematics,
+                scene.true_offset_ns,
+                sparse_stereo_every(),
+            );
+            let m = StereoMisses::of(&out);
+            eprintln!("{scenario:?} {style:?} {seed}: {}", m.line());
+            m
+        },
+    );
+    let mut all = StereoMisses::default();
+    for r in &rows {
+        all.add(r);
+    }
+    eprintln!("all {} scenes: {}", rows.len(), all.line());
+    let t = all.tally;
+    let pc = |n: usize| 100.0 * n as f64 / t.tried().max(1) as f64;
+    eprintln!(
+        "pixels of the tries with too few matched ({}): matched {:.1} %, no depth {:.1} %, \
+         glare {:.1} %, flat {:.1} %, out of view {:.1} %, weak {:.1} %, at the search's \
+         edge {:.1} %, ambiguous {:.1} %, no parallax {:.1} %",
+        t.tried(),
+        pc(t.matched),
+        pc(t.no_depth),
+        pc(t.glare),
+        pc(t.flat),
+        pc(t.out_of_view),
+        pc(t.weak),
+        pc(t.at_search_edge),
+        pc(t.ambiguous),
+        pc(t.no_parallax)
+    );
+    let coverage: Vec<f64> = rows
+        .iter()
+        .map(|r| r.with_scale as f64 / r.frames.max(1) as f64)
+        .collect();
+    eprintln!(
+        "scenes with a scale on under 60 % of frames: {}",
+        coverage.iter().filter(|&&c| c < 0.6).count()
+    );
+}
+
 /// Over scenes' scores: how many within 3 % over the sequence and matched, their worst
 /// and rms, and the median per-frame error (the printouts' summary lines).
 fn score_summary(got: &[PerFrameScore]) -> String {
