@@ -3,11 +3,14 @@
   ros__parameters:
     # online: causal estimate per frame; offline: centred window, published at the end.
     mode: online
-    # What /scale carries. ddso: the tracked translations against the kinematic ones (the
-    # settings below). kinematic_stereo: each frame's own scale from /camera/image_raw and
-    # depth_topic matched along the kinematic motion (stereo_* and chain_step below); the
-    # tracked poses then serve only the time offset (README, ADR 0017).
-    scale_source: ddso
+    # What /scale carries. kinematic_stereo (shipped since ADR 0026): each frame's own
+    # scale from /camera/image_raw, /camera/camera_info and depth_topic, matched along the
+    # kinematic motion (stereo_* and chain_step below); the tracked poses then serve only
+    # the time offset (README, ADR 0017). On nine fresh test blocks, each scored once, it
+    # put 38 of 72 sequences within 3 % against DDSO's 22 (per frame 28 against 13).
+    # ddso: the tracked translations against the kinematic ones (the settings below down
+    # to outlier_sigmas); it needs no images.
+    scale_source: kinematic_stereo
     # Frame pairs in the sliding window (N), the fewest for a valid estimate, and the largest
     # relative standard error of a valid estimate.
     window: 40

@@ -14,7 +14,7 @@ launch:
 - arg: {name: viewer, default: "", description: "the viz node streams to the rerun viewer at this address (default: rerun+http://127.0.0.1:9876/proxy; empty: none)"}
 - arg: {name: spawn_viewer, default: "false", description: "the viz node starts a rerun viewer (the rerun program on PATH) and streams to it"}
 - arg: {name: rrd_image_every, default: "1", description: "the viz node logs every n-th image and depth image (recordings hold ~1 MB a frame at 320x256)"}
-- arg: {name: input_binning, default: "1", description: "rgbd_tracker and surfel_fusion work at the image's size divided by this (4 for 1280x1024 endoscope frames)"}
+- arg: {name: input_binning, default: "1", description: "rgbd_tracker, ddso_scale (its stereo) and surfel_fusion work at the image's size divided by this (4 for 1280x1024 endoscope frames)"}
 - arg: {name: network_threads, default: "1", description: "threads for each network node's inference (RAYON_NUM_THREADS; 0: one per core). Two networks share the machine: on 2 cores one thread each keeps up best"}
 - arg: {name: fusion_prefix, default: "nice -n 10", description: "surfel_fusion's launch-prefix: by default it runs at a lower priority, so that when the CPU is short fusion skips frames and the depth path does not"}
 - arg: {name: respawn, default: "false", description: "restart a node that dies (after respawn_delay seconds)"}
@@ -67,6 +67,8 @@ launch:
     - from: $(var configs)/ddso_scale.params.yaml
     # The kinematics' latency is unknown on a real arm: estimate it.
     - {name: estimate_time_offset, value: true}
+    # The stereo chain matches frames at the tracker's working size.
+    - {name: input_binning, value: $(var input_binning)}
     - {name: use_sim_time, value: $(var use_sim_time)}
 - node:
     pkg: metriscope

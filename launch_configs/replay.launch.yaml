@@ -21,7 +21,7 @@ launch:
 - arg: {name: viewer, default: "", description: "stream to the rerun viewer at this address (empty: none)"}
 - arg: {name: spawn_viewer, default: "false", description: "start a rerun viewer and stream to it"}
 - arg: {name: rrd_image_every, default: "1", description: "log every n-th image and depth image to rerun"}
-- arg: {name: input_binning, default: "1", description: "rgbd_tracker and surfel_fusion work at the image's size divided by this (4 for 1280x1024)"}
+- arg: {name: input_binning, default: "1", description: "rgbd_tracker, ddso_scale (its stereo) and surfel_fusion work at the image's size divided by this (4 for 1280x1024)"}
 - arg: {name: network_threads, default: "1", description: "inference threads of each network node (0: one per core)"}
 - arg: {name: fusion_prefix, default: "nice -n 10", description: "surfel_fusion's launch-prefix (default: a lower priority, so that fusion is the node that skips frames)"}
 - arg: {name: respawn, default: "false", description: "restart a node that dies"}

@@ -4,10 +4,11 @@
 # the simulator's real-arm kinematic error) the nodes run offline as shipped —
 #   student: metric_depth (mode: student) on the images;
 #   teacher: mono_depth → rgbd_tracker → kinematics → ddso_scale (online, time offset
-#            estimated) → metric_depth (mode: teacher);
+#            estimated; the params file's scale_source, or SCALE_SOURCE) → metric_depth
+#            (mode: teacher);
 # then `metriscope eval depth` per mode. The teacher has no output until ddso_scale's
 # first valid scale, so its frames are fewer.
-#   scripts/metric_depth_eval.sh STYLE SEED [STUDENT_WEIGHTS]
+#   [SCALE_SOURCE=ddso|kinematic_stereo] scripts/metric_depth_eval.sh STYLE SEED [STUDENT_WEIGHTS]
 # Bags go to ${DATA:-/tmp/metriscope_metric_eval}; the teacher's outputs are kept there
 # between runs (they do not depend on the student). Without the student's weights only
 # the teacher is scored.
@@ -39,23 +40,26 @@ for k in 0 1 2 3 4 5 6 7; do
     $bin/metric_depth --input "$bag" --output "$p.student.mcap" \
       --ros-args -p weights:="$student" 2> /dev/null
   fi
-  # The teacher's chain does not depend on the student: kept between runs.
-  if [ ! -f "$p.teacher.mcap" ]; then
-    $bin/mono_depth --input "$bag" --output "$p.rel.mcap" 2> /dev/null
-    $bin/rgbd_tracker --input "$bag" --input "$p.rel.mcap" --output "$p.trk.mcap" \
+  # The teacher's chain does not depend on the student: kept between runs (per
+  # SCALE_SOURCE; the relative depth, tracking and kinematics are shared).
+  t="$p${SCALE_SOURCE:+.$SCALE_SOURCE}"
+  if [ ! -f "$t.teacher.mcap" ]; then
+    [ -f "$p.rel.mcap" ] || $bin/mono_depth --input "$bag" --output "$p.rel.mcap" 2> /dev/null
+    [ -f "$p.trk.mcap" ] || $bin/rgbd_tracker --input "$bag" --input "$p.rel.mcap" --output "$p.trk.mcap" \
       --ros-args --params-file launch_configs/rgbd_tracker.params.yaml 2> /dev/null
-    $bin/kinematics --input "$bag" --output "$p.kin.mcap" 2> /dev/null
-    $bin/ddso_scale --input "$p.kin.mcap" --input "$p.trk.mcap" --input "$p.rel.mcap" \
-      --output "$p.scale.mcap" \
+    [ -f "$p.kin.mcap" ] || $bin/kinematics --input "$bag" --output "$p.kin.mcap" 2> /dev/null
+    $bin/ddso_scale --input "$bag" --input "$p.kin.mcap" --input "$p.trk.mcap" --input "$p.rel.mcap" \
+      --output "$t.scale.mcap" \
       --ros-args --params-file launch_configs/ddso_scale.params.yaml \
-      -p estimate_time_offset:=true 2> /dev/null
-    $bin/metric_depth --input "$p.rel.mcap" --input "$p.scale.mcap" --output "$p.teacher.mcap" \
+      -p estimate_time_offset:=true ${SCALE_SOURCE:+-p scale_source:=$SCALE_SOURCE} 2> /dev/null
+    $bin/metric_depth --input "$p.rel.mcap" --input "$t.scale.mcap" --output "$t.teacher.mcap" \
       --ros-args -p mode:=teacher 2> /dev/null
   fi
   row="| $sc $seed"
   for mode in student teacher; do
-    if $bin/metriscope eval depth "$p.$mode.mcap" "$bag" --json "$p.$mode.json" > /dev/null 2>&1; then
-      j="$p.$mode.json"
+    q=$p; [ $mode = student ] || q=$t
+    if $bin/metriscope eval depth "$q.$mode.mcap" "$bag" --json "$q.$mode.json" > /dev/null 2>&1; then
+      j="$q.$mode.json"
       row="$row | $(field "$j" frames), $(printf '%.4f, %.2f, %.3f' "$(field "$j" mean.abs_rel)" \
         "$(field "$j" mean.rmse)" "$(field "$j" mean.a1)")"
     else

@@ -51,8 +51,8 @@ $bin/rgbd_tracker --input $bag --input out/main/mono_depth_sim_abdomen_s11.mcap 
 $bin/metriscope eval poses out/main/tracker.mcap $bag --pred-topic /tracker/pose --align sim3 \
   --json out/main/tracker_poses.json
 
-echo "== ddso_scale, offline: /kinematics/camera_pose + /tracker/pose + /depth/relative (its medians) -> /scale (centred window)"
-$bin/ddso_scale --input out/main/kinematics.mcap --input out/main/tracker.mcap \
+echo "== ddso_scale, offline: image + camera_info + /depth/relative + /kinematics/camera_pose (+ /tracker/pose for the time offset) -> /scale (kinematic stereo, each frame's own)"
+$bin/ddso_scale --input $bag --input out/main/kinematics.mcap --input out/main/tracker.mcap \
   --input out/main/mono_depth_sim_abdomen_s11.mcap --output out/main/scale.mcap \
   --ros-args --params-file launch_configs/ddso_scale.params.yaml -p mode:=offline -p min_pairs:=8
 $bin/metriscope bag info out/main/scale.mcap
@@ -69,7 +69,7 @@ $bin/mono_depth --input $seq --output ${m}_relative.mcap
 $bin/rgbd_tracker --input $seq --input ${m}_relative.mcap --output ${m}_tracker.mcap \
   --ros-args --params-file launch_configs/rgbd_tracker.params.yaml
 $bin/kinematics --input $seq --output ${m}_kinematics.mcap
-$bin/ddso_scale --input ${m}_kinematics.mcap --input ${m}_tracker.mcap --input ${m}_relative.mcap \
+$bin/ddso_scale --input $seq --input ${m}_kinematics.mcap --input ${m}_tracker.mcap --input ${m}_relative.mcap \
   --output ${m}_scale.mcap \
   --ros-args --params-file launch_configs/ddso_scale.params.yaml -p estimate_time_offset:=true
 $bin/metric_depth --input ${m}_relative.mcap --input ${m}_scale.mcap --output ${m}_teacher.mcap \

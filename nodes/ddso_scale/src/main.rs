@@ -1,29 +1,31 @@
-//! `ddso_scale` node: `/kinematics/camera_pose` + `/tracker/pose` → `/scale`
+//! `ddso_scale` node: `/kinematics/camera_pose` + `/tracker/pose` (+ `/camera/image_raw`,
+//! `/camera/camera_info` and `depth_topic` for the default `scale_source`) → `/scale`
 //! (`metriscope_msgs/ScaleEstimate`: raw ratio, filtered scale, window used, confidence,
-//! valid). `mode: online` (default) publishes one causal estimate per tracked frame as
-//! soon as the kinematics cover its stamp; `mode: offline` publishes centred-window
-//! estimates for the whole sequence at the end of the run. With `estimate_time_offset`,
-//! the offset between kinematics and video is found by correlating the relative motions
-//! (their rotations when the scope turns) — over the first `offset_warmup` frames
-//! online, over the whole sequence offline — and logged; otherwise `time_offset` (s,
-//! added to image stamps) is used. When the tracker also publishes
-//! `/tracker/pose_with_highlights` (it leaves specular highlights out of `/tracker/pose`),
-//! the offset comes from those poses: the highlights carry the rotation of a low-texture
-//! view, while the scale needs the translation without them. With
+//! valid). With `scale_source: ddso`, `mode: online` (default) publishes one causal
+//! estimate per tracked frame as soon as the kinematics cover its stamp; `mode: offline`
+//! publishes centred-window estimates for the whole sequence at the end of the run. With
+//! `estimate_time_offset`, the offset between kinematics and video is found by
+//! correlating the relative motions (their rotations when the scope turns) — over the
+//! first `offset_warmup` frames online, over the whole sequence offline — and logged;
+//! otherwise `time_offset` (s, added to image stamps) is used. When the tracker also
+//! publishes `/tracker/pose_with_highlights` (it leaves specular highlights out of
+//! `/tracker/pose`), the offset comes from those poses: the highlights carry the rotation
+//! of a low-texture view, while the scale needs the translation without them. With
 //! `rotation_correction` (on in the shipped params file) it also takes the median of each
 //! depth on `depth_topic` (`/depth/relative`, the tracker's input): each pair's rotation
 //! then comes from the kinematics, so that the scale does not follow the depth's relief.
 //! With `max_roll_disagreement` (rad; 0.01 in the shipped params file, 0 = off) pairs
 //! whose tracked roll disagrees with the kinematic one by more are left out of the fit.
 //!
-//! `scale_source: kinematic_stereo` publishes another scale on `/scale`: each frame's own,
-//! from `/camera/image_raw` and `depth_topic` (matched by stamp), `/camera/camera_info`
-//! and the kinematics, without the tracked translations (`ddso_scale::stereo_chain`,
-//! ADR 0017). Stereo is tried on every `stereo_every`-th frame and the frames between are
-//! chained; with `stereo_prior_range` a stereo frame searches only around the previous
-//! frame's scale (cheaper). The tracked poses then serve only the time offset (with
-//! `estimate_time_offset`; frames wait for it, at most `max_waiting_frames`). Its
-//! estimates come out as frames are processed, in both modes.
+//! `scale_source: kinematic_stereo` (the default since ADR 0026: on fresh test blocks it
+//! was within 3 % on more sequences than DDSO) publishes another scale on `/scale`: each
+//! frame's own, from `/camera/image_raw` and `depth_topic` (matched by stamp),
+//! `/camera/camera_info` and the kinematics, without the tracked translations
+//! (`ddso_scale::stereo_chain`, ADR 0017). Stereo is tried on every `stereo_every`-th
+//! frame and the frames between are chained; with `stereo_prior_range` a stereo frame
+//! searches only around the previous frame's scale (cheaper). The tracked poses then
+//! serve only the time offset (with `estimate_time_offset`; frames wait for it, at most
+//! `max_waiting_frames`). Its estimates come out as frames are processed, in both modes.
 
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -128,6 +130,12 @@ struct Stereo {
     depth_topic: String,
     /// Dropped frames already warned about.
     told_dropped: usize,
+    /// Inputs seen, for one warning when the chain gets no frame (images, depths, frames
+    /// taken into the chain), and whether it was given.
+    images: usize,
+    depths: usize,
+    frames: usize,
+    told_no_frames: bool,
 }
 
 /// Images or depths waiting for their partner (by stamp); older ones are dropped.
@@ -146,8 +154,10 @@ struct State {
 }
 
 impl State {
-    /// One warning when pairs wait for depth medians that never come.
-    fn check_depth(&mut self) {
+    /// One warning when pairs wait for depth medians that never come, and one when the
+    /// stereo chain has had no frame while the tracker runs (its inputs are not on the
+    /// bus, e.g. a graph wired for `scale_source: ddso`).
+    fn check_inputs(&mut self) {
         self.tracked += 1;
         if self.needs_depth && self.depths == 0 && self.tracked >= 10 && !self.told_no_depth {
             log::warn!(
@@ -155,6 +165,29 @@ impl State {
                  first frame's median depth, so there is no estimate until one does"
             );
             self.told_no_depth = true;
+        }
+        if let Some(st) = &mut self.stereo
+            && st.frames == 0
+            && self.tracked >= 10
+            && !st.told_no_frames
+        {
+            let camera_info = if st.camera.is_some() {
+                "camera_info"
+            } else {
+                "nothing"
+            };
+            log::warn!(
+                "scale_source kinematic_stereo has had no frame after {} tracked poses: {} \
+                 images on /camera/image_raw, {} depths on {}, {} on /camera/camera_info; \
+                 no /scale until an image, its depth (same stamp) and camera_info have come \
+                 (scale_source: ddso needs no images)",
+                self.tracked,
+                st.images,
+                st.depths,
+                st.depth_topic,
+                camera_info
+            );
+            st.told_no_frames = true;
         }
     }
 
@@ -297,6 +330,7 @@ impl State {
             (rgb, d, w, h)
         };
         let frame = StereoFrame::new(stamp, &rgb, d, w, h, st.stream.config())?;
+        st.frames += 1;
         let frames = st.stream.push_frame(frame)?;
         self.publish_stereo(frames)
     }
@@ -415,7 +449,8 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     cfg.validate()?;
     let mode: String = node.param("mode", "online".to_owned())?;
     let offline = mode == "offline";
-    let source: String = node.param("scale_source", "ddso".to_owned())?;
+    // The shipped source (ADR 0026); `ddso` needs no images.
+    let source: String = node.param("scale_source", "kinematic_stereo".to_owned())?;
     // Read (and checked) whatever the source, so that the shipped params file's stereo
     // settings are not reported as unused.
     let stereo_cfg = stereo_config(node)?;
@@ -437,6 +472,10 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
                 binning,
                 depth_topic: depth_topic.clone(),
                 told_dropped: 0,
+                images: 0,
+                depths: 0,
+                frames: 0,
+                told_no_frames: false,
             })
         }
         other => bail!("scale_source must be ddso or kinematic_stereo, not {other:?}"),
@@ -500,6 +539,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
                 st.depths += 1;
             }
             if let Some(stereo) = &mut st.stereo {
+                stereo.depths += 1;
                 stereo.matcher.push_depth(stamp, img);
                 st.stereo_pair()?;
             }
@@ -514,6 +554,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             move |img| {
                 let mut st = s.borrow_mut();
                 if let Some(stereo) = &mut st.stereo {
+                    stereo.images += 1;
                     stereo.matcher.push_image(img.header.stamp.to_nanos(), img);
                 }
                 st.stereo_pair()
@@ -546,7 +587,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
     node.subscribe::<PoseStamped, _>("/tracker/pose", Qos::RELIABLE.with_depth(50), move |msg| {
         let p = stamped(&msg).context("/tracker/pose")?;
         let mut st = s.borrow_mut();
-        st.check_depth();
+        st.check_inputs();
         match &mut st.mode {
             Mode::Online(on) => {
                 let o = on.push_tracked(p).context("/tracker/pose")?;

@@ -109,6 +109,8 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
                 params.to_str().expect("utf8"),
             ])
             .args(["-p", &format!("mode:={mode}")])
+            // DDSO, not the shipped source (kinematic stereo, which needs images).
+            .args(["-p", "scale_source:=ddso"])
             .args(["-p", "min_pairs:=8"])
             // These kinematics are the exact 25 Hz poses: no jitter to average, and a
             // mean over three samples 40 ms apart would move a turning rotation by its
@@ -155,6 +157,41 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
         // smooth 25 Hz stream (its curvature, ~10⁻⁹ m² against pairs of millimetres).
         assert!(worst <= 1e-4, "{mode}: {:.4} %", worst * 100.0);
     }
+
+    // The shipped source, kinematic stereo, on a bag with poses and depth but no images:
+    // no scale, and one warning that names what did not come.
+    let params =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch_configs/ddso_scale.params.yaml");
+    let output = dir.path().join("stereo.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
+        .args(["--input", input.to_str().expect("utf8")])
+        .args(["--output", output.to_str().expect("utf8")])
+        .args([
+            "--ros-args",
+            "--params-file",
+            params.to_str().expect("utf8"),
+        ])
+        .output()
+        .expect("run");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let warnings: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("kinematic_stereo has had no frame"))
+        .collect();
+    assert_eq!(warnings.len(), 1, "{stderr}");
+    assert!(
+        warnings[0].contains("0 images on /camera/image_raw")
+            && warnings[0].contains("on /depth/relative")
+            && warnings[0].contains("nothing on /camera/camera_info"),
+        "{}",
+        warnings[0]
+    );
+    let scales = BagReader::open(&output)
+        .expect("output")
+        .filter(|m| m.as_ref().expect("message").topic.name == "/scale")
+        .count();
+    assert_eq!(scales, 0, "a scale without images");
 }
 
 /// With `/tracker/pose_with_highlights` present, the time offset comes from it: here
@@ -216,8 +253,13 @@ fn time_offset_comes_from_the_poses_with_highlights() {
         let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
             .args(["--input", input.to_str().expect("utf8")])
             .args(["--output", output.to_str().expect("utf8")])
-            .args(["--ros-args", "-p", "mode:=offline"])
-            .args(["-p", "estimate_time_offset:=true", "-p", "min_pairs:=8"])
+            .args(["--ros-args", "-p", "mode:=offline", "-p", "min_pairs:=8"])
+            .args([
+                "-p",
+                "estimate_time_offset:=true",
+                "-p",
+                "scale_source:=ddso",
+            ])
             .output()
             .expect("run");
         let stderr = String::from_utf8_lossy(&out.stderr);

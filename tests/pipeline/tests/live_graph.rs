@@ -479,8 +479,9 @@ fn the_replay_launch_runs_the_whole_graph_over_dds() {
         );
     }
     assert!(rows("/world/camera/image/rgb") * 10 >= n_images * 9);
-    // ddso_scale's online warm-up is longer than this bag: no /scale at all here, in the
-    // recorder or in rerun (nodes/viz/tests/rrd.rs checks the scale's values).
+    // ddso_scale's offset warm-up is longer than this bag: its frames wait for the offset
+    // and come out when it stops, a burst of which the viz node may drop part. /scale is
+    // in rerun if and only if it was recorded (nodes/viz/tests/rrd.rs checks the values).
     let scales = live.get("/scale").map_or(0, Vec::len);
     assert_eq!(
         rows("/scale/raw") > 0,

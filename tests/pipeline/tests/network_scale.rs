@@ -566,8 +566,10 @@ struct BlockScore {
     depth_ok: usize,
     offset_ok: usize,
     scales: Vec<f64>,
-    /// `scale_source: kinematic_stereo` as shipped, at the offset found: the error of its
-    /// scale over the sequence (the median of the frames' scales), where there is one.
+    /// `scale_source: kinematic_stereo` as shipped (the node's source of `/scale` since
+    /// ADR 0026; `scales` above are DDSO's, the other choice), at the offset found: the
+    /// error of its scale over the sequence (the median of the frames' scales), where
+    /// there is one.
     stereo: Vec<f64>,
 }
 

@@ -48,12 +48,14 @@ fn run_graph(dir: &Path, bag: &Path) {
         "tracker.mcap",
         &[],
     );
-    // The bag (32 frames) is shorter than the online warm-up: the centred window, and
-    // fewer pairs for an estimate.
+    // The bag (32 frames) is shorter than the online warm-up: offline (the offset over the
+    // whole run), and fewer pairs for DDSO's offset search. The shipped source, kinematic
+    // stereo, reads the bag's images and camera_info.
     node(
         dir,
         "ddso_scale",
         &[
+            bag,
             &p("kinematics.mcap"),
             &p("tracker.mcap"),
             &p("relative.mcap"),
@@ -189,7 +191,7 @@ fn the_graph_offline_meets_its_bounds_and_is_deterministic() {
         cloud["registered"]["rmse_m"].as_f64().expect("rmse") * 1e3,
     );
 
-    // The scale: a valid centred-window estimate, against the depth's true unit.
+    // The scale: the median of the valid estimates, against the depth's true unit.
     let scales: Vec<metriscope_msgs::metriscope_msgs::ScaleEstimate> =
         BagReader::open(a.path().join("scale.mcap"))
             .expect("scale bag")
@@ -198,7 +200,8 @@ fn the_graph_offline_meets_its_bounds_and_is_deterministic() {
                 (m.topic.name == "/scale").then(|| m.decode().expect("scale"))
             })
             .collect();
-    let valid: Vec<f64> = scales.iter().filter(|s| s.valid).map(|s| s.scale).collect();
+    let mut valid: Vec<f64> = scales.iter().filter(|s| s.valid).map(|s| s.scale).collect();
+    valid.sort_by(f64::total_cmp);
     assert!(
         !valid.is_empty(),
         "no valid scale in {} estimates",
