@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Scores surfel fusion from the teacher's /metric_depth on the test scenes that
+# scripts/metric_depth_eval.sh scored (README, "Surfel fusion"): for each of its eight
+# scenes (seeds SEED … SEED+7) with teacher output, surfel_fusion runs offline as shipped
+# on the image + that /metric_depth + the kinematics (map in the robot's base frame), then
+# `metriscope eval poses` (SE(3)) and `metriscope eval cloud` (before and after a rigid ICP).
+#   [SCALE_SOURCE=ddso|kinematic_stereo] scripts/fusion_teacher_eval.sh STYLE SEED
+# Run scripts/metric_depth_eval.sh STYLE SEED (with the same SCALE_SOURCE) first: it
+# leaves the bags and the teacher's outputs in ${DATA:-/tmp/metriscope_metric_eval}.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+style=$1
+seed0=$2
+cargo build --locked -p metriscope -p surfel_fusion
+bin=target/debug
+data=${DATA:-/tmp/metriscope_metric_eval}
+scenes=(abdomen folds cavity wall abdomen folds cavity wall)
+field() {
+  python3 -c "import json,sys,functools; print(functools.reduce(lambda d,k: d[k], sys.argv[2].split('.'), json.load(open(sys.argv[1]))))" "$@"
+}
+printf '| scene, seed | poses | ATE mm | cloud RMSE mm | after rigid ICP mm |\n|---|---|---|---|---|\n'
+for k in 0 1 2 3 4 5 6 7; do
+  sc=${scenes[$k]}
+  seed=$((seed0 + k))
+  p="$data/${style}_${sc}_$seed"
+  t="$p${SCALE_SOURCE:+.$SCALE_SOURCE}"
+  if [ ! -f "$p.mcap" ] || [ ! -f "$t.teacher.mcap" ]; then
+    echo "| $sc $seed | not run: scripts/metric_depth_eval.sh $style $seed0 first | | | |"
+    continue
+  fi
+  if [ "$($bin/metriscope bag info "$t.teacher.mcap" | grep -c 'Topic: /metric_depth')" -eq 0 ]; then
+    echo "| $sc $seed | no teacher output | | | |"
+    continue
+  fi
+  f="$t.fusion"
+  $bin/surfel_fusion --input "$p.mcap" --input "$t.teacher.mcap" --input "$p.kin.mcap" \
+    --output "$f.mcap" --ros-args --params-file launch_configs/surfel_fusion.params.yaml \
+    -p map_origin:=kinematics 2> /dev/null
+  $bin/metriscope eval poses "$f.mcap" "$p.mcap" --pred-topic /fusion/pose --align se3 \
+    --json "$f.poses.json" > /dev/null
+  if $bin/metriscope eval cloud "$f.mcap" "$p.surface.ply" --json "$f.cloud.json" > /dev/null 2>&1; then
+    cloud="$(printf '%.3f | %.3f' "$(field "$f.cloud.json" unregistered_rmse_mm)" \
+      "$(field "$f.cloud.json" registered_rmse_mm)")"
+  else
+    cloud="no stable surfels | –"
+  fi
+  echo "| $sc $seed | $(field "$f.poses.json" matched) | $(printf '%.3f' "$(field "$f.poses.json" ate_rmse_mm)") | $cloud |"
+done
