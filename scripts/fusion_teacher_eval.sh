@@ -15,9 +15,7 @@ cargo build --locked -p metriscope -p surfel_fusion
 bin=target/debug
 data=${DATA:-/tmp/metriscope_metric_eval}
 scenes=(abdomen folds cavity wall abdomen folds cavity wall)
-field() {
-  python3 -c "import json,sys,functools; print(functools.reduce(lambda d,k: d[k], sys.argv[2].split('.'), json.load(open(sys.argv[1]))))" "$@"
-}
+source scripts/eval_json.sh
 printf '| scene, seed | poses | ATE mm | cloud RMSE mm | after rigid ICP mm |\n|---|---|---|---|---|\n'
 for k in 0 1 2 3 4 5 6 7; do
   sc=${scenes[$k]}

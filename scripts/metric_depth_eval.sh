@@ -23,10 +23,7 @@ bin=target/debug
 data=${DATA:-/tmp/metriscope_metric_eval}
 mkdir -p "$data"
 scenes=(abdomen folds cavity wall abdomen folds cavity wall)
-# field FILE KEY.PATH: one value of an eval JSON.
-field() {
-  python3 -c "import json,sys,functools; print(functools.reduce(lambda d,k: d[k], sys.argv[2].split('.'), json.load(open(sys.argv[1]))))" "$@"
-}
+source scripts/eval_json.sh
 printf '| scene, seed | student: frames, Abs Rel, RMSE mm, δ<1.25 | teacher: frames, Abs Rel, RMSE mm, δ<1.25 |\n|---|---|---|\n'
 for k in 0 1 2 3 4 5 6 7; do
   sc=${scenes[$k]}

@@ -15,6 +15,9 @@ use metriscope_msgs::pose_convert::{isometry, pose_stamped};
 use metriscope_msgs::sensor_msgs::Image;
 use metriscope_msgs::std_msgs::Header;
 
+mod shipped_node;
+use shipped_node::shipped_node;
+
 fn pose_msg(stamp: i64, p: &nalgebra::Isometry3<f64>) -> PoseStamped {
     pose_stamped(Header::new(stamp, "tracker_odom"), p)
 }
@@ -98,16 +101,7 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
     for mode in ["offline", "online"] {
         let output = dir.path().join(format!("{mode}.mcap"));
         // The shipped params file, with the mode and a shorter warm-up for this 1.3 s bag.
-        let params = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../launch_configs/ddso_scale.params.yaml");
-        let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
-            .args(["--input", input.to_str().expect("utf8")])
-            .args(["--output", output.to_str().expect("utf8")])
-            .args([
-                "--ros-args",
-                "--params-file",
-                params.to_str().expect("utf8"),
-            ])
+        let out = shipped_node(&input, &output)
             .args(["-p", &format!("mode:={mode}")])
             // DDSO, not the shipped source (kinematic stereo, which needs images).
             .args(["-p", "scale_source:=ddso"])
@@ -160,19 +154,8 @@ fn offline_node_publishes_the_scale_of_the_shipped_bag() {
 
     // The shipped source, kinematic stereo, on a bag with poses and depth but no images:
     // no scale, and one warning that names what did not come.
-    let params =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch_configs/ddso_scale.params.yaml");
     let output = dir.path().join("stereo.mcap");
-    let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
-        .args(["--input", input.to_str().expect("utf8")])
-        .args(["--output", output.to_str().expect("utf8")])
-        .args([
-            "--ros-args",
-            "--params-file",
-            params.to_str().expect("utf8"),
-        ])
-        .output()
-        .expect("run");
+    let out = shipped_node(&input, &output).output().expect("run");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     let warnings: Vec<&str> = stderr

@@ -14,6 +14,9 @@ use metriscope_bag::{BagReader, BagWriter, OfferedQos};
 use metriscope_msgs::metriscope_msgs::ScaleEstimate;
 use metriscope_msgs::sensor_msgs::Image;
 
+mod shipped_node;
+use shipped_node::shipped_node;
+
 #[test]
 fn stereo_scale_of_the_shipped_bag() {
     let k = 2.5f32;
@@ -88,21 +91,12 @@ fn stereo_scale_of_the_shipped_bag() {
     let bad_stamp = bad_stamp.expect("a frame made bad");
     let want_stamps: Vec<i64> = stamps.iter().copied().filter(|&s| s != bad_stamp).collect();
 
-    let params =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch_configs/ddso_scale.params.yaml");
     // Online also with the search around the previous frame's scale (the cheaper option).
     for (run_mode, prior_range) in [("offline", "0.0"), ("online", "0.0"), ("online", "1.25")] {
         let output = dir.path().join(format!("{run_mode}_{prior_range}.mcap"));
         // Names the run in the messages below.
         let mode = format!("{run_mode}, stereo_prior_range {prior_range}");
-        let out = Command::new(env!("CARGO_BIN_EXE_ddso_scale"))
-            .args(["--input", input.to_str().expect("utf8")])
-            .args(["--output", output.to_str().expect("utf8")])
-            .args([
-                "--ros-args",
-                "--params-file",
-                params.to_str().expect("utf8"),
-            ])
+        let out = shipped_node(&input, &output)
             .args(["-p", &format!("mode:={run_mode}")])
             .args(["-p", &format!("stereo_prior_range:={prior_range}")])
             .args(["-p", "scale_source:=kinematic_stereo"])
