@@ -19,6 +19,7 @@
 //! | `relative/camera/image/depth` | DepthImage (relative units) | `/depth/relative` |
 //! | `relative/trajectory/tracker` | LineStrips3D | the tracker's poses so far |
 //! | `scale/raw`, `scale/filtered` | Scalars | `/scale` (`raw_ratio`, `scale` while valid) |
+//! | `scale/confidence` | Scalars | `/scale` (`confidence`, every message) |
 //!
 //! Everything is on one timeline, `stamp`, the messages' header stamps. Fusion's map is
 //! drawn in the robot's base frame: the launched graph runs fusion with
@@ -62,6 +63,7 @@ pub mod paths {
     pub const TRACKER_TRAJECTORY: &str = "relative/trajectory/tracker";
     pub const SCALE_RAW: &str = "scale/raw";
     pub const SCALE_FILTERED: &str = "scale/filtered";
+    pub const SCALE_CONFIDENCE: &str = "scale/confidence";
 }
 
 /// Why a message could not be shown, or rerun could not be reached.
@@ -274,6 +276,10 @@ impl Viz {
             &rerun::SeriesLines::new().with_names(["scale (filtered)"]),
         )?;
         rec.log_static(
+            paths::SCALE_CONFIDENCE,
+            &rerun::SeriesLines::new().with_names(["confidence"]),
+        )?;
+        rec.log_static(
             paths::KINEMATIC_TRAJECTORY,
             &rerun::LineStrips3D::update_fields()
                 .with_colors([rerun::Color::from_rgb(40, 160, 255)]),
@@ -445,9 +451,18 @@ impl Viz {
         Ok(())
     }
 
-    /// `/scale`: the pair's raw ratio (when finite) and the filtered scale (while valid).
+    /// `/scale`: the pair's raw ratio (when finite), the filtered scale (while valid) and
+    /// the confidence of every message. The confidence is what shows a stretch without a
+    /// scale: the stereo chain's frames before its first stereo scale have neither of the
+    /// other two.
     pub fn scale(&mut self, s: &ScaleEstimate) -> Result<(), VizError> {
         self.at(&s.header);
+        if s.confidence.is_finite() {
+            self.rec.log(
+                paths::SCALE_CONFIDENCE,
+                &rerun::Scalars::new([s.confidence]),
+            )?;
+        }
         if s.raw_ratio.is_finite() {
             self.rec
                 .log(paths::SCALE_RAW, &rerun::Scalars::new([s.raw_ratio]))?;
@@ -506,7 +521,19 @@ pub fn default_blueprint() -> Blueprint {
                     .with_origin(format!("/{}", paths::RELATIVE_IMAGE_PLANE))
                     .with_contents([format!("/{}", paths::RELATIVE_DEPTH)]),
             ),
-            ContainerLike::from(TimeSeriesView::new("scale").with_origin("/scale")),
+            ContainerLike::from(
+                TimeSeriesView::new("scale")
+                    .with_origin("/scale")
+                    .with_contents([
+                        format!("/{}", paths::SCALE_RAW),
+                        format!("/{}", paths::SCALE_FILTERED),
+                    ]),
+            ),
+            // Its own axis: 0..1 beside scales of a few hundredths would flatten them.
+            ContainerLike::from(
+                TimeSeriesView::new("scale confidence")
+                    .with_origin(format!("/{}", paths::SCALE_CONFIDENCE)),
+            ),
         ])),
     ]))
     .with_auto_views(false)

@@ -157,7 +157,7 @@ fn a_saved_recording_holds_every_stream_with_its_stamps_and_values() {
             },
             scale: 0.05,
             window: i as u32,
-            confidence: 0.5,
+            confidence: if i == 6 { f64::NAN } else { 0.1 * i as f64 },
             valid: i >= 5,
         })
         .expect("scale");
@@ -182,6 +182,7 @@ fn a_saved_recording_holds_every_stream_with_its_stamps_and_values() {
         &[
             "/scale/raw|Scalars:scalars",
             "/scale/filtered|Scalars:scalars",
+            "/scale/confidence|Scalars:scalars",
             "/world/surfel_cloud|Points3D:positions",
             "/world/surfel_cloud|Points3D:radii",
             "/world/camera|Transform3D:translation",
@@ -245,6 +246,18 @@ fn a_saved_recording_holds_every_stream_with_its_stamps_and_values() {
             .map(|a| a.len()),
         Some(5)
     );
+    // The confidence of every message where finite (not frame 6), valid or not.
+    let confidence: Vec<f64> = v["/scale/confidence|Scalars:scalars"]
+        .as_array()
+        .expect("confidence")
+        .iter()
+        .map(|r| as_f64(&r[0]))
+        .collect();
+    let expected_confidence: Vec<f64> = (0..10)
+        .filter(|&i| i != 6)
+        .map(|i| 0.1 * i as f64)
+        .collect();
+    assert_eq!(confidence, expected_confidence);
     // The cloud's points and radii exactly (f32 in, f32 out).
     let pos = &v["/world/surfel_cloud|Points3D:positions"][0];
     for (k, p) in points.iter().enumerate() {

@@ -480,14 +480,18 @@ fn the_replay_launch_runs_the_whole_graph_over_dds() {
     }
     assert!(rows("/world/camera/image/rgb") * 10 >= n_images * 9);
     // ddso_scale's offset warm-up is longer than this bag: its frames wait for the offset
-    // and come out when it stops, a burst of which the viz node may drop part. /scale is
-    // in rerun if and only if it was recorded (nodes/viz/tests/rrd.rs checks the values).
+    // and come out when it stops, a burst of which the viz node may drop part. The part it
+    // keeps may be the stereo chain's frames before its first stereo scale, which have no
+    // raw ratio and no valid scale, but every message has a confidence: /scale is in rerun
+    // if and only if it was recorded (nodes/viz/tests/rrd.rs checks the values).
     let scales = live.get("/scale").map_or(0, Vec::len);
     assert_eq!(
-        rows("/scale/raw") > 0,
+        rows("/scale/confidence") > 0,
         scales > 0,
-        "{scales} /scale recorded"
+        "{scales} /scale recorded, {} confidences in rerun",
+        rows("/scale/confidence")
     );
+    assert!(rows("/scale/confidence") <= scales);
     let sizes = rr["values"]["/world/surfel_cloud|Points3D:positions#len"]
         .as_array()
         .expect("clouds");
