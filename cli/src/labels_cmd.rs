@@ -1,9 +1,11 @@
 //! `metriscope labels ensemble`: the metric student's labels (the paper's section II.C),
 //! built offline from recorded bags with the shipped cores in-process — relative depth,
-//! the RGB-D tracker, DDSO with the centred window — as `D_ensem = r̃ · D_unsup` per frame
-//! whose scale is valid. One bag out per bag in, with the images, their camera_info,
-//! `/depth/ensemble` (32FC1 metres, the image's header) and `/scale` (DDSO's estimate of
-//! every frame that has one). Label building reads images, camera_info and the kinematics
+//! the RGB-D tracker, DDSO with the centred window and its time-offset search, and (the
+//! default, as `ddso_scale` ships) the kinematic stereo chain at that offset — as
+//! `D_ensem = r̃ · D_unsup` per frame whose scale is valid. One bag out per bag in, with
+//! the images, their camera_info, `/depth/ensemble` (32FC1 metres, the image's header) and
+//! `/scale` (every frame's scale as `ddso_scale` publishes it from the same source).
+//! Label building reads images, camera_info and the kinematics
 //! only; the report afterwards scores the labels against `/ground_truth/depth` where the
 //! bag has it, which the student can hardly beat.
 
@@ -12,7 +14,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context as _, bail};
 use ddso_scale::{OffsetOutcome, StampedPose};
 use kinematics::{Config as KinConfig, Kinematics, RobotModel};
-use metric_depth::ensemble::{ChainResult, Ensemble, EnsembleConfig};
+use metric_depth::ensemble::{ChainFrame, ChainResult, Ensemble, EnsembleConfig, LabelScale};
 use metriscope_bag::{BagReader, BagWriter, OfferedQos};
 use metriscope_depthnet::inference::DepthEstimator;
 use metriscope_eval::depth::{DepthErrors, DepthMap, evaluate_frame, mean};
@@ -63,6 +65,18 @@ pub struct EnsembleArgs {
     /// Only for the report: the reference depth the labels are scored against, if present.
     #[arg(long, default_value = "/ground_truth/depth")]
     pub eval_depth_topic: String,
+    /// Where the scale comes from, as `ddso_scale`'s `scale_source`: kinematic_stereo
+    /// (shipped) or ddso (the tracked translations against the kinematic ones).
+    #[arg(long, value_enum, default_value_t = ScaleSourceArg::KinematicStereo)]
+    pub scale_source: ScaleSourceArg,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ScaleSourceArg {
+    #[value(name = "kinematic_stereo")]
+    KinematicStereo,
+    #[value(name = "ddso")]
+    Ddso,
 }
 
 pub fn run(cmd: &LabelsCommand) -> anyhow::Result<()> {
@@ -78,6 +92,8 @@ struct BagReport {
     output: PathBuf,
     frames: usize,
     labelled: usize,
+    /// `ddso` or `kinematic_stereo`.
+    scale_source: &'static str,
     tracking_failures: usize,
     /// Found by the search (ms, kinematics − video), or the one given.
     time_offset_ms: Option<f64>,
@@ -151,6 +167,7 @@ fn ensemble(a: &EnsembleArgs) -> anyhow::Result<()> {
             output,
             frames: result.frames.len(),
             labelled: result.labelled(),
+            scale_source: result.scale_source,
             tracking_failures: result.tracking_failures,
             time_offset_ms,
             kinematics,
@@ -181,11 +198,13 @@ fn print_report(r: &BagReport, seconds: f64) {
         .time_offset_ms
         .map_or("none".to_owned(), |t| format!("{t:.1} ms"));
     let mut line = format!(
-        "{}: {} of {} frames labelled ({} not: warm-up, still scope or low confidence), \
-         tracking failures {}, time offset {offset}, kinematics from {}, {seconds:.0} s",
+        "{}: {} of {} frames labelled by the {} scale ({} not: warm-up, still scope, no \
+         parallax yet or low confidence), tracking failures {}, time offset {offset}, \
+         kinematics from {}, {seconds:.0} s",
         r.input.display(),
         r.labelled,
         r.frames,
+        r.scale_source,
         r.frames - r.labelled,
         r.tracking_failures,
         r.kinematics
@@ -234,7 +253,13 @@ fn build(
     net: &DepthEstimator,
 ) -> anyhow::Result<(ChainResult, String)> {
     let cam = camera_of(bag, a)?;
-    let mut cfg = EnsembleConfig::default();
+    let mut cfg = EnsembleConfig {
+        scale: match a.scale_source {
+            ScaleSourceArg::KinematicStereo => LabelScale::KinematicStereo(Box::default()),
+            ScaleSourceArg::Ddso => LabelScale::Ddso,
+        },
+        ..EnsembleConfig::default()
+    };
     if let Some(t) = a.time_offset {
         cfg.offset.enabled = false;
         cfg.ddso.time_offset_ns = (t * 1e9).round() as i64;
@@ -352,15 +377,7 @@ fn write_labels(
                 &img,
                 OfferedQos::SENSOR_DATA,
             )?;
-            if let Some(e) = f.estimate {
-                let msg = ScaleEstimate {
-                    header: Header::new(stamp, img.header.frame_id.as_str()),
-                    raw_ratio: e.raw_ratio,
-                    scale: e.scale,
-                    window: e.window,
-                    confidence: e.confidence,
-                    valid: e.valid,
-                };
+            if let Some(msg) = scale_message(f, &img.header) {
                 w.write("/scale", m.log_time, &msg, OfferedQos::DEFAULT)?;
             }
             if let Some(label) = f.label() {
@@ -375,6 +392,30 @@ fn write_labels(
     }
     w.finish()?;
     Ok(())
+}
+
+/// The frame's `/scale` as `ddso_scale` publishes it from the same source, if it has one:
+/// the stereo chain's result where the chain ran (it gives every frame one), else DDSO's.
+fn scale_message(f: &ChainFrame, image: &Header) -> Option<ScaleEstimate> {
+    let header = Header::new(f.stamp_ns, image.frame_id.as_str());
+    if let Some(s) = f.stereo {
+        return Some(ScaleEstimate {
+            header,
+            raw_ratio: s.stereo_scale(),
+            scale: s.scale.unwrap_or(f64::NAN),
+            window: s.window(),
+            confidence: s.confidence(),
+            valid: s.scale.is_some(),
+        });
+    }
+    f.estimate.map(|e| ScaleEstimate {
+        header,
+        raw_ratio: e.raw_ratio,
+        scale: e.scale,
+        window: e.window,
+        confidence: e.confidence,
+        valid: e.valid,
+    })
 }
 
 fn median(v: &mut [f64]) -> f64 {

@@ -279,6 +279,20 @@ fn unusable_inputs_are_named() {
         e.contains("no kinematics") && e.contains("stripped.mcap"),
         "{e}"
     );
+    // A scale source that does not exist: the two that do are named.
+    let o = metriscope()
+        .args(["labels", "ensemble", "--scale-source", "stereo", "--bags"])
+        .arg(&bag)
+        .arg("--out")
+        .arg(dir.path().join("l"))
+        .output()
+        .expect("labels");
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(
+        e.contains("stereo") && e.contains("kinematic_stereo") && e.contains("ddso"),
+        "{e}"
+    );
     // A range the student cannot have, and a label directory without bags.
     let o = metriscope()
         .args(["train", "metric", "--labels"])

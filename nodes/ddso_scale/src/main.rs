@@ -73,20 +73,12 @@ fn message(e: &Estimate, frame_id: &str) -> ScaleEstimate {
 /// when chained), `window` the frames since the last stereo scale, `confidence`
 /// 1 / (1 + that): each link adds the depth's frame-to-frame error.
 fn stereo_message(f: &FrameScale, frame_id: &str) -> ScaleEstimate {
-    let raw_ratio = match f.source {
-        Some(ScaleSource::Stereo { stereo, .. }) => stereo.scale,
-        _ => f64::NAN,
-    };
     ScaleEstimate {
         header: Header::new(f.stamp_ns, frame_id),
-        raw_ratio,
+        raw_ratio: f.stereo_scale(),
         scale: f.scale.unwrap_or(f64::NAN),
-        window: if f.scale.is_some() { f.links } else { 0 },
-        confidence: if f.scale.is_some() {
-            1.0 / (1.0 + f64::from(f.links))
-        } else {
-            0.0
-        },
+        window: f.window(),
+        confidence: f.confidence(),
         valid: f.scale.is_some(),
     }
 }

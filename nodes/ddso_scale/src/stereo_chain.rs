@@ -555,6 +555,31 @@ pub struct FrameScale {
     pub stereo_miss: Option<StereoMiss>,
 }
 
+impl FrameScale {
+    /// Its own stereo scale (NaN when it has none: chained, or no scale at all).
+    pub fn stereo_scale(&self) -> f64 {
+        match self.source {
+            Some(ScaleSource::Stereo { stereo, .. }) => stereo.scale,
+            _ => f64::NAN,
+        }
+    }
+
+    /// Frames since the last stereo scale (0 without a scale).
+    pub fn window(&self) -> u32 {
+        if self.scale.is_some() { self.links } else { 0 }
+    }
+
+    /// 1 / (1 + links) with a scale (each link adds the depth's frame-to-frame error),
+    /// 0 without one.
+    pub fn confidence(&self) -> f64 {
+        if self.scale.is_some() {
+            1.0 / (1.0 + f64::from(self.links))
+        } else {
+            0.0
+        }
+    }
+}
+
 /// A frame the chain keeps for later references and links.
 #[derive(Debug)]
 struct Held {

@@ -5,9 +5,15 @@
 //! DDSO with the centred window and the time-offset search as `ddso_scale`'s `mode:
 //! offline` — and every frame whose scale is valid gets `D_ensem = r̃ · D_unsup`.
 //!
+//! The scale `r̃` is, as `ddso_scale`'s `scale_source` says, either DDSO's filtered scale
+//! or (the default, as the shipped node) the kinematic stereo chain's per-frame scale,
+//! run at the time offset DDSO's search found over the sequence. The chain reads the
+//! images, the relative depth and the kinematics; the tracker then gives only the offset.
+//!
 //! Inputs are images, their camera and the kinematic camera poses only: there is no
 //! ground-truth input, so labels cannot depend on it.
 
+use ddso_scale::stereo_chain::{FrameScale, StereoChainConfig, StereoFrame, StereoStream};
 use ddso_scale::{
     DdsoConfig, DdsoError, Estimate, OfflineStream, OffsetOutcome, OffsetSearch, StampedPose,
 };
@@ -27,6 +33,28 @@ pub struct EnsembleConfig {
     pub max_failures: usize,
     pub ddso: DdsoConfig,
     pub offset: OffsetSearch,
+    /// Where each frame's scale comes from.
+    pub scale: LabelScale,
+}
+
+/// The source of the labels' scale: `ddso_scale`'s two `scale_source`s.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LabelScale {
+    /// DDSO's filtered scale over the centred window (frames where it is valid).
+    Ddso,
+    /// The kinematic stereo chain (`scale_source: kinematic_stereo`, shipped since ADR
+    /// 0026): every frame with a stereo scale of its own or one carried to it.
+    KinematicStereo(Box<StereoChainConfig>),
+}
+
+impl LabelScale {
+    /// The name `ddso_scale`'s `scale_source` parameter gives it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Ddso => "ddso",
+            Self::KinematicStereo(_) => "kinematic_stereo",
+        }
+    }
 }
 
 impl Default for EnsembleConfig {
@@ -45,6 +73,7 @@ impl Default for EnsembleConfig {
                 warmup: 60,
                 max_offset_ns: 200_000_000,
             },
+            scale: LabelScale::KinematicStereo(Box::default()),
         }
     }
 }
@@ -58,6 +87,11 @@ pub enum EnsembleError {
     Ddso(#[from] DdsoError),
     #[error("frame stamped {stamp} ns is not after the previous one ({previous} ns)")]
     OutOfOrder { stamp: i64, previous: i64 },
+    #[error("the camera changed within the sequence: {first:?}, then {then:?}")]
+    CameraChanged {
+        first: Box<Camera>,
+        then: Box<Camera>,
+    },
     #[error("frame is {got} bytes, its camera {width}x{height} needs {expected} (rgb8)")]
     FrameSize {
         width: u32,
@@ -76,11 +110,21 @@ pub struct ChainFrame {
     /// DDSO's estimate for this frame (none when it was not tracked, the kinematics do
     /// not cover its pair, or it follows a tracking gap).
     pub estimate: Option<Estimate>,
+    /// The stereo chain's result for this frame ([`LabelScale::KinematicStereo`]).
+    pub stereo: Option<FrameScale>,
+    /// The label's scale from the configured source, where it has a valid one.
+    pub label_scale: Option<f64>,
 }
 
 impl ChainFrame {
-    /// The frame's valid scale, if any.
+    /// The frame's valid scale from the configured source, if any.
     pub fn scale(&self) -> Option<f64> {
+        self.label_scale
+    }
+
+    /// DDSO's scale where it is valid (whichever source the labels take: DDSO also runs
+    /// for the time offset).
+    pub fn ddso_scale(&self) -> Option<f64> {
         self.estimate
             .filter(|e| e.valid && e.scale.is_finite() && e.scale > 0.0)
             .map(|e| e.scale)
@@ -104,6 +148,8 @@ pub struct ChainResult {
     /// Frame pairs the kinematics covered, of those tracked.
     pub covered_pairs: usize,
     pub tracked_pairs: usize,
+    /// Where the labels' scale came from ([`LabelScale::name`]).
+    pub scale_source: &'static str,
 }
 
 impl ChainResult {
@@ -122,6 +168,13 @@ pub struct Ensemble<'a> {
     kinematics: Vec<StampedPose>,
     frames: Vec<ChainFrame>,
     failures: usize,
+    scale: LabelScale,
+    /// With the stereo chain: each frame prepared for matching, kept until the offset is
+    /// known at the end, and the camera they share.
+    stereo_frames: Vec<StereoFrame>,
+    camera: Option<Camera>,
+    /// The configured offset (ns), used where the search finds none.
+    configured_offset_ns: i64,
 }
 
 impl<'a> Ensemble<'a> {
@@ -138,6 +191,10 @@ impl<'a> Ensemble<'a> {
             kinematics: Vec::new(),
             frames: Vec::new(),
             failures: 0,
+            scale: cfg.scale.clone(),
+            stereo_frames: Vec::new(),
+            camera: None,
+            configured_offset_ns: cfg.ddso.time_offset_ns,
         })
     }
 
@@ -171,7 +228,27 @@ impl<'a> Ensemble<'a> {
                 expected: 3 * w * h,
             });
         }
+        match &self.camera {
+            None => self.camera = Some(*cam),
+            Some(first) if first == cam => {}
+            Some(first) => {
+                return Err(EnsembleError::CameraChanged {
+                    first: Box::new(*first),
+                    then: Box::new(*cam),
+                });
+            }
+        }
         let relative = self.net.predict(rgb, w, h)?;
+        if let LabelScale::KinematicStereo(stereo) = &self.scale {
+            self.stereo_frames.push(StereoFrame::new(
+                stamp_ns,
+                rgb,
+                relative.clone(),
+                w,
+                h,
+                stereo,
+            )?);
+        }
         // The lever of DDSO's rotation correction (kept only when it is on).
         self.ddso.push_depth(stamp_ns, &relative)?;
         let poses = self.tracking.track(cam, rgb, &relative);
@@ -187,15 +264,19 @@ impl<'a> Ensemble<'a> {
             stamp_ns,
             relative,
             estimate: None,
+            stereo: None,
+            label_scale: None,
         });
         Ok(())
     }
 
-    /// DDSO over the whole sequence (centred windows) and each frame's estimate.
+    /// DDSO over the whole sequence (centred windows) and each frame's estimate; with the
+    /// stereo chain, then the chain over the frames at the offset DDSO's search found.
     pub fn finish(mut self) -> Result<ChainResult, EnsembleError> {
         self.kinematics.sort_by_key(|p| p.stamp_ns);
         self.kinematics.dedup_by_key(|p| p.stamp_ns);
-        for p in self.kinematics.drain(..) {
+        let kinematics = std::mem::take(&mut self.kinematics);
+        for &p in &kinematics {
             self.ddso.push_kinematics(p)?;
         }
         let r = self.ddso.finish()?;
@@ -207,12 +288,70 @@ impl<'a> Ensemble<'a> {
                 self.frames[i].estimate = Some(e);
             }
         }
+        match &self.scale {
+            LabelScale::Ddso => {
+                for f in &mut self.frames {
+                    f.label_scale = f.ddso_scale();
+                }
+            }
+            LabelScale::KinematicStereo(cfg) => {
+                // As the node offline: the offset found over the whole sequence, else the
+                // configured one.
+                let offset = r
+                    .offset
+                    .as_ref()
+                    .map_or(self.configured_offset_ns, |o| o.offset_ns());
+                let scales = stereo_chain(
+                    cfg,
+                    self.camera,
+                    &kinematics,
+                    std::mem::take(&mut self.stereo_frames),
+                    offset,
+                )?;
+                for s in scales {
+                    if let Ok(i) = self
+                        .frames
+                        .binary_search_by_key(&s.stamp_ns, |f| f.stamp_ns)
+                    {
+                        let f = &mut self.frames[i];
+                        f.label_scale = s.scale.filter(|c| c.is_finite() && *c > 0.0);
+                        f.stereo = Some(s);
+                    }
+                }
+            }
+        }
         Ok(ChainResult {
             frames: self.frames,
             offset: r.offset,
             tracking_failures: self.failures,
             covered_pairs: r.covered_pairs,
             tracked_pairs: r.tracked_pairs,
+            scale_source: self.scale.name(),
         })
     }
+}
+
+/// The stereo chain over a whole sequence at one offset, as `ddso_scale` runs it offline.
+fn stereo_chain(
+    cfg: &StereoChainConfig,
+    camera: Option<Camera>,
+    kinematics: &[StampedPose],
+    frames: Vec<StereoFrame>,
+    offset_ns: i64,
+) -> Result<Vec<FrameScale>, EnsembleError> {
+    let Some(cam) = camera else {
+        return Ok(Vec::new());
+    };
+    // Every frame may wait: the offset is already known, so none does for long.
+    let mut stream = StereoStream::new(cfg.clone(), frames.len().max(1), usize::MAX)?;
+    stream.set_camera(cam)?;
+    let mut out = stream.set_offset(offset_ns)?;
+    for &p in kinematics {
+        out.extend(stream.push_kinematics(p)?);
+    }
+    for f in frames {
+        out.extend(stream.push_frame(f)?);
+    }
+    out.extend(stream.finish(offset_ns)?);
+    Ok(out)
 }
