@@ -66,7 +66,11 @@
     # fixed_step_or_nearest the frame chain_step back where it has a scale, else the
     # newest frame with one within chain_step (a scale on 86 % of the tuning scenes'
     # frames against 76 %, but each frame a little further from its own truth; ADR
-    # 0025). Specular highlights
+    # 0025), with recent_mean the mean log scale of every frame within chain_step that
+    # has one, each carried through its own link (fixed_step's chain_step interleaved
+    # chains each carry their own stereo frame's error, so the scale jumps a few % from
+    # frame to frame: 3.0 % median on the tuning scenes, 0.1 % with recent_mean, which
+    # was less accurate per frame; ADR 0027). Specular highlights
     # (any channel ≥ highlight_threshold, dilated by highlight_dilation px) are not
     # matched. input_binning: 1280×1024 frames are matched at 320×256 with 4. Frames wait
     # for the time offset at most max_waiting_frames (300 online, 2000 offline when not

@@ -211,6 +211,14 @@ pub enum ChainLink {
     /// frame seeds one chain of `chain_step`); here every frame after the first scale
     /// has a frame to link to, and the chains that have one keep their long links.
     FixedStepOrNearest,
+    /// Every frame at most `chain_step` back that has a scale, each carried here through
+    /// its own link, and the mean of their log scales. With one link `chain_step` back
+    /// the frames form `chain_step` interleaved chains, each seeded by its own stereo
+    /// frame and carrying that frame's error: consecutive frames then take scales a few
+    /// percent apart (a depth that breathes from frame to frame, which fusion reads as
+    /// motion along the axis). Here the chains mix, and the frames with no scale of their
+    /// own chain get one from their neighbours. It costs up to `chain_step` links a frame.
+    RecentMean,
 }
 
 impl std::str::FromStr for ChainLink {
@@ -221,9 +229,10 @@ impl std::str::FromStr for ChainLink {
             "fixed_step" => Ok(Self::FixedStep),
             "latest_stereo" => Ok(Self::LatestStereo),
             "fixed_step_or_nearest" => Ok(Self::FixedStepOrNearest),
+            "recent_mean" => Ok(Self::RecentMean),
             other => Err(format!(
-                "chain_link must be fixed_step, latest_stereo or fixed_step_or_nearest, not \
-                 {other:?}"
+                "chain_link must be fixed_step, latest_stereo, fixed_step_or_nearest or \
+                 recent_mean, not {other:?}"
             )),
         }
     }
@@ -777,6 +786,39 @@ impl StereoChain {
         });
         if result.scale.is_none()
             && self.cfg.filter.is_none()
+            && self.cfg.link == ChainLink::RecentMean
+        {
+            let mut logs = Vec::new();
+            let mut newest_ns = None;
+            for j in self
+                .held
+                .iter()
+                .rev()
+                .take_while(|j| index - j.index <= self.cfg.chain_step)
+            {
+                let (Some(scale_j), Some(motion)) = (j.scale, motion_to(j)) else {
+                    continue;
+                };
+                if let Some(s) = chain_scale(
+                    &self.cam,
+                    &frame.depth,
+                    &j.frame.depth,
+                    &motion,
+                    scale_j,
+                    previous_scale.unwrap_or(scale_j),
+                    self.cfg.chain_stride,
+                    self.cfg.min_chain_pixels,
+                ) {
+                    logs.push(s.ln());
+                    newest_ns.get_or_insert(j.frame.stamp_ns);
+                }
+            }
+            if let Some(from_ns) = newest_ns {
+                result.scale = Some((logs.iter().sum::<f64>() / logs.len() as f64).exp());
+                result.source = Some(ScaleSource::Chained { from_ns });
+            }
+        } else if result.scale.is_none()
+            && self.cfg.filter.is_none()
             && let Some((from, scale_j)) = self.link(index)
             && let Some(motion) = motion_to(from)
         {
@@ -1069,6 +1111,8 @@ impl StereoChain {
                 .held_back(index, step)
                 .filter(|j| j.scale.is_some())
                 .or_else(|| within_step().find(|j| j.scale.is_some())),
+            // Several links, in `push`.
+            ChainLink::RecentMean => None,
         }?;
         Some((from, from.scale?))
     }

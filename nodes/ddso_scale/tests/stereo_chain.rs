@@ -149,7 +149,9 @@ fn the_chain_gives_each_moving_frame_its_own_scale() {
             let from = match link {
                 ChainLink::LatestStereo => (i >= 8).then(|| i - i % 4),
                 ChainLink::FixedStep => (i >= 13).then(|| i - 5),
-                ChainLink::FixedStepOrNearest => unreachable!("its own test"),
+                ChainLink::FixedStepOrNearest | ChainLink::RecentMean => {
+                    unreachable!("their own tests")
+                }
             };
             let unit = frames[i].3;
             if i >= 8 && i % 4 == 0 {
@@ -882,6 +884,86 @@ fn a_vote_of_the_stereo_frames_outvotes_one_bad_baseline() {
     }
     // Before any stereo frame there is nothing to vote with.
     assert!(voted[..8].iter().all(|f| f.scale.is_none() && f.votes == 0));
+}
+
+#[test]
+fn recent_mean_links_mix_the_interleaved_chains() {
+    // The vote test's sequence: frame 24's kinematic pose 0.4 mm off, so its stereo scale
+    // is ~10 % off. With fixed_step every fifth frame after it (29, 34, 39) carries that
+    // error while its neighbours do not: the scale jumps by ~10 % from frame to frame.
+    const N: usize = 48;
+    const BAD: usize = 24;
+    let (frames, kinematics) = jittered_sequence(N, BAD);
+    let run = |link: ChainLink| {
+        let cfg = StereoChainConfig {
+            stereo_every: 4,
+            smoothing_samples: 0,
+            link,
+            ..StereoChainConfig::default()
+        };
+        run_chain(&frames, &kinematics, &cfg)
+    };
+    let error = |got: &[FrameScale], i: usize| got[i].scale.map(|s| s / frames[i].3 - 1.0);
+    // Between consecutive chained frames (a stereo frame keeps its own scale either way).
+    let chained = |f: &FrameScale| matches!(f.source, Some(ScaleSource::Chained { .. }));
+    let largest_step = |got: &[FrameScale]| {
+        (BAD + 1..N)
+            .filter(|&i| chained(&got[i]) && chained(&got[i - 1]))
+            .filter_map(|i| Some((error(got, i)? - error(got, i - 1)?).abs()))
+            .fold(0.0f64, f64::max)
+    };
+    let fixed = run(ChainLink::FixedStep);
+    let mean = run(ChainLink::RecentMean);
+    let bad = error(&fixed, BAD).expect("a stereo scale at the bad frame");
+    assert!(bad.abs() > 0.05, "the bad baseline gives {bad:+.3}");
+    assert!(
+        largest_step(&fixed) > 0.05,
+        "fixed_step: {}",
+        largest_step(&fixed)
+    );
+    // Each chained frame averages the five before it, so one bad scale enters with a
+    // fifth of its error and is diluted further by the frames after; the stereo frames
+    // after it (28, 32, …) pull the chained ones back. When this was written: 0.8 % at
+    // most against 5.9 %; half the fixed step's jump is asked.
+    assert!(
+        largest_step(&mean) < largest_step(&fixed) / 2.0,
+        "recent_mean {} against fixed_step {}",
+        largest_step(&mean),
+        largest_step(&fixed)
+    );
+    for (i, f) in mean.iter().enumerate() {
+        match f.source {
+            // Stereo is independent of the links: the same scales.
+            Some(ScaleSource::Stereo { .. }) => {
+                assert_eq!(f.scale, fixed[i].scale, "frame {i}")
+            }
+            Some(ScaleSource::Chained { from_ns }) => {
+                // Named by the newest frame it was carried from: the one before it.
+                assert_eq!(from_ns, frames[i - 1].0, "frame {i}");
+                if i < BAD {
+                    // Before the bad frame: within a link's error of the unit.
+                    let e = error(&mean, i).expect("a scale");
+                    assert!(e.abs() < 0.015, "frame {i}: {e:+.4}");
+                }
+            }
+            Some(other) => panic!("frame {i}: {other:?}"),
+            // Only before the first stereo scale.
+            None => assert!(
+                mean[i..]
+                    .iter()
+                    .any(|g| matches!(g.source, Some(ScaleSource::Stereo { .. }))),
+                "frame {i} has no scale"
+            ),
+        }
+    }
+    // From the first stereo scale on every frame has one (fixed_step leaves the frames of
+    // chains no stereo frame has reached without).
+    let first = mean
+        .iter()
+        .position(|f| f.scale.is_some())
+        .expect("a scale");
+    assert!(mean[first..].iter().all(|f| f.scale.is_some()));
+    assert!("recent_mean".parse::<ChainLink>() == Ok(ChainLink::RecentMean));
 }
 
 #[test]

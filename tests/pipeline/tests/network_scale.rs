@@ -1403,7 +1403,14 @@ fn stereo_chain_frames(
             .map_or(d.min_baseline_m, |v| {
                 v.parse::<f64>().expect("STEREO_MIN_BASELINE_MM: mm") * 1e-3
             }),
-        // `STEREO_LINK=fixed_step|latest_stereo` for the tuning printouts.
+        // `STEREO_CHAIN_STEP=frames` for the tuning printouts (how far back a link reaches).
+        chain_step: std::env::var("STEREO_CHAIN_STEP")
+            .ok()
+            .map_or(d.chain_step, |v| {
+                v.parse().expect("STEREO_CHAIN_STEP: frames")
+            }),
+        // `STEREO_LINK=fixed_step|latest_stereo|fixed_step_or_nearest|recent_mean` for the
+        // tuning printouts.
         link: std::env::var("STEREO_LINK")
             .ok()
             .map_or(d.link, |v| v.parse().expect("STEREO_LINK")),
@@ -1514,6 +1521,10 @@ struct PerFrameScore {
     matched: f64,
     per_frame: f64,
     share: f64,
+    /// The median over consecutive frames that both have a scale of |Δ ln(s_t / true_t)|:
+    /// how much the metric depth breathes from one frame to the next, which fusion reads
+    /// as motion along the axis (NaN without such a pair).
+    step: f64,
 }
 
 impl PerFrameScore {
@@ -1547,16 +1558,33 @@ impl PerFrameScore {
                     .collect::<Vec<_>>(),
             ),
             share: have.len() as f64 / scales.len() as f64,
+            step: {
+                let mut steps: Vec<f64> = have
+                    .windows(2)
+                    .filter(|w| w[1].0 == w[0].0 + 1)
+                    .map(|w| {
+                        ((w[1].1 / true_scales[w[1].0]).ln() - (w[0].1 / true_scales[w[0].0]).ln())
+                            .abs()
+                    })
+                    .collect();
+                if steps.is_empty() {
+                    f64::NAN
+                } else {
+                    median(&mut steps)
+                }
+            },
         })
     }
 
     fn show(s: Option<Self>) -> String {
         s.map_or("none".into(), |s| {
             format!(
-                "{:+.1} % (matched {:+.1} %, per frame {:.1} %, {:.0} % of frames)",
+                "{:+.1} % (matched {:+.1} %, per frame {:.1} %, frame to frame {:.1} %, {:.0} % \
+                 of frames)",
                 s.sequence * 100.0,
                 s.matched * 100.0,
                 s.per_frame * 100.0,
+                s.step * 100.0,
                 s.share * 100.0
             )
         })
@@ -1762,6 +1790,11 @@ fn print_stereo_against_ddso(scenes: &[(Scenario, Style, u64)]) {
             &format!("{name}: per frame"),
             all.iter().map(|x| x.1[k].map(|s| s.per_frame)),
         );
+        print_scale_summary(
+            &format!("{name}: frame to frame"),
+            all.iter()
+                .map(|x| x.1[k].and_then(|s| Some(s.step).filter(|v| v.is_finite()))),
+        );
     }
     // Whether DDSO's and the chain's sequence errors go together or against each other:
     // their correlation over the scenes where both have a scale.
@@ -1946,6 +1979,17 @@ fn stereo_scale_model_on_a_fresh_block() {
 #[ignore = "printout (one tracking per scene, 8 scenes)"]
 fn stereo_filter_on_a_fresh_block() {
     print_fatty_block(seeds::TEST.start + 621);
+}
+
+/// Links from every frame of the last `chain_step` (`chain_link: recent_mean`) against
+/// the fixed step, on the fresh block 5631–5638, scored once each way (printed; `cargo
+/// test -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
+/// recent_mean_links_on_a_fresh_block`, as shipped and with `STEREO_LINK=recent_mean`;
+/// `STEREO_DENSE=off`; ADR 0027).
+#[test]
+#[ignore = "printout (one tracking per scene, 8 scenes)"]
+fn recent_mean_links_on_a_fresh_block() {
+    print_fatty_block(seeds::TEST.start + 631);
 }
 
 /// Where a stereo frame's scale error comes from (printed; `cargo test -p
