@@ -318,7 +318,7 @@ fn shipped_student_meets_its_bound_on_a_shipped_bag() {
         "student on the shipped folds bag: Abs Rel {:.4}, RMSE {:.2} mm, δ<1.25 {:.3}",
         m.abs_rel, m.rmse, m.a1
     );
-    // A guard of the level reached (0.270 when the weights shipped), not the protocol's
+    // A guard of the level reached (0.257 when the weights shipped), not the protocol's
     // target (0.06, not met: README, "Metric depth"). Relative weights read as metres, or
     // a wrong range, are off by factors, not by 30 %.
     assert!(m.abs_rel <= 0.35, "metric Abs Rel {}", m.abs_rel);
