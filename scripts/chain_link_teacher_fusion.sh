@@ -15,33 +15,15 @@ cargo build --locked -p metriscope -p mono_depth -p rgbd_tracker -p kinematics -
 bin=target/debug
 data=${DATA:-/tmp/metriscope_chain_link}
 mkdir -p "$data"
-source scripts/eval_json.sh
+source scripts/eval_steps.sh
 p="$data/${style}_${sc}_$seed"
 [ -f "$p.mcap" ] || $bin/metriscope sim --scenario "$sc" --style "$style" --seed "$seed" \
   --frames 150 --out "$p.mcap" > /dev/null
-[ -f "$p.rel.mcap" ] || $bin/mono_depth --input "$p.mcap" --output "$p.rel.mcap" 2> /dev/null
-[ -f "$p.trk.mcap" ] || $bin/rgbd_tracker --input "$p.mcap" --input "$p.rel.mcap" \
-  --output "$p.trk.mcap" --ros-args --params-file launch_configs/rgbd_tracker.params.yaml 2> /dev/null
-[ -f "$p.kin.mcap" ] || $bin/kinematics --input "$p.mcap" --output "$p.kin.mcap" 2> /dev/null
 t="$p.$link"
-$bin/ddso_scale --input "$p.mcap" --input "$p.kin.mcap" --input "$p.trk.mcap" --input "$p.rel.mcap" \
-  --output "$t.scale.mcap" --ros-args --params-file launch_configs/ddso_scale.params.yaml \
-  -p estimate_time_offset:=true -p chain_link:="$link" 2> /dev/null
-$bin/metric_depth --input "$p.rel.mcap" --input "$t.scale.mcap" --output "$t.teacher.mcap" \
-  --ros-args -p mode:=teacher 2> /dev/null
+teacher_graph "$p" "$t" -p chain_link:="$link"
 $bin/metriscope eval depth "$t.teacher.mcap" "$p.mcap" --json "$t.depth.json" > /dev/null
-$bin/surfel_fusion --input "$p.mcap" --input "$t.teacher.mcap" --input "$p.kin.mcap" \
-  --output "$t.fusion.mcap" --ros-args --params-file launch_configs/surfel_fusion.params.yaml \
-  -p map_origin:=kinematics 2> /dev/null
-$bin/metriscope eval poses "$t.fusion.mcap" "$p.mcap" --pred-topic /fusion/pose --align se3 \
-  --json "$t.poses.json" > /dev/null
-if $bin/metriscope eval cloud "$t.fusion.mcap" "$p.surface.ply" --json "$t.cloud.json" > /dev/null 2>&1; then
-  cloud="$(printf '%.3f / %.3f' "$(field "$t.cloud.json" unregistered_rmse_mm)" \
-    "$(field "$t.cloud.json" registered_rmse_mm)")"
-else
-  cloud="no stable surfels"
-fi
+cloud="$(fuse_and_score "$p" "$t" ' / ')"
 printf '%s %s %s %s: teacher %s frames, Abs Rel %.4f, RMSE %.2f mm | fusion ATE %.3f mm | cloud %s mm\n' \
   "$style" "$sc" "$seed" "$link" "$(field "$t.depth.json" frames)" \
   "$(field "$t.depth.json" mean.abs_rel)" "$(field "$t.depth.json" mean.rmse)" \
-  "$(field "$t.poses.json" ate_rmse_mm)" "$cloud"
+  "$(field "$t.fusion.poses.json" ate_rmse_mm)" "$cloud"

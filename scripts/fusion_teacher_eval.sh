@@ -15,7 +15,7 @@ cargo build --locked -p metriscope -p surfel_fusion
 bin=target/debug
 data=${DATA:-/tmp/metriscope_metric_eval}
 scenes=(abdomen folds cavity wall abdomen folds cavity wall)
-source scripts/eval_json.sh
+source scripts/eval_steps.sh
 printf '| scene, seed | poses | ATE mm | cloud RMSE mm | after rigid ICP mm |\n|---|---|---|---|---|\n'
 for k in 0 1 2 3 4 5 6 7; do
   sc=${scenes[$k]}
@@ -30,17 +30,7 @@ for k in 0 1 2 3 4 5 6 7; do
     echo "| $sc $seed | no teacher output | | | |"
     continue
   fi
+  cloud="$(fuse_and_score "$p" "$t" ' | ')"
   f="$t.fusion"
-  $bin/surfel_fusion --input "$p.mcap" --input "$t.teacher.mcap" --input "$p.kin.mcap" \
-    --output "$f.mcap" --ros-args --params-file launch_configs/surfel_fusion.params.yaml \
-    -p map_origin:=kinematics 2> /dev/null
-  $bin/metriscope eval poses "$f.mcap" "$p.mcap" --pred-topic /fusion/pose --align se3 \
-    --json "$f.poses.json" > /dev/null
-  if $bin/metriscope eval cloud "$f.mcap" "$p.surface.ply" --json "$f.cloud.json" > /dev/null 2>&1; then
-    cloud="$(printf '%.3f | %.3f' "$(field "$f.cloud.json" unregistered_rmse_mm)" \
-      "$(field "$f.cloud.json" registered_rmse_mm)")"
-  else
-    cloud="no stable surfels | –"
-  fi
   echo "| $sc $seed | $(field "$f.poses.json" matched) | $(printf '%.3f' "$(field "$f.poses.json" ate_rmse_mm)") | $cloud |"
 done

@@ -23,7 +23,7 @@ bin=target/debug
 data=${DATA:-/tmp/metriscope_metric_eval}
 mkdir -p "$data"
 scenes=(abdomen folds cavity wall abdomen folds cavity wall)
-source scripts/eval_json.sh
+source scripts/eval_steps.sh
 printf '| scene, seed | student: frames, Abs Rel, RMSE mm, δ<1.25 | teacher: frames, Abs Rel, RMSE mm, δ<1.25 |\n|---|---|---|\n'
 for k in 0 1 2 3 4 5 6 7; do
   sc=${scenes[$k]}
@@ -41,16 +41,7 @@ for k in 0 1 2 3 4 5 6 7; do
   # SCALE_SOURCE; the relative depth, tracking and kinematics are shared).
   t="$p${SCALE_SOURCE:+.$SCALE_SOURCE}"
   if [ ! -f "$t.teacher.mcap" ]; then
-    [ -f "$p.rel.mcap" ] || $bin/mono_depth --input "$bag" --output "$p.rel.mcap" 2> /dev/null
-    [ -f "$p.trk.mcap" ] || $bin/rgbd_tracker --input "$bag" --input "$p.rel.mcap" --output "$p.trk.mcap" \
-      --ros-args --params-file launch_configs/rgbd_tracker.params.yaml 2> /dev/null
-    [ -f "$p.kin.mcap" ] || $bin/kinematics --input "$bag" --output "$p.kin.mcap" 2> /dev/null
-    $bin/ddso_scale --input "$bag" --input "$p.kin.mcap" --input "$p.trk.mcap" --input "$p.rel.mcap" \
-      --output "$t.scale.mcap" \
-      --ros-args --params-file launch_configs/ddso_scale.params.yaml \
-      -p estimate_time_offset:=true ${SCALE_SOURCE:+-p scale_source:=$SCALE_SOURCE} 2> /dev/null
-    $bin/metric_depth --input "$p.rel.mcap" --input "$t.scale.mcap" --output "$t.teacher.mcap" \
-      --ros-args -p mode:=teacher 2> /dev/null
+    teacher_graph "$p" "$t" ${SCALE_SOURCE:+-p scale_source:=$SCALE_SOURCE}
   fi
   row="| $sc $seed"
   for mode in student teacher; do

@@ -1981,17 +1981,6 @@ fn stereo_filter_on_a_fresh_block() {
     print_fatty_block(seeds::TEST.start + 621);
 }
 
-/// Links from every frame of the last `chain_step` (`chain_link: recent_mean`) against
-/// the fixed step, on the fresh block 5631–5638, scored once each way (printed; `cargo
-/// test -p metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
-/// recent_mean_links_on_a_fresh_block`, as shipped and with `STEREO_LINK=recent_mean`;
-/// `STEREO_DENSE=off`; ADR 0027).
-#[test]
-#[ignore = "printout (one tracking per scene, 8 scenes)"]
-fn recent_mean_links_on_a_fresh_block() {
-    print_fatty_block(seeds::TEST.start + 631);
-}
-
 /// Where a stereo frame's scale error comes from (printed; `cargo test -p
 /// metriscope_pipeline_tests --test network_scale -- --ignored --nocapture
 /// stereo_error_by_cause`; the tuning scenes, `STEREO_CAUSE=seed,…` picks some). The chain
