@@ -39,6 +39,13 @@
     kinematic_time_offset: 0.0
     kinematic_prior_translation: 0.0
     kinematic_prior_rotation: 0.0
+    # Depth scale: solve for each frame's depth unit against the map (σ of its log; 0 =
+    # off, the depth's unit trusted) and fuse the frame in the map's unit, the map's unit
+    # following the frames' mean over at most depth_unit_window frames. Off: on the
+    # tuning scenes it steadied the poses but put the map where the teacher's mean unit
+    # is, further off than without it (README, "Surfel fusion"; ADR 0028).
+    depth_scale_prior: 0.0
+    depth_unit_window: 300
     # Frames waiting for their kinematics before being fused without them.
     max_pending: 3
     # Outputs: /surfel_cloud at most this often (Hz of stamps; 0 = every frame), all stable

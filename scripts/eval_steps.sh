@@ -26,15 +26,17 @@ teacher_graph() {
     --ros-args -p mode:=teacher 2> /dev/null
 }
 
-# fuse_and_score P T SEP: surfel_fusion as shipped on P.mcap's images + T.teacher.mcap's
+# fuse_and_score P T SEP [ARG…]: surfel_fusion as shipped (the params file, then the ARGs,
+# e.g. `-p depth_scale_prior:=0.05`) on P.mcap's images + T.teacher.mcap's
 # /metric_depth + P.kin.mcap (map in the robot's base frame) → T.fusion.mcap; its poses
 # against the truth (SE(3)) → T.fusion.poses.json; prints the cloud's RMSE before and
 # after a rigid ICP, SEP between ("no stable surfels" and "–" when there is no cloud).
 fuse_and_score() {
-  local p=$1 f=$2.fusion sep=$3
-  $bin/surfel_fusion --input "$p.mcap" --input "$2.teacher.mcap" --input "$p.kin.mcap" \
+  local p=$1 f=$2.fusion sep=$3 t=$2
+  shift 3
+  $bin/surfel_fusion --input "$p.mcap" --input "$t.teacher.mcap" --input "$p.kin.mcap" \
     --output "$f.mcap" --ros-args --params-file launch_configs/surfel_fusion.params.yaml \
-    -p map_origin:=kinematics 2> /dev/null
+    -p map_origin:=kinematics "$@" 2> /dev/null
   $bin/metriscope eval poses "$f.mcap" "$p.mcap" --pred-topic /fusion/pose --align se3 \
     --json "$f.poses.json" > /dev/null
   if $bin/metriscope eval cloud "$f.mcap" "$p.surface.ply" --json "$f.cloud.json" > /dev/null 2>&1; then

@@ -1,5 +1,6 @@
 //! Speed of `Fusion::integrate` at 320×256 on a rendered 300-frame sequence with true
-//! depth (the simulator's abdomen, test seed 5871), with and without the kinematic guess:
+//! depth (the simulator's abdomen, test seed 5871), with and without the kinematic guess,
+//! and with the guess and the depth scale solved for (`depth_scale_prior`, ADR 0028):
 //! per-phase milliseconds per frame (mean and 95th percentile), fps, and the map size at
 //! the end. Run: `cargo bench -p surfel_fusion --bench integrate` (FRAMES=N to shorten).
 
@@ -40,8 +41,12 @@ fn main() {
         "| guess | frames | preprocess ms | predict ms | track ms | fuse ms | total ms (mean / p95) | fps | failures | surfels at end (stable) |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    for kin in [true, false] {
-        let mut fusion = Fusion::new(*sim.camera(), FusionConfig::default()).expect("fusion");
+    for (kin, depth_scale) in [(true, false), (false, false), (true, true)] {
+        let mut cfg = FusionConfig::default();
+        if depth_scale {
+            cfg.track.depth_scale_prior = Some(0.05);
+        }
+        let mut fusion = Fusion::new(*sim.camera(), cfg).expect("fusion");
         let mut times: Vec<PhaseTimes> = Vec::new();
         let mut totals = Vec::new();
         let mut failures = 0;
@@ -69,10 +74,10 @@ fn main() {
         let last = last.expect("frames");
         println!(
             "| {} | {frames} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} / {:.1} | {:.1} | {failures} | {} ({}) |",
-            if kin {
-                "kinematics"
-            } else {
-                "constant velocity"
+            match (kin, depth_scale) {
+                (true, false) => "kinematics",
+                (false, _) => "constant velocity",
+                (true, true) => "kinematics, depth scale",
             },
             mean(|t| t.preprocess),
             mean(|t| t.predict),

@@ -333,4 +333,17 @@ impl FramePyramid {
             median_depth,
         }
     }
+
+    /// The frame with its depth scaled by `s` (vertices along their rays; normals and
+    /// grey levels do not change).
+    pub fn scale_depth(&mut self, s: f32) {
+        for level in &mut self.levels {
+            for v in &mut level.vertex {
+                for c in v.iter_mut() {
+                    *c *= s;
+                }
+            }
+        }
+        self.median_depth *= f64::from(s);
+    }
 }

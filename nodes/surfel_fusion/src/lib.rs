@@ -13,6 +13,8 @@
 //!    guess: with kinematics, fusion rides through specular or textureless stretches).
 //!    After `restart_after` failures in a row the next frame is fused at its guess
 //!    untracked, so that fusion never stays stuck.
+//!    Optionally the frame's depth scale is solved for too (`TrackConfig::depth_scale_prior`)
+//!    and the frame fused at the model's scale.
 //! 4. **Fuse** and **clean** ([`fuse`]).
 //!
 //! The map frame is the first frame's camera, unless the caller gives an initial pose.
@@ -57,6 +59,11 @@ pub struct FusionConfig {
     pub kinematic_prior: Option<MotionPrior>,
     /// Fewest pixels the prediction must show to track against it.
     pub min_model_pixels: usize,
+    /// With `track.depth_scale_prior`: the map's unit follows the mean of the frames'
+    /// units (each frame's depth scale against the map), over all frames so far and at
+    /// most this many (an exponential window), so that the map is as far off in unit as
+    /// the depth's mean, not as its first frame.
+    pub depth_unit_window: usize,
     /// After this many frames in a row that failed to track, the next frame with depth is
     /// fused at its guessed pose without tracking (the scope may have left the mapped
     /// region, or the model no longer matches): fusion goes on instead of failing forever.
@@ -77,6 +84,7 @@ impl Default for FusionConfig {
             kinematic_guess: true,
             kinematic_prior: None,
             min_model_pixels: 500,
+            depth_unit_window: 300,
             restart_after: 10,
         }
     }
@@ -175,6 +183,8 @@ pub struct Fusion {
     last_tracked: Option<(Isometry3<f64>, Option<Isometry3<f64>>)>,
     velocity: Isometry3<f64>,
     failures_in_a_row: usize,
+    /// Frames whose unit the map's unit is the mean of (with the depth scale estimated).
+    unit_frames: usize,
 }
 
 impl Fusion {
@@ -201,6 +211,7 @@ impl Fusion {
             last_tracked: None,
             velocity: Isometry3::identity(),
             failures_in_a_row: 0,
+            unit_frames: 0,
         })
     }
 
@@ -317,14 +328,14 @@ impl Fusion {
         }
         let mut times = PhaseTimes::default();
         let clock = std::time::Instant::now();
-        let frame = FramePyramid::new(
+        let mut frame = FramePyramid::new(
             &self.cam,
             &self.rays,
             input.rgb,
             &depth,
             self.cfg.pyramid_levels,
         );
-        let scale = frame.median_depth;
+        let mut scale = frame.median_depth;
         times.preprocess = clock.elapsed().as_secs_f64();
         let (pose, tracking) = if self.map.is_empty() {
             (guess, Tracking::Started)
@@ -383,10 +394,17 @@ impl Fusion {
                 None
             };
             match track::track(&model, &frame.levels, scale, &self.cfg.track, prior) {
-                Ok(r) => (
-                    renormalized(guess * r.correction),
-                    Tracking::Tracked(Box::new(r)),
-                ),
+                Ok(r) => {
+                    // The frame is fused in the model's unit, as it was tracked.
+                    if r.depth_scale != 1.0 {
+                        frame.scale_depth(r.depth_scale as f32);
+                        scale = frame.median_depth;
+                    }
+                    (
+                        renormalized(guess * r.correction),
+                        Tracking::Tracked(Box::new(r)),
+                    )
+                }
                 Err(e) => return Ok(self.failed(now, guess, input.kinematic_pose, e)),
             }
         };
@@ -413,16 +431,42 @@ impl Fusion {
             weight,
             &self.cfg.fuse,
         );
-        times.fuse = clock.elapsed().as_secs_f64() - before_fuse;
         if let Some((last, _)) = self.last_tracked {
             self.velocity = renormalized(last.inverse() * pose);
         }
+        if self.cfg.track.depth_scale_prior.is_some() {
+            self.follow_depth_unit(&tracking, &pose);
+        }
+        times.fuse = clock.elapsed().as_secs_f64() - before_fuse;
         self.last_tracked = Some((pose, input.kinematic_pose));
         self.pose = pose;
         self.failures_in_a_row = 0;
         let mut out = self.output(now, tracking, stats);
         out.times = times;
         Ok(out)
+    }
+
+    /// Moves the map's unit towards this frame's: the frame was fused at the map's unit
+    /// (its depth scaled by s), so in logs the map's unit is the frame's + ln s; the
+    /// running mean over n frames moves it by −ln s / n. The map is scaled about the
+    /// camera, so the camera's pose in it stays.
+    fn follow_depth_unit(&mut self, tracking: &Tracking, pose: &Isometry3<f64>) {
+        let log_scale = match tracking {
+            Tracking::Started => 0.0,
+            Tracking::Tracked(r) => r.depth_scale.ln(),
+            // Fused at its guess without a check of its unit: not counted.
+            Tracking::Restarted { .. } | Tracking::Failed(_) => return,
+        };
+        self.unit_frames += 1;
+        let gamma =
+            (1.0 / self.unit_frames as f64).max(1.0 / self.cfg.depth_unit_window.max(1) as f64);
+        let lambda = (-gamma * log_scale).exp();
+        if lambda != 1.0 {
+            let c = pose.translation.vector.cast::<f32>();
+            self.map
+                .scale_about(nalgebra::Point3::from(c), lambda as f32);
+            self.velocity.translation.vector *= lambda;
+        }
     }
 
     fn failed(

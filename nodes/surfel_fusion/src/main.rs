@@ -78,6 +78,9 @@ struct State {
     last_cloud: Option<i64>,
     frames: u64,
     failures: u64,
+    /// The depth scales tracking found (with `depth_scale_prior`), for the summary (the
+    /// first MAX_SCALES_KEPT).
+    depth_scales: Vec<f64>,
 }
 
 impl State {
@@ -223,6 +226,13 @@ impl State {
         if due {
             self.publish_cloud(frame.stamp, self.cloud_active_only)?;
         }
+        if let Tracking::Tracked(r) = &out.tracking
+            && self.cfg.track.depth_scale_prior.is_some()
+            && self.depth_scales.len() < MAX_SCALES_KEPT
+        {
+            log::debug!("frame {}: depth scale {:.5}", frame.stamp, r.depth_scale);
+            self.depth_scales.push(r.depth_scale);
+        }
         if let Tracking::Failed(why) = out.tracking {
             self.failures += 1;
             bail!("frame {} not fused: {why}", frame.stamp);
@@ -268,6 +278,16 @@ fn config(node: &Node) -> anyhow::Result<FusionConfig> {
     track.photometric_weight = node.param("photometric_weight", track.photometric_weight)?;
     track.finest_stride = node.param("finest_stride", track.finest_stride)?;
     track.icp_distance = node.param("icp_distance", track.icp_distance)?;
+    let scale_prior: f64 = node.param("depth_scale_prior", 0.0)?;
+    track.depth_scale_prior = if scale_prior == 0.0 {
+        None
+    } else if scale_prior > 0.0 && scale_prior.is_finite() {
+        Some(scale_prior)
+    } else {
+        bail!(
+            "depth_scale_prior must be 0 (off) or a positive σ of the log scale, not {scale_prior}"
+        );
+    };
     let mut fuse = d.fuse.clone();
     fuse.depth_gate = node.param("depth_gate", fuse.depth_gate)?;
     fuse.normal_gate = node.param("normal_gate", fuse.normal_gate)?;
@@ -284,10 +304,11 @@ fn config(node: &Node) -> anyhow::Result<FusionConfig> {
         fuse,
         kinematic_guess: node.param("use_kinematics", true)?,
         kinematic_prior,
+        depth_unit_window: node.param("depth_unit_window", d.depth_unit_window)?,
         ..d
     };
-    if cfg.capacity == 0 || cfg.track.finest_stride == 0 {
-        bail!("capacity and finest_stride must be at least 1");
+    if cfg.capacity == 0 || cfg.track.finest_stride == 0 || cfg.depth_unit_window == 0 {
+        bail!("capacity, finest_stride and depth_unit_window must be at least 1");
     }
     if !(cfg.min_depth > 0.0 && cfg.max_depth > cfg.min_depth) {
         bail!("need 0 < min_depth < max_depth (metres)");
@@ -359,6 +380,7 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
         last_cloud: None,
         frames: 0,
         failures: 0,
+        depth_scales: Vec::new(),
     }));
 
     let s = state.clone();
@@ -443,9 +465,31 @@ fn setup(node: &mut Node) -> anyhow::Result<()> {
             st.failures,
             st.fusion.as_ref().map_or(0, |f| f.map().len())
         );
+        if let Some(summary) = scale_summary(&mut st.depth_scales) {
+            log::info!("depth scale against the model: {summary}");
+        }
         drained
     });
     Ok(())
+}
+
+/// About an hour at 30 fps, 800 kB.
+const MAX_SCALES_KEPT: usize = 100_000;
+
+/// Median and 5th–95th percentiles of the depth scales found.
+fn scale_summary(scales: &mut [f64]) -> Option<String> {
+    if scales.is_empty() {
+        return None;
+    }
+    scales.sort_by(f64::total_cmp);
+    let at = |q: f64| scales[((scales.len() - 1) as f64 * q).round() as usize];
+    Some(format!(
+        "median {:.4}, 5–95 % {:.4}–{:.4} over {} frames",
+        at(0.5),
+        at(0.05),
+        at(0.95),
+        scales.len()
+    ))
 }
 
 fn main() -> std::process::ExitCode {

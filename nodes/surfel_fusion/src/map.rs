@@ -66,6 +66,14 @@ impl SurfelMap {
         self.capacity
     }
 
+    /// Scales the map about `centre` by `lambda` (positions and radii; normals keep).
+    pub(crate) fn scale_about(&mut self, centre: Point3<f32>, lambda: f32) {
+        for s in &mut self.surfels {
+            s.position = centre + (s.position - centre) * lambda;
+            s.radius *= lambda;
+        }
+    }
+
     /// Keeps the surfels for which `keep` is true; returns how many were removed.
     pub(crate) fn retain(&mut self, keep: &[bool]) -> usize {
         let before = self.surfels.len();

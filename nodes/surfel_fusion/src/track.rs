@@ -10,6 +10,14 @@
 //! residuals whitened by their robust (MAD) spread, and optionally a weak prior that
 //! keeps the motion near the guess (the robot's kinematics).
 //!
+//! **Depth scale.** Optionally the frame's depth is scaled too (`p → s·p`, a seventh
+//! degree of freedom, with a prior on `ln s` around 0). Metric depth from a network and a
+//! kinematic scale is consistent in shape from frame to frame but not in unit: a scale
+//! that jumps a few percent between frames moves every point along its ray, which ICP
+//! alone reads as motion along the axis. The two differ in the image: motion along the
+//! axis magnifies it, a depth scale does not, so the photometric term (and the relief,
+//! for ICP) tells them apart.
+//!
 //! **Weighting.** ElasticFusion solves `A_rgb + w²·A_icp` with `w = 10`: the ICP residual
 //! counts ten times the photometric one. Its ICP residuals are metres at Kinect range
 //! (1–3 m), its photometric ones intensities, so `w` mixes units and would not carry over
@@ -46,6 +54,12 @@ pub struct TrackConfig {
     /// median depth; rad). ElasticFusion rejects 0.3 m steps, about 20 % of its depth.
     pub max_step_translation: f64,
     pub max_step_rotation: f64,
+    /// Estimate the frame's depth scale against the model, with this prior standard
+    /// deviation on its logarithm around 0 (the depth as given); None: the depth's scale
+    /// is trusted.
+    pub depth_scale_prior: Option<f64>,
+    /// Fail when the depth scale found is further than this from 1 (log).
+    pub max_depth_scale_step: f64,
 }
 
 impl Default for TrackConfig {
@@ -62,6 +76,8 @@ impl Default for TrackConfig {
             min_inlier_fraction: 0.25,
             max_step_translation: 0.15,
             max_step_rotation: 15f64.to_radians(),
+            depth_scale_prior: None,
+            max_depth_scale_step: 0.2,
         }
     }
 }
@@ -95,6 +111,9 @@ pub struct TrackResult {
     /// Brightness change: model ≈ gain · current + bias.
     pub gain: f64,
     pub bias: f64,
+    /// The frame's depth scale against the model (1 unless estimated): the correction
+    /// applies to the frame's points scaled by it.
+    pub depth_scale: f64,
 }
 
 /// Why tracking failed.
@@ -117,6 +136,8 @@ pub enum TrackFailure {
         "the problem is degenerate at pyramid level {level} (flat and textureless, or no overlap)"
     )]
     Degenerate { level: usize },
+    #[error("depth scale too far from the model's: {depth_scale:.3}")]
+    DepthScaleTooLarge { depth_scale: f64 },
     #[error("the solution diverged (not finite)")]
     Diverged,
     #[error("the model shows only {coverage} pixels at the guessed pose")]
@@ -128,7 +149,8 @@ pub enum TrackFailure {
 // The exponential map is the RGB-D tracker's (same twist order: v, then ω).
 pub use rgbd_tracker::exp_se3;
 
-const P: usize = 8;
+// Twist (6), brightness gain and bias, log depth scale.
+const P: usize = 9;
 type M8 = SMatrix<f64, P, P>;
 type V8 = SVector<f64, P>;
 
@@ -167,7 +189,7 @@ fn accumulate(rows: &[Row], sigma: f64, huber: f64, weight: f64, h: &mut M8, b: 
 }
 
 /// ICP and photometric rows of one level under the correction `t` (current → predicted
-/// camera) and brightness (gain, bias).
+/// camera), brightness (gain, bias) and the frame's depth scale.
 #[allow(clippy::too_many_arguments)]
 fn rows(
     model: &Level,
@@ -175,6 +197,7 @@ fn rows(
     t: &Isometry3<f64>,
     gain: f64,
     bias: f64,
+    depth_scale: f64,
     stride: usize,
     cfg: &TrackConfig,
     level: usize,
@@ -202,11 +225,13 @@ fn rows(
                 continue;
             }
             sampled += 1;
-            let q = t * p3(pv);
+            let q = t * (p3(pv) * depth_scale);
             let Some(((u, v), jpi)) = model.cam.project_with_jacobian(&q) else {
                 continue;
             };
             let qc = q.coords;
+            // ∂q/∂(ln s) = R·s·p = q − t.
+            let dq_ds = qc - t.translation.vector;
             // ICP: nearest model pixel.
             if let Some(j) = model.pixel(u, v) {
                 let (mv, mn) = (&model.vertex[j], &model.normal[j]);
@@ -218,7 +243,7 @@ fn rows(
                         let c = qc.cross(&mn);
                         icp.push(Row {
                             r: mn.dot(&diff),
-                            j: [mn.x, mn.y, mn.z, c.x, c.y, c.z, 0.0, 0.0],
+                            j: [mn.x, mn.y, mn.z, c.x, c.y, c.z, 0.0, 0.0, mn.dot(&dq_ds)],
                         });
                     }
                 }
@@ -248,11 +273,41 @@ fn rows(
             let c = qc.cross(&g);
             photo.push(Row {
                 r: im - (gain * ic + bias),
-                j: [g.x, g.y, g.z, c.x, c.y, c.z, -ic, -1.0],
+                j: [g.x, g.y, g.z, c.x, c.y, c.z, -ic, -1.0, g.dot(&dq_ds)],
             });
         }
     }
     sampled
+}
+
+/// The frame's depth scale against the model at the guess, to start the solve from: the
+/// median ratio of the model's depth to the frame's along the same pixel, over the
+/// coarsest level. The ICP gates are a few percent of the depth, and a frame whose unit
+/// is further off than that would have no inliers to begin with.
+fn initial_log_scale(model: &Level, current: &Level) -> Option<f64> {
+    let mut ratios: Vec<f64> = Vec::new();
+    for (i, pv) in current.vertex.iter().enumerate() {
+        if !valid3(pv) {
+            continue;
+        }
+        let q = p3(pv);
+        let Some((u, v)) = model.cam.project(&q) else {
+            continue;
+        };
+        let Some(j) = model.pixel(u, v) else {
+            continue;
+        };
+        let mv = &model.vertex[j];
+        if valid3(mv) && valid3(&current.normal[i]) && mv[2] > 0.0 && pv[2] > 0.0 {
+            ratios.push((f64::from(mv[2]) / q.z).ln());
+        }
+    }
+    if ratios.len() < 50 {
+        return None;
+    }
+    let m = ratios.len() / 2;
+    ratios.select_nth_unstable_by(m, f64::total_cmp);
+    Some(ratios[m])
 }
 
 /// Tracks `current` (its pyramid) against the model `prediction` (rendered at the guess):
@@ -267,6 +322,13 @@ pub(crate) fn track(
     let nl = prediction.len().min(current.len());
     let mut t = Isometry3::identity();
     let (mut gain, mut bias) = (1.0, 0.0);
+    let mut log_scale = 0.0f64;
+    if cfg.depth_scale_prior.is_some()
+        && nl > 0
+        && let Some(l0) = initial_log_scale(&prediction[nl - 1], &current[nl - 1])
+    {
+        log_scale = l0.clamp(-cfg.max_depth_scale_step, cfg.max_depth_scale_step);
+    }
     let (mut icp, mut photo) = (Vec::new(), Vec::new());
     let mut last_h = M8::identity();
     let mut iterations = 0;
@@ -288,6 +350,7 @@ pub(crate) fn track(
                 &t,
                 gain,
                 bias,
+                log_scale.exp(),
                 stride,
                 cfg,
                 l,
@@ -338,6 +401,22 @@ pub(crate) fn track(
                     b[k + 3] += wr * e_r[k];
                 }
             }
+            match cfg.depth_scale_prior {
+                Some(sigma) => {
+                    let w = 1.0 / (sigma * sigma);
+                    h[(8, 8)] += w;
+                    b[8] += w * log_scale;
+                }
+                // Off: the 8-parameter solve exactly (no coupling to a held scale).
+                None => {
+                    for k in 0..P {
+                        h[(8, k)] = 0.0;
+                        h[(k, 8)] = 0.0;
+                    }
+                    h[(8, 8)] = 1.0;
+                    b[8] = 0.0;
+                }
+            }
             // Without photometric rows the brightness is unobserved: hold it.
             if !photometric {
                 h[(6, 6)] += 1e12;
@@ -356,10 +435,16 @@ pub(crate) fn track(
             t = exp_se3(&v, &w) * t;
             gain += delta[6];
             bias += delta[7];
-            if !(t.translation.vector.iter().all(|x| x.is_finite()) && gain.is_finite()) {
+            if cfg.depth_scale_prior.is_some() {
+                log_scale += delta[8];
+            }
+            if !(t.translation.vector.iter().all(|x| x.is_finite())
+                && gain.is_finite()
+                && log_scale.is_finite())
+            {
                 return Err(TrackFailure::Diverged);
             }
-            if v.norm() < 1e-5 * scale && w.norm() < 1e-5 {
+            if v.norm() < 1e-5 * scale && w.norm() < 1e-5 && delta[8].abs() < 1e-5 {
                 break;
             }
         }
@@ -382,6 +467,11 @@ pub(crate) fn track(
             rotation_deg: turned.to_degrees(),
         });
     }
+    if log_scale.abs() > cfg.max_depth_scale_step {
+        return Err(TrackFailure::DepthScaleTooLarge {
+            depth_scale: log_scale.exp(),
+        });
+    }
     let covariance = last_h
         .try_inverse()
         .map(|m| m.fixed_view::<6, 6>(0, 0).into_owned())
@@ -397,5 +487,6 @@ pub(crate) fn track(
         iterations,
         gain,
         bias,
+        depth_scale: log_scale.exp(),
     })
 }

@@ -270,4 +270,17 @@ fn bad_input_is_named_and_the_node_goes_on() {
         .filter(|m| m.as_ref().is_ok_and(|m| m.topic.name == "/fusion/pose"))
         .count();
     assert_eq!(poses, 2, "{log}");
+
+    // A bad setting stops the node before it starts, naming the parameter.
+    let (ok, log) = run(&[
+        "--input",
+        input.to_str().expect("utf8"),
+        "--output",
+        dir.path().join("bad.mcap").to_str().expect("utf8"),
+        "--ros-args",
+        "-p",
+        "depth_scale_prior:=-0.05",
+    ]);
+    assert!(!ok, "{log}");
+    assert!(log.contains("depth_scale_prior must be"), "{log}");
 }

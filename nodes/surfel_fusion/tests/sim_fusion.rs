@@ -310,3 +310,95 @@ fn bad_input_is_named() {
         Err(FusionError::Camera(_))
     ));
 }
+
+/// The unit a breathing metric depth has at frame `i`: five interleaved units, as the
+/// stereo chain's fixed 5-frame link gives (±4–5 %, what the teacher's depth shows on
+/// the fusion tuning scenes), their logs summing to 0 so that their mean is the truth.
+fn breathing_unit(i: usize) -> f64 {
+    [0.0f64, 0.05, -0.05, 0.04, -0.04][i % 5].exp()
+}
+
+/// True depth whose unit jumps from frame to frame by a few percent (the teacher's, ADR
+/// 0027): without the depth scale ICP reads each jump as motion along the axis, or finds
+/// no inliers where a jump passes its gate; with it every frame tracks, the poses keep
+/// their true-depth accuracy, each frame's scale undoes its unit, and the map's unit is
+/// the frames' mean (here the truth), not the first frame's.
+///
+/// Bounds. Every frame is consistent once rescaled, so the poses and the map are as good
+/// as from true depth (≤ 0.2 mm, the bound above) but for how far the map's unit is from
+/// the mean: the pattern's logs sum to 0, 0.05, 0, 0.04, 0 over a period, so the running
+/// mean of n frames is off by at most 0.05 / n (0.25 % at frame 20, 0.06 % at 80, 0.05 mm
+/// at 80 mm), so 0.3 mm for the cloud. Each frame's scale times its unit is the map's
+/// unit: within 1 % of 1 after the first 20 frames (the running mean's 0.25 % there,
+/// and room for the solve's noise).
+#[test]
+fn a_breathing_depth_unit_is_absorbed() {
+    let seq = sequence(Scenario::Abdomen, Style::Mottled, 5877, 80);
+    let breathing = |f: &SimFrame| {
+        let u = breathing_unit(f.index) as f32;
+        f.depth.iter().map(|d| d * u).collect::<Vec<f32>>()
+    };
+    let mut cfg = FusionConfig::default();
+    let off = score(&seq, &run(&seq, cfg.clone(), true, breathing));
+    cfg.track.depth_scale_prior = Some(0.05);
+    let r = run(&seq, cfg, true, breathing);
+    let on = score(&seq, &r);
+    eprintln!(
+        "breathing unit: without the depth scale ATE {:.4} mm, RMSE {:.4} mm, {} failures; \
+         with it ATE {:.4} mm, RMSE {:.4} mm ({:.4} registered), {} failures",
+        off.ate_m * 1e3,
+        off.rmse_m * 1e3,
+        off.failures,
+        on.ate_m * 1e3,
+        on.rmse_m * 1e3,
+        on.rmse_registered_m * 1e3,
+        on.failures
+    );
+    // The problem is real: without the depth scale fusion is several times worse.
+    assert!(
+        off.failures > 0 || off.ate_m > 3.0 * on.ate_m.max(0.05e-3),
+        "without the depth scale: {} failures, ATE {} m",
+        off.failures,
+        off.ate_m
+    );
+    assert_eq!(on.failures, 0);
+    assert!(on.ate_m <= 0.2e-3, "ATE {} m", on.ate_m);
+    assert!(on.rmse_m <= 0.3e-3, "RMSE {} m", on.rmse_m);
+    for (i, o) in r.outputs.iter().enumerate().skip(20) {
+        let Tracking::Tracked(t) = &o.tracking else {
+            panic!("frame {i} not tracked: {:?}", o.tracking);
+        };
+        let unit = t.depth_scale * breathing_unit(i);
+        assert!((unit - 1.0).abs() <= 0.01, "frame {i}: scale × unit {unit}");
+    }
+}
+
+/// The depth scale on true depth finds nothing to correct: the same bounds as without it.
+#[test]
+fn the_depth_scale_leaves_true_depth_alone() {
+    let seq = sequence(Scenario::Folds, Style::Fatty, 5878, 60);
+    let cfg = FusionConfig {
+        track: surfel_fusion::TrackConfig {
+            depth_scale_prior: Some(0.05),
+            ..Default::default()
+        },
+        ..FusionConfig::default()
+    };
+    let r = run(&seq, cfg, true, |f| f.depth.clone());
+    let s = score(&seq, &r);
+    assert_eq!(s.failures, 0);
+    assert!(s.ate_m <= 0.2e-3, "ATE {} m", s.ate_m);
+    assert!(s.rmse_m <= 0.2e-3, "RMSE {} m", s.rmse_m);
+    for o in &r.outputs[1..] {
+        let Tracking::Tracked(t) = &o.tracking else {
+            panic!("not tracked: {:?}", o.tracking);
+        };
+        // The map's unit is the truth; a scale off by 0.2 % would move the 80 mm scene's
+        // points by 0.16 mm along their rays, which ICP sees.
+        assert!(
+            (t.depth_scale - 1.0).abs() <= 2e-3,
+            "scale {}",
+            t.depth_scale
+        );
+    }
+}
