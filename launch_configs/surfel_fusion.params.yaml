@@ -41,9 +41,9 @@
     kinematic_prior_rotation: 0.0
     # Depth scale: solve for each frame's depth unit against the map (σ of its log; 0 =
     # off, the depth's unit trusted) and fuse the frame in the map's unit, the map's unit
-    # following the frames' mean over at most depth_unit_window frames. Off: on the
-    # tuning scenes it steadied the poses but put the map where the teacher's mean unit
-    # is, further off than without it (README, "Surfel fusion"; ADR 0028).
+    # following the frames' mean over at most depth_unit_window frames. Off by default
+    # (it failed two rules, ADR 0028), but for a map from the teacher's /metric_depth set
+    # 0.05: off, about half of such maps stay thin or nearly empty (README, "Surfel fusion").
     depth_scale_prior: 0.0
     depth_unit_window: 300
     # Frames waiting for their kinematics before being fused without them.
