@@ -17,8 +17,7 @@ data=${DATA:-/tmp/metriscope_chain_link}
 mkdir -p "$data"
 source scripts/eval_steps.sh
 p="$data/${style}_${sc}_$seed"
-[ -f "$p.mcap" ] || $bin/metriscope sim --scenario "$sc" --style "$style" --seed "$seed" \
-  --frames 150 --out "$p.mcap" > /dev/null
+scene_bag "$p" "$style" "$sc" "$seed"
 t="$p.$link"
 teacher_graph "$p" "$t" -p chain_link:="$link"
 $bin/metriscope eval depth "$t.teacher.mcap" "$p.mcap" --json "$t.depth.json" > /dev/null

@@ -7,6 +7,25 @@ field() {
   python3 -c "import json,sys,functools; print(functools.reduce(lambda d,k: d[k], sys.argv[2].split('.'), json.load(open(sys.argv[1]))))" "$@"
 }
 
+# scene_bag P STYLE SCENARIO SEED renders P.mcap (150 frames) unless it is there.
+scene_bag() {
+  [ -f "$1.mcap" ] || $bin/metriscope sim --scenario "$3" --style "$2" --seed "$4" \
+    --frames 150 --out "$1.mcap" > /dev/null
+}
+
+# stable_surfels F.mcap prints how many stable surfels the last /surfel_cloud of a fusion
+# bag holds (the final map), or 0 when it has none.
+stable_surfels() {
+  local ply
+  ply=$(mktemp --suffix .ply)
+  if $bin/metriscope export ply "$1" --out "$ply" > /dev/null 2>&1; then
+    grep -a -m1 'element vertex' "$ply" | awk '{print $3}'
+  else
+    echo 0
+  fi
+  rm -f "$ply"
+}
+
 # teacher_graph P T [ARG…]: the teacher offline on the scene bag P.mcap, as shipped —
 # mono_depth → rgbd_tracker → kinematics (P.rel/.trk/.kin.mcap, kept between runs: they
 # depend on nothing below) → ddso_scale online with the time offset estimated (the params

@@ -3,7 +3,8 @@
 # scale (`depth_scale_prior`, README "Surfel fusion"): on one scene, the teacher graph as
 # shipped (scripts/eval_steps.sh teacher_graph; kept between runs), then surfel_fusion as
 # shipped but for depth_scale_prior, once per SIGMA (0 = off), one line each: fusion's ATE
-# (SE(3)) and the cloud's RMSE before and after a rigid ICP.
+# (SE(3)), the cloud's RMSE before and after a rigid ICP, and the final map's stable
+# surfels.
 #   scripts/fusion_depth_scale.sh STYLE SCENARIO SEED SIGMA…
 # Bags go to ${DATA:-/tmp/metriscope_depth_scale} as <style>_<scenario>_<seed>.*; the
 # layout is scripts/metric_depth_eval.sh's, so DATA=/tmp/metriscope_metric_eval scores
@@ -19,8 +20,7 @@ data=${DATA:-/tmp/metriscope_depth_scale}
 mkdir -p "$data"
 source scripts/eval_steps.sh
 p="$data/${style}_${sc}_$seed"
-[ -f "$p.mcap" ] || $bin/metriscope sim --scenario "$sc" --style "$style" --seed "$seed" \
-  --frames 150 --out "$p.mcap" > /dev/null
+scene_bag "$p" "$style" "$sc" "$seed"
 [ -f "$p.teacher.mcap" ] || teacher_graph "$p" "$p"
 if [ "$($bin/metriscope bag info "$p.teacher.mcap" | grep -c 'Topic: /metric_depth')" -eq 0 ]; then
   echo "$style $sc $seed: no teacher output"
@@ -30,6 +30,7 @@ for sigma in "$@"; do
   t="$p.depth_scale_$sigma"
   ln -sf "$(basename "$p.teacher.mcap")" "$t.teacher.mcap"
   cloud="$(fuse_and_score "$p" "$t" ' / ' -p depth_scale_prior:="$sigma")"
-  printf '%s %s %s depth_scale_prior %s: ATE %.3f mm | cloud %s mm\n' "$style" "$sc" "$seed" \
-    "$sigma" "$(field "$t.fusion.poses.json" ate_rmse_mm)" "$cloud"
+  printf '%s %s %s depth_scale_prior %s: ATE %.3f mm | cloud %s mm | %s stable surfels\n' \
+    "$style" "$sc" "$seed" "$sigma" "$(field "$t.fusion.poses.json" ate_rmse_mm)" "$cloud" \
+    "$(stable_surfels "$t.fusion.mcap")"
 done
