@@ -2,9 +2,19 @@
 # the repository root). One copy of each step they share.
 
 # field FILE KEY.PATH prints one value of a `metriscope eval … --json` file (KEY.PATH: keys
-# joined by dots).
+# and list indices joined by dots).
 field() {
-  python3 -c "import json,sys,functools; print(functools.reduce(lambda d,k: d[k], sys.argv[2].split('.'), json.load(open(sys.argv[1]))))" "$@"
+  python3 -c "import json,sys,functools; print(functools.reduce(lambda d,k: d[int(k)] if isinstance(d,list) else d[k], sys.argv[2].split('.'), json.load(open(sys.argv[1]))))" "$@"
+}
+
+# map_recall F.cloud.json prints the share of the seen surface within 2 mm of the map
+# after the rigid ICP (fuse_and_score's cloud JSON), or – when there is no cloud.
+map_recall() {
+  if [ -f "$1" ]; then
+    printf '%.3f' "$(field "$1" completeness.registered.1.recall)"
+  else
+    printf '–'
+  fi
 }
 
 # scene_bag P STYLE SCENARIO SEED renders P.mcap (150 frames) unless it is there.
@@ -49,7 +59,8 @@ teacher_graph() {
 # e.g. `-p depth_scale_prior:=0.05`) on P.mcap's images + T.teacher.mcap's
 # /metric_depth + P.kin.mcap (map in the robot's base frame) → T.fusion.mcap; its poses
 # against the truth (SE(3)) → T.fusion.poses.json; prints the cloud's RMSE before and
-# after a rigid ICP, SEP between ("no stable surfels" and "–" when there is no cloud).
+# after a rigid ICP, SEP between ("no stable surfels" and "–" when there is no cloud);
+# T.fusion.cloud.json has the map's precision and recall at 1 and 2 mm (`map_recall`).
 fuse_and_score() {
   local p=$1 f=$2.fusion sep=$3 t=$2
   shift 3
@@ -58,7 +69,9 @@ fuse_and_score() {
     -p map_origin:=kinematics "$@" 2> /dev/null
   $bin/metriscope eval poses "$f.mcap" "$p.mcap" --pred-topic /fusion/pose --align se3 \
     --json "$f.poses.json" > /dev/null
-  if $bin/metriscope eval cloud "$f.mcap" "$p.surface.ply" --json "$f.cloud.json" > /dev/null 2>&1; then
+  rm -f "$f.cloud.json"
+  if $bin/metriscope eval cloud "$f.mcap" "$p.surface.ply" --seen "$p.mcap" \
+    --json "$f.cloud.json" > /dev/null 2>&1; then
     printf "%.3f$sep%.3f" "$(field "$f.cloud.json" unregistered_rmse_mm)" \
       "$(field "$f.cloud.json" registered_rmse_mm)"
   else

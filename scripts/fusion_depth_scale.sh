@@ -3,8 +3,8 @@
 # scale (`depth_scale_prior`, README "Surfel fusion"): on one scene, the teacher graph as
 # shipped (scripts/eval_steps.sh teacher_graph; kept between runs), then surfel_fusion as
 # shipped but for depth_scale_prior, once per SIGMA (0 = off), one line each: fusion's ATE
-# (SE(3)), the cloud's RMSE before and after a rigid ICP, and the final map's stable
-# surfels.
+# (SE(3)), the cloud's RMSE before and after a rigid ICP, the final map's stable surfels
+# and its recall (the share of the seen true surface within 2 mm of it, after the ICP).
 #   scripts/fusion_depth_scale.sh STYLE SCENARIO SEED SIGMA…
 # Bags go to ${DATA:-/tmp/metriscope_depth_scale} as <style>_<scenario>_<seed>.*; the
 # layout is scripts/metric_depth_eval.sh's, so DATA=/tmp/metriscope_metric_eval scores
@@ -30,7 +30,7 @@ for sigma in "$@"; do
   t="$p.depth_scale_$sigma"
   ln -sf "$(basename "$p.teacher.mcap")" "$t.teacher.mcap"
   cloud="$(fuse_and_score "$p" "$t" ' / ' -p depth_scale_prior:="$sigma")"
-  printf '%s %s %s depth_scale_prior %s: ATE %.3f mm | cloud %s mm | %s stable surfels\n' \
+  printf '%s %s %s depth_scale_prior %s: ATE %.3f mm | cloud %s mm | %s stable surfels | recall 2 mm %s\n' \
     "$style" "$sc" "$seed" "$sigma" "$(field "$t.fusion.poses.json" ate_rmse_mm)" "$cloud" \
-    "$(stable_surfels "$t.fusion.mcap")"
+    "$(stable_surfels "$t.fusion.mcap")" "$(map_recall "$t.fusion.cloud.json")"
 done

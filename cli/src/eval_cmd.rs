@@ -12,7 +12,7 @@ use metriscope_eval::poses::{self, Alignment};
 use metriscope_msgs::geometry_msgs::PoseStamped;
 use metriscope_msgs::image_convert;
 use metriscope_msgs::pose_convert::isometry;
-use metriscope_msgs::sensor_msgs::{Image, PointCloud2};
+use metriscope_msgs::sensor_msgs::{CameraInfo, Image, PointCloud2};
 use nalgebra::Vector3;
 
 use serde::Serialize;
@@ -82,7 +82,59 @@ pub struct CloudArgs {
     #[arg(long, default_value_t = 50)]
     pub icp_iterations: usize,
     #[command(flatten)]
+    pub seen: SeenArgs,
+    #[command(flatten)]
     pub out: Output,
+}
+
+/// The surface the camera saw, for a map's completeness (precision, recall, F-score).
+#[derive(Debug, Clone, clap::Args)]
+pub struct SeenArgs {
+    /// The sequence's bag with its true depth, camera poses and camera_info (the
+    /// simulator's, or an imported SCARED keyframe's): adds precision (the map's share
+    /// within τ of the surface), recall (the seen surface's share within τ of the map)
+    /// and F-score at each --tau-mm, unregistered and after the ICP.
+    #[arg(long)]
+    pub seen: Option<PathBuf>,
+    /// Distances τ (mm) for precision and recall.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub tau_mm: Vec<f64>,
+    /// Every n-th true depth frame is back-projected.
+    #[arg(long, default_value_t = 5)]
+    pub seen_frame_stride: usize,
+    /// Every n-th pixel of a row and column is back-projected.
+    #[arg(long, default_value_t = 2)]
+    pub seen_pixel_stride: usize,
+    /// The seen points are thinned to one per cube of this side (mm), so that each
+    /// area of the surface counts once however often it was seen.
+    #[arg(long, default_value_t = 0.5)]
+    pub seen_cell_mm: f64,
+    /// Write the thinned seen surface here as PLY (to look at what recall counts).
+    #[arg(long)]
+    pub seen_ply: Option<PathBuf>,
+    #[arg(long, default_value = "/ground_truth/depth")]
+    pub seen_depth_topic: String,
+    #[arg(long, default_value = "/ground_truth/camera_pose")]
+    pub seen_pose_topic: String,
+    #[arg(long, default_value = "/camera/camera_info")]
+    pub seen_info_topic: String,
+}
+
+impl SeenArgs {
+    /// No completeness (the map's distances only).
+    pub(crate) fn none() -> Self {
+        Self {
+            seen: None,
+            tau_mm: vec![1.0, 2.0],
+            seen_frame_stride: 5,
+            seen_pixel_stride: 2,
+            seen_cell_mm: 0.5,
+            seen_ply: None,
+            seen_depth_topic: "/ground_truth/depth".into(),
+            seen_pose_topic: "/ground_truth/camera_pose".into(),
+            seen_info_topic: "/camera/camera_info".into(),
+        }
+    }
 }
 
 pub fn run(cmd: &EvalCommand) -> anyhow::Result<()> {
@@ -372,6 +424,109 @@ pub(crate) struct CloudReport {
     pub(crate) registered_rmse_mm: f64,
     icp_rotation_deg: f64,
     icp_translation_mm: f64,
+    /// With --seen: the thinned seen surface's size and the completeness at each τ.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub(crate) completeness: Option<CompletenessReport>,
+}
+
+#[derive(Debug, Serialize)]
+pub(crate) struct CompletenessReport {
+    seen_bag: String,
+    seen_frames: usize,
+    seen_points: usize,
+    /// The seen points' distances to the true surface (a check of the depth, poses and
+    /// intrinsics against the mesh: a few µm on the simulator's bags).
+    seen_to_surface: cloud::CloudErrors,
+    pub(crate) unregistered: Vec<cloud::Completeness>,
+    pub(crate) registered: Vec<cloud::Completeness>,
+}
+
+/// The true surface the camera saw: every `frame_stride`-th true depth frame
+/// back-projected (every `pixel_stride`-th pixel) through its true pose, thinned to one
+/// point per `cell_mm` cube. Returns the points and the frames used.
+pub(crate) fn seen_surface(a: &SeenArgs, bag: &Path) -> anyhow::Result<(Vec<Vector3<f64>>, usize)> {
+    if a.seen_frame_stride == 0 || a.seen_pixel_stride == 0 {
+        bail!("--seen-frame-stride and --seen-pixel-stride must be at least 1");
+    }
+    if !(a.seen_cell_mm.is_finite() && a.seen_cell_mm > 0.0) {
+        bail!(
+            "--seen-cell-mm must be a positive number, not {}",
+            a.seen_cell_mm
+        );
+    }
+    let mut info: Option<CameraInfo> = None;
+    for_each_on_topic::<CameraInfo>(bag, &a.seen_info_topic, |ci| {
+        info.get_or_insert(ci);
+        Ok(())
+    })?;
+    let ci = info.context("no camera_info")?;
+    let cam = metriscope_sim::Camera::from_camera_info(
+        ci.width,
+        ci.height,
+        &ci.k,
+        &ci.d,
+        &ci.distortion_model,
+    )
+    .with_context(|| format!("{}: {}", bag.display(), a.seen_info_topic))?;
+    let poses = read_topic::<PoseStamped>(bag, &a.seen_pose_topic, |m| m.header.stamp.to_nanos())?;
+    let mut points = Vec::new();
+    let (mut index, mut frames) = (0usize, 0usize);
+    let mut unposed = 0usize;
+    for_each_on_topic::<Image>(bag, &a.seen_depth_topic, |img| {
+        index += 1;
+        if (index - 1) % a.seen_frame_stride != 0 {
+            return Ok(());
+        }
+        let stamp = img.header.stamp.to_nanos();
+        if (img.width, img.height) != (ci.width, ci.height) {
+            bail!(
+                "{}: {} at {stamp} is {}×{}, the camera_info {}×{}",
+                bag.display(),
+                a.seen_depth_topic,
+                img.width,
+                img.height,
+                ci.width,
+                ci.height
+            );
+        }
+        let Some(pose) = poses.get(&stamp) else {
+            unposed += 1;
+            return Ok(());
+        };
+        let to_world =
+            isometry(&pose.pose).with_context(|| format!("{} at {stamp}", a.seen_pose_topic))?;
+        let mm = image_convert::depth_mm(&img)
+            .with_context(|| format!("{} at {stamp}", a.seen_depth_topic))?;
+        let w = img.width as usize;
+        for v in (0..img.height as usize).step_by(a.seen_pixel_stride) {
+            for u in (0..w).step_by(a.seen_pixel_stride) {
+                let d = mm[v * w + u] / 1000.0;
+                if d.is_finite() && d > 0.0 {
+                    let p = cam.unproject(u as f64, v as f64, d);
+                    points.push((to_world * p).coords);
+                }
+            }
+        }
+        frames += 1;
+        Ok(())
+    })?;
+    if unposed > 0 {
+        log::warn!(
+            "{}: {unposed} depth frames without a pose of the same stamp on {}; left out",
+            bag.display(),
+            a.seen_pose_topic
+        );
+    }
+    let points = cloud::thin(&points, a.seen_cell_mm * 1e-3);
+    if points.is_empty() {
+        bail!(
+            "{}: no valid depth with a pose on {} / {}",
+            bag.display(),
+            a.seen_depth_topic,
+            a.seen_pose_topic
+        );
+    }
+    Ok((points, frames))
 }
 
 fn load_cloud(path: &Path, topic: &str) -> anyhow::Result<Vec<Vector3<f64>>> {
@@ -406,6 +561,10 @@ pub(crate) struct CloudResult {
     triangles: usize,
     before: Vec<f64>,
     after: Vec<f64>,
+    index: cloud::SurfaceIndex,
+    /// The cloud as read, and after the rigid ICP.
+    cloud: Vec<Vector3<f64>>,
+    moved: Vec<Vector3<f64>>,
 }
 
 pub(crate) fn cloud_report(a: &CloudArgs) -> anyhow::Result<CloudResult> {
@@ -434,14 +593,57 @@ pub(crate) fn cloud_report(a: &CloudArgs) -> anyhow::Result<CloudResult> {
         registered_rmse_mm: s1.rmse_m * 1e3,
         icp_rotation_deg: poses::rotation_angle(&tf.rotation).to_degrees(),
         icp_translation_mm: tf.translation.norm() * 1e3,
+        completeness: None,
     };
-    Ok(CloudResult {
+    let mut result = CloudResult {
         report,
         points: points.len(),
         triangles: mesh.triangles.len(),
         before,
         after,
-    })
+        index,
+        cloud: points,
+        moved,
+    };
+    if let Some(bag) = &a.seen.seen {
+        add_completeness(&mut result, &a.seen, bag)?;
+    }
+    Ok(result)
+}
+
+/// Adds precision, recall and F-score at each of `seen.tau_mm` to a cloud's report, the
+/// seen surface read from `bag` ([`seen_surface`]).
+pub(crate) fn add_completeness(
+    r: &mut CloudResult,
+    seen_args: &SeenArgs,
+    bag: &Path,
+) -> anyhow::Result<()> {
+    let taus: Vec<f64> = seen_args.tau_mm.iter().map(|t| t * 1e-3).collect();
+    if let Some(t) = taus.iter().find(|t| !(t.is_finite() && **t > 0.0)) {
+        bail!("--tau-mm must be positive numbers, not {}", t * 1e3);
+    }
+    let (seen, seen_frames) = seen_surface(seen_args, bag)?;
+    if let Some(p) = &seen_args.seen_ply {
+        let pts: Vec<nalgebra::Point3<f64>> =
+            seen.iter().map(|v| nalgebra::Point3::from(*v)).collect();
+        metriscope_sim::ply::write(p, &pts, None, &[])
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    r.report.completeness = Some(CompletenessReport {
+        seen_bag: bag.display().to_string(),
+        seen_frames,
+        seen_points: seen.len(),
+        seen_to_surface: cloud::stats(&cloud::distances(&seen, &r.index)),
+        unregistered: taus
+            .iter()
+            .map(|&t| cloud::completeness(&r.cloud, &r.before, &seen, t))
+            .collect(),
+        registered: taus
+            .iter()
+            .map(|&t| cloud::completeness(&r.moved, &r.after, &seen, t))
+            .collect(),
+    });
+    Ok(())
 }
 
 fn eval_cloud(a: &CloudArgs) -> anyhow::Result<()> {
@@ -451,6 +653,7 @@ fn eval_cloud(a: &CloudArgs) -> anyhow::Result<()> {
         triangles,
         before,
         after,
+        ..
     } = cloud_report(a)?;
     let (s0, s1) = (report.unregistered, report.registered);
     println!("cloud: {points} points against {triangles} triangles");
@@ -472,6 +675,30 @@ fn eval_cloud(a: &CloudArgs) -> anyhow::Result<()> {
         "ICP moved the cloud by {:.4} mm and {:.4} deg",
         report.icp_translation_mm, report.icp_rotation_deg
     );
+    if let Some(c) = &report.completeness {
+        println!(
+            "seen surface: {} points from {} frames (their distance to the mesh: median {:.4} mm)",
+            c.seen_points,
+            c.seen_frames,
+            c.seen_to_surface.median_m * 1e3
+        );
+        println!("| τ mm | | precision | recall | F-score |");
+        println!("|---|---|---|---|---|");
+        for (which, rows) in [
+            ("unregistered", &c.unregistered),
+            ("after rigid ICP", &c.registered),
+        ] {
+            for r in rows {
+                println!(
+                    "| {:.3} | {which} | {:.4} | {:.4} | {:.4} |",
+                    r.tau_m * 1e3,
+                    r.precision,
+                    r.recall,
+                    r.f_score
+                );
+            }
+        }
+    }
     write_json(&a.out.json, &report)?;
     if let Some(p) = &a.out.plot {
         // Sorted distances (a cumulative view of the error distribution).

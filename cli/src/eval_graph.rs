@@ -81,6 +81,10 @@ struct Quality {
     fusion_ate_mm_se3: Option<f64>,
     map_rmse_mm_unregistered: Option<f64>,
     map_rmse_mm_registered: Option<f64>,
+    /// Share of the seen true surface within 2 mm of the map, after the rigid ICP (how
+    /// much of what the camera saw the map holds; an RMSE alone flatters a map that kept
+    /// only a few points).
+    map_recall_2mm_registered: Option<f64>,
 }
 
 #[derive(Debug, Serialize)]
@@ -278,16 +282,28 @@ fn quality(a: &GraphArgs, truth: &Path) -> Quality {
             Some(100.0 * (median / truth_ratio - 1.0))
         });
     let map = a.surface.as_ref().and_then(|surface| {
-        soft(
+        let mut map = soft(
             "map",
             eval_cmd::cloud_report(&CloudArgs {
                 cloud: a.recording.clone(),
                 gt_mesh: surface.clone(),
                 topic: "/surfel_cloud".into(),
                 icp_iterations: 50,
+                seen: eval_cmd::SeenArgs::none(),
                 out: no_output(),
             }),
-        )
+        )?;
+        // Recall needs the truth's depth, poses and camera_info; without them the map
+        // keeps its RMSE rows.
+        let seen = eval_cmd::SeenArgs {
+            tau_mm: vec![2.0],
+            ..eval_cmd::SeenArgs::none()
+        };
+        soft(
+            "map recall",
+            eval_cmd::add_completeness(&mut map, &seen, truth),
+        );
+        Some(map)
     });
     Quality {
         relative_abs_rel: rel.as_ref().map(|r| r.mean.abs_rel),
@@ -298,6 +314,10 @@ fn quality(a: &GraphArgs, truth: &Path) -> Quality {
         fusion_ate_mm_se3: soft("fusion poses", pose("/fusion/pose", "se3")),
         map_rmse_mm_unregistered: map.as_ref().map(|m| m.report.unregistered_rmse_mm),
         map_rmse_mm_registered: map.as_ref().map(|m| m.report.registered_rmse_mm),
+        map_recall_2mm_registered: map
+            .as_ref()
+            .and_then(|m| m.report.completeness.as_ref())
+            .map(|c| c.registered[0].recall),
     }
 }
 
@@ -352,6 +372,10 @@ pub fn eval_graph(a: &GraphArgs) -> anyhow::Result<()> {
             (
                 "map RMSE mm, after rigid ICP",
                 fmt(q.map_rmse_mm_registered, 3),
+            ),
+            (
+                "map recall (seen surface within 2 mm), after rigid ICP",
+                fmt(q.map_recall_2mm_registered, 3),
             ),
         ];
         for (k, v) in rows {

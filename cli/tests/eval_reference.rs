@@ -280,3 +280,136 @@ fn cloud_metrics_match_numpy() {
             < 0.5 * ours["unregistered"]["rmse_m"].as_f64().expect("u")
     );
 }
+
+/// `eval cloud --seen`: the seen surface, back-projected from the simulator's true depth
+/// through its true poses and distorted camera, lies on the true mesh; precision, recall
+/// and F-score of a partial, displaced map match NumPy (OpenCV's undistortion, brute-force
+/// neighbours); and the seen surface itself, as a map, is complete.
+#[test]
+fn completeness_matches_numpy() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let gt = dir.path().join("gt.mcap");
+    let gt_s = gt.to_str().expect("utf8");
+    metriscope_ok(&[
+        "sim",
+        "--scenario",
+        "folds",
+        "--seed",
+        "9",
+        "--frames",
+        "6",
+        "--out",
+        gt_s,
+    ]);
+    let mesh = dir.path().join("gt.surface.ply");
+    let mesh_s = mesh.to_str().expect("utf8");
+    let seen = dir.path().join("seen.ply");
+    let seen_s = seen.to_str().expect("utf8");
+    let eval = |cloud: &str, json: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "cloud",
+            cloud,
+            mesh_s,
+            "--icp-iterations",
+            "0",
+            "--seen",
+            gt_s,
+            "--seen-frame-stride",
+            "2",
+            "--json",
+            json.to_str().expect("utf8"),
+        ];
+        args.extend_from_slice(extra);
+        metriscope_ok(&args);
+    };
+    // The mesh's own vertices as the map, writing the seen surface.
+    let mesh_json = dir.path().join("mesh.json");
+    eval(
+        mesh_s,
+        &mesh_json,
+        &["--tau-mm", "0.1", "--seen-ply", seen_s],
+    );
+    let ours = json(&mesh_json);
+    let c = &ours["completeness"];
+    assert_eq!(c["unregistered"][0]["precision"].as_f64(), Some(1.0));
+    // True depth is stored in steps of 2^-16 m (±7.6 µm along the ray) and the mesh
+    // is a triangulation of the rendered surface (tens of µm off it where it curves), so
+    // the back-projected points lie a few µm from the mesh, a few at occlusion edges
+    // further; a wrong pose, intrinsic or lens model would put most of them tenths of a
+    // millimetre off.
+    let median = c["seen_to_surface"]["median_m"].as_f64().expect("median");
+    assert!(
+        median < 7.6e-6,
+        "seen points a median {median} m from the mesh"
+    );
+    let n_seen = c["seen_points"].as_u64().expect("n") as usize;
+    assert_eq!(c["seen_frames"].as_u64(), Some(3));
+    assert!(n_seen > 5000, "{n_seen} seen points");
+    // The seen surface, written as PLY (f32, a few nm of rounding), read back as the map:
+    // 99 % of it within 0.05 mm of the mesh (99.3 % on this scene), and every seen point
+    // has itself.
+    let self_json = dir.path().join("self.json");
+    eval(seen_s, &self_json, &["--tau-mm", "0.05"]);
+    let ours = json(&self_json);
+    let row = &ours["completeness"]["unregistered"][0];
+    let precision = row["precision"].as_f64().expect("precision");
+    assert!(
+        precision >= 0.99,
+        "{precision} of the seen points within 0.05 mm"
+    );
+    assert_eq!(row["recall"].as_f64(), Some(1.0));
+
+    // A partial map: every 100th seen point, 0 to 2.4 mm off along z, so that precision
+    // and recall at 0.5, 1 and 2 mm are each somewhere between 0 and 1.
+    let pts = metriscope_sim::ply::read(&seen).expect("seen ply").vertices;
+    let map: Vec<Point3<f64>> = pts
+        .iter()
+        .step_by(100)
+        .enumerate()
+        .map(|(k, p)| p + Vector3::new(0.0, 0.0, 2.4e-3 * ((k * 7) % 13) as f64 / 12.0))
+        .collect();
+    let map_ply = dir.path().join("map.ply");
+    metriscope_sim::ply::write(&map_ply, &map, None, &[]).expect("map");
+    let map_s = map_ply.to_str().expect("utf8");
+    let map_json = dir.path().join("map.json");
+    eval(map_s, &map_json, &["--tau-mm", "0.5,1,2"]);
+    let ours = json(&map_json);
+    let r = reference(&[
+        "completeness",
+        map_s,
+        mesh_s,
+        gt_s,
+        "0.5,1,2",
+        "2",
+        "2",
+        "0.5",
+    ]);
+    let c = &ours["completeness"];
+    assert_eq!(c["seen_frames"], r["seen_frames"]);
+    // The two back-projections agree to ~1e-15 m; a point that close to a cube's face
+    // could fall on the other side, so the counts may differ by a point or two.
+    let r_seen = r["seen_points"].as_u64().expect("n") as usize;
+    assert!(n_seen.abs_diff(r_seen) <= 2, "{n_seen} vs numpy {r_seen}");
+    let (n_map, n) = (map.len() as f64, n_seen as f64);
+    for (i, tau) in ["0.5", "1", "2"].iter().enumerate() {
+        let (o, x) = (&c["unregistered"][i], &r["unregistered"][i]);
+        let get = |v: &serde_json::Value, k: &str| v[k].as_f64().expect(k);
+        let (p, rec) = (get(o, "precision"), get(o, "recall"));
+        assert!(
+            (p - get(x, "precision")).abs() <= 0.5 / n_map,
+            "precision at {tau} mm: {p} vs numpy {}",
+            get(x, "precision")
+        );
+        assert!(
+            (rec - get(x, "recall")).abs() <= 3.0 / n,
+            "recall at {tau} mm: {rec} vs numpy {}",
+            get(x, "recall")
+        );
+        assert!(
+            p > 0.0 && p < 1.0 && rec > 0.0 && rec < 1.0,
+            "at {tau} mm precision {p}, recall {rec}: the map should be neither"
+        );
+        close(get(o, "f_score"), 2.0 * p * rec / (p + rec), "F-score");
+    }
+}

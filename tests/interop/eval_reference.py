@@ -3,7 +3,9 @@
 usage: eval_reference.py depth PRED_BAG GT_BAG PRED_TOPIC GT_TOPIC MEDIAN(0|1)
        eval_reference.py poses PRED_BAG GT_BAG PRED_TOPIC GT_TOPIC ALIGN(se3|sim3)
        eval_reference.py cloud CLOUD_PLY MESH_PLY ICP_ITERATIONS
-Bags are decoded with mcap-ros2-support; PLYs are parsed here. Prints JSON.
+       eval_reference.py completeness CLOUD_PLY MESH_PLY SEEN_BAG TAUS_MM FRAME_STRIDE PIXEL_STRIDE CELL_MM
+Bags are decoded with mcap-ros2-support; PLYs are parsed here; the lens is undone with
+OpenCV. Prints JSON.
 """
 import json
 import sys
@@ -196,12 +198,64 @@ def eval_cloud(cloud_ply, mesh_ply, iterations):
     return dict(unregistered=stats(d0), registered=stats(d1))
 
 
+def seen_surface(bag, frame_stride, pixel_stride, cell_mm):
+    """Every frame_stride-th true depth frame back-projected through its true pose, every
+    pixel_stride-th pixel, thinned to the first point per cube of cell_mm."""
+    import cv2
+
+    info = messages(bag, "/camera/camera_info")
+    ci = info[sorted(info)[0]]
+    K = np.array(ci.k, dtype=np.float64).reshape(3, 3)
+    D = np.array(ci.d, dtype=np.float64)
+    poses = messages(bag, "/ground_truth/camera_pose")
+    depths = messages(bag, "/ground_truth/depth")
+    pts, frames = [], 0
+    for i, stamp in enumerate(sorted(depths)):
+        if i % frame_stride or stamp not in poses:
+            continue
+        d = depth_mm(depths[stamp])[::pixel_stride, ::pixel_stride] / 1000.0
+        v, u = np.mgrid[0:depths[stamp].height:pixel_stride, 0:depths[stamp].width:pixel_stride]
+        ok = np.isfinite(d) & (d > 0)
+        uv = np.stack([u[ok], v[ok]], axis=1).astype(np.float64).reshape(-1, 1, 2)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15)
+        xy = cv2.undistortPointsIter(uv, K, D, None, None, crit).reshape(-1, 2)
+        cam = np.stack([xy[:, 0] * d[ok], xy[:, 1] * d[ok], d[ok]], axis=1)
+        T = pose_matrix(poses[stamp])
+        pts.append((T[:3, :3] @ cam.T).T + T[:3, 3])
+        frames += 1
+    P = np.concatenate(pts)
+    keys = np.floor(P / (cell_mm * 1e-3)).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return P[np.sort(first)], frames
+
+
+def eval_completeness(cloud_ply, mesh_ply, bag, taus_mm, frame_stride, pixel_stride, cell_mm):
+    P, _ = read_ply(cloud_ply)
+    V, F = read_ply(mesh_ply)
+    d = np.linalg.norm(closest_points(P, V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]) - P, axis=1)
+    S, frames = seen_surface(bag, frame_stride, pixel_stride, cell_mm)
+    # Each seen point's nearest map point (brute force, in blocks).
+    nearest = np.concatenate([np.sqrt(np.min(((S[i:i + 512, None, :] - P[None]) ** 2).sum(2), axis=1))
+                              for i in range(0, len(S), 512)])
+    rows = []
+    for t in taus_mm:
+        tau = t * 1e-3
+        prec, rec = float(np.mean(d <= tau)), float(np.mean(nearest <= tau))
+        f = 2 * prec * rec / (prec + rec) if prec + rec > 0 else 0.0
+        rows.append(dict(tau_m=tau, precision=prec, recall=rec, f_score=f))
+    return dict(seen_frames=frames, seen_points=len(S), unregistered=rows)
+
+
 if __name__ == "__main__":
     kind = sys.argv[1]
     if kind == "depth":
         r = eval_depth(sys.argv[2], sys.argv[3], sys.argv[4], sys.argv[5], sys.argv[6] == "1")
     elif kind == "poses":
         r = eval_poses(*sys.argv[2:7])
+    elif kind == "completeness":
+        r = eval_completeness(sys.argv[2], sys.argv[3], sys.argv[4],
+                              [float(t) for t in sys.argv[5].split(",")], int(sys.argv[6]),
+                              int(sys.argv[7]), float(sys.argv[8]))
     else:
         r = eval_cloud(sys.argv[2], sys.argv[3], int(sys.argv[4]))
     print(json.dumps(r, default=float))

@@ -250,3 +250,186 @@ pub fn icp(
     }
     Ok((total, moved))
 }
+
+/// Points hashed into cubes of side `cell`, for "is any point within `radius` of q"
+/// (radius ≤ cell, so the 27 cubes around q's hold every candidate).
+#[derive(Debug, Clone)]
+pub struct PointGrid {
+    cell: f64,
+    cells: std::collections::HashMap<[i64; 3], Vec<Vector3<f64>>>,
+}
+
+fn cube(p: &Vector3<f64>, cell: f64) -> [i64; 3] {
+    [
+        (p.x / cell).floor() as i64,
+        (p.y / cell).floor() as i64,
+        (p.z / cell).floor() as i64,
+    ]
+}
+
+impl PointGrid {
+    /// The finite points of `points` in cubes of side `cell` (m, > 0).
+    pub fn new(points: &[Vector3<f64>], cell: f64) -> Self {
+        assert!(cell > 0.0, "PointGrid cell must be positive");
+        let mut cells: std::collections::HashMap<[i64; 3], Vec<Vector3<f64>>> =
+            std::collections::HashMap::new();
+        for p in points.iter().filter(|p| p.iter().all(|v| v.is_finite())) {
+            cells.entry(cube(p, cell)).or_default().push(*p);
+        }
+        Self { cell, cells }
+    }
+
+    /// Whether a point of the grid lies within `radius` of `q` (radius > cell is clamped
+    /// to the cell, the farthest the 27 neighbouring cubes cover).
+    pub fn any_within(&self, q: &Vector3<f64>, radius: f64) -> bool {
+        let r2 = radius.min(self.cell).powi(2);
+        let c = cube(q, self.cell);
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    if let Some(pts) = self.cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz])
+                        && pts.iter().any(|p| (p - q).norm_squared() <= r2)
+                    {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+}
+
+/// One point per cube of side `cell` (the first in order): a sample of a surface seen
+/// from many frames in which each area counts once, however often or closely it was seen.
+pub fn thin(points: &[Vector3<f64>], cell: f64) -> Vec<Vector3<f64>> {
+    let mut taken = std::collections::HashSet::new();
+    points
+        .iter()
+        .filter(|p| p.iter().all(|v| v.is_finite()) && taken.insert(cube(p, cell)))
+        .copied()
+        .collect()
+}
+
+/// A map's accuracy and completeness at one distance τ: precision, the share of the
+/// map's points within τ of the true surface; recall, the share of the seen surface
+/// (a thinned sample of it) within τ of a map point; F-score, their harmonic mean. An
+/// RMSE alone rewards a map that kept only its best few points; recall does not.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Completeness {
+    pub tau_m: f64,
+    pub precision: f64,
+    pub recall: f64,
+    pub f_score: f64,
+}
+
+/// [`Completeness`] of a map at `tau` (m, > 0), from its points' distances to the surface
+/// (as [`distances`] gives them) and the seen surface's sample.
+pub fn completeness(
+    map: &[Vector3<f64>],
+    map_to_surface: &[f64],
+    seen: &[Vector3<f64>],
+    tau: f64,
+) -> Completeness {
+    let share = |hits: usize, n: usize| if n == 0 { 0.0 } else { hits as f64 / n as f64 };
+    let precision = share(
+        map_to_surface.iter().filter(|&&d| d <= tau).count(),
+        map_to_surface.len(),
+    );
+    let grid = PointGrid::new(map, tau);
+    let recall = share(
+        seen.iter().filter(|q| grid.any_within(q, tau)).count(),
+        seen.len(),
+    );
+    let f_score = if precision + recall > 0.0 {
+        2.0 * precision * recall / (precision + recall)
+    } else {
+        0.0
+    };
+    Completeness {
+        tau_m: tau,
+        precision,
+        recall,
+        f_score,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Brute force: any point within r.
+    fn any_within_brute(points: &[Vector3<f64>], q: &Vector3<f64>, r: f64) -> bool {
+        points.iter().any(|p| (p - q).norm() <= r)
+    }
+
+    #[test]
+    fn the_grid_answers_as_brute_force_does() {
+        // A deterministic scatter (a Weyl sequence) across cube boundaries, negative
+        // coordinates included.
+        let pts: Vec<Vector3<f64>> = (0..400)
+            .map(|i| {
+                let f = i as f64;
+                Vector3::new(
+                    (f * 0.618_034).fract() * 0.02 - 0.01,
+                    (f * 0.414_214).fract() * 0.02 - 0.01,
+                    (f * 0.732_051).fract() * 0.004 - 0.002,
+                )
+            })
+            .collect();
+        let grid = PointGrid::new(&pts, 0.001);
+        let mut hits = 0;
+        for i in 0..2000 {
+            let f = i as f64 + 0.5;
+            let q = Vector3::new(
+                (f * 0.236_068).fract() * 0.022 - 0.011,
+                (f * 0.645_751).fract() * 0.022 - 0.011,
+                (f * 0.162_278).fract() * 0.006 - 0.003,
+            );
+            let want = any_within_brute(&pts, &q, 0.001);
+            assert_eq!(grid.any_within(&q, 0.001), want, "query {q:?}");
+            hits += usize::from(want);
+        }
+        // Both answers occur (the test is not vacuous).
+        assert!(hits > 100 && hits < 1900, "{hits} hits");
+    }
+
+    #[test]
+    fn thinning_keeps_one_point_per_cube() {
+        let pts = vec![
+            Vector3::new(0.0001, 0.0001, 0.0),
+            Vector3::new(0.0004, 0.0002, 0.0),
+            Vector3::new(0.0006, 0.0001, 0.0),
+            Vector3::new(-0.0001, 0.0001, 0.0),
+            Vector3::new(f64::NAN, 0.0, 0.0),
+        ];
+        let kept = thin(&pts, 0.0005);
+        assert_eq!(kept, vec![pts[0], pts[2], pts[3]]);
+    }
+
+    #[test]
+    fn half_a_seen_patch_mapped_is_half_recall() {
+        // The seen surface: a 20 × 20 grid at 1 mm; the map: its left half, 0.3 mm off the
+        // surface, plus 10 points 5 mm off (spikes).
+        let seen: Vec<Vector3<f64>> = (0..400)
+            .map(|i| Vector3::new((i % 20) as f64 * 1e-3, (i / 20) as f64 * 1e-3, 0.0))
+            .collect();
+        let mut map: Vec<Vector3<f64>> = seen
+            .iter()
+            .filter(|p| p.x < 0.0095)
+            .map(|p| p + Vector3::new(0.0, 0.0, 3e-4))
+            .collect();
+        let mut d = vec![3e-4; map.len()];
+        for k in 0..10 {
+            map.push(Vector3::new(0.001 * k as f64, 0.0, 5e-3));
+            d.push(5e-3);
+        }
+        let c = completeness(&map, &d, &seen, 5e-4);
+        assert_eq!(c.recall, 0.5);
+        assert_eq!(c.precision, 200.0 / 210.0);
+        let f = 2.0 * c.precision * c.recall / (c.precision + c.recall);
+        assert!((c.f_score - f).abs() < 1e-15);
+        // At 0.2 mm nothing of the map is close enough.
+        let c = completeness(&map, &d, &seen, 2e-4);
+        assert_eq!((c.precision, c.recall, c.f_score), (0.0, 0.0, 0.0));
+    }
+}
