@@ -17,6 +17,7 @@ launch:
 - arg: {name: input_binning, default: "1", description: "rgbd_tracker, ddso_scale (its stereo) and surfel_fusion work at the image's size divided by this (4 for 1280x1024 endoscope frames)"}
 - arg: {name: network_threads, default: "1", description: "threads for each network node's inference (RAYON_NUM_THREADS; 0: one per core). Two networks share the machine: on 2 cores one thread each keeps up best"}
 - arg: {name: fusion_prefix, default: "nice -n 10", description: "surfel_fusion's launch-prefix: by default it runs at a lower priority, so that when the CPU is short fusion skips frames and the depth path does not"}
+- arg: {name: fusion_depth_scale_prior, default: auto, description: "surfel_fusion's depth_scale_prior (σ of each frame's log depth unit, 0 = off): auto is 0.05 in teacher mode and 0 in student mode (ADR 0028)"}
 - arg: {name: respawn, default: "false", description: "restart a node that dies (after respawn_delay seconds)"}
 - arg: {name: respawn_delay, default: "1.0", description: "seconds before a dead node is restarted"}
 - arg: {name: log_output, default: screen, choice: [{value: screen}, {value: log}, {value: both}], description: "where the nodes' output goes"}
@@ -99,6 +100,9 @@ launch:
     - {name: map_origin, value: kinematics}
     - {name: tf_child_frame, value: fusion_camera}
     - {name: ply_path, value: $(var ply)}
+    # auto: each frame's depth unit solved for on the teacher's depth (ADR 0028), not on
+    # the student's.
+    - {name: depth_scale_prior, value: "$(if $(equals '$(var fusion_depth_scale_prior)' auto) $(if $(equals '$(var metric_mode)' teacher) 0.05 0.0) $(var fusion_depth_scale_prior))"}
     - {name: use_sim_time, value: $(var use_sim_time)}
 - node:
     pkg: metriscope

@@ -24,6 +24,7 @@ launch:
 - arg: {name: input_binning, default: "1", description: "rgbd_tracker, ddso_scale (its stereo) and surfel_fusion work at the image's size divided by this (4 for 1280x1024)"}
 - arg: {name: network_threads, default: "1", description: "inference threads of each network node (0: one per core)"}
 - arg: {name: fusion_prefix, default: "nice -n 10", description: "surfel_fusion's launch-prefix (default: a lower priority, so that fusion is the node that skips frames)"}
+- arg: {name: fusion_depth_scale_prior, default: auto, description: "surfel_fusion's depth_scale_prior: auto is 0.05 in teacher mode, 0 in student mode"}
 - arg: {name: respawn, default: "false", description: "restart a node that dies"}
 - arg: {name: log_output, default: screen, choice: [{value: screen}, {value: log}, {value: both}]}
 
@@ -51,6 +52,7 @@ launch:
     - {name: input_binning, value: $(var input_binning)}
     - {name: network_threads, value: $(var network_threads)}
     - {name: fusion_prefix, value: $(var fusion_prefix)}
+    - {name: fusion_depth_scale_prior, value: $(var fusion_depth_scale_prior)}
     - {name: respawn, value: $(var respawn)}
     - {name: log_output, value: $(var log_output)}
 

@@ -41,9 +41,11 @@
     kinematic_prior_rotation: 0.0
     # Depth scale: solve for each frame's depth unit against the map (σ of its log; 0 =
     # off, the depth's unit trusted) and fuse the frame in the map's unit, the map's unit
-    # following the frames' mean over at most depth_unit_window frames. Off by default
-    # (it failed two rules, ADR 0028), but for a map from the teacher's /metric_depth set
-    # 0.05: off, about half of such maps stay thin or nearly empty (README, "Surfel fusion").
+    # following the frames' mean over at most depth_unit_window frames. Off here (the
+    # node's default); the launch files set 0.05 when metric_depth runs as the teacher:
+    # on the teacher's depth it passed ADR 0028's third rule (F-score at 2 mm after ICP
+    # 0.41 → 0.69, ATE 1.41 → 0.99 mm), on the student's the same rule fails. Set 0.05 by
+    # hand when fusing the teacher's /metric_depth outside the launch files.
     depth_scale_prior: 0.0
     depth_unit_window: 300
     # Frames waiting for their kinematics before being fused without them.

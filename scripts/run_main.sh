@@ -91,13 +91,16 @@ for mode in student teacher; do
     continue
   fi
   f=out/main/fusion_$mode
+  # As the launch files do: each frame's depth unit solved for on the teacher's depth.
+  scale_prior=0.0
+  [ $mode = teacher ] && scale_prior=0.05
   $bin/surfel_fusion --input $seq --input ${m}_$mode.mcap --input ${m}_kinematics.mcap --output $f.mcap \
     --ros-args --params-file launch_configs/surfel_fusion.params.yaml -p map_origin:=kinematics \
-    -p ply_path:=$f.ply
+    -p ply_path:=$f.ply -p depth_scale_prior:=$scale_prior
   echo "-- fusion from /metric_depth ($mode): /fusion/pose against the truth (SE(3))"
   $bin/metriscope eval poses $f.mcap $seq --pred-topic /fusion/pose --align se3 --json ${f}_poses.json
   echo "-- fusion from /metric_depth ($mode): the final /surfel_cloud against the true surface"
-  $bin/metriscope eval cloud $f.mcap ${seq%.mcap}.surface.ply --json ${f}_cloud.json
+  $bin/metriscope eval cloud $f.mcap ${seq%.mcap}.surface.ply --seen $seq --json ${f}_cloud.json
 done
 
 echo "== the whole graph live over DDS: metriscope launch launch_configs/replay.launch.yaml on $seq"

@@ -408,6 +408,34 @@ fn the_shipped_launch_files_describe_the_whole_graph() {
             .any(|t| t.contains("use_sim_time: true")),
         "{params_files:?}"
     );
+    // Fusion solves for each frame's depth unit on the teacher's depth, not the student's
+    // (ADR 0028), unless told otherwise.
+    let fusion_params = |plan: &Plan| -> String {
+        plan.processes[6]
+            .args
+            .windows(2)
+            .filter(|w| w[0] == "--params-file")
+            .map(|w| std::fs::read_to_string(&w[1]).expect("params file"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert!(
+        fusion_params(&plan).contains("depth_scale_prior: 0.05"),
+        "{}",
+        fusion_params(&plan)
+    );
+    for (extra, want) in [
+        (None, "depth_scale_prior: 0.0"),
+        (Some("0.02"), "depth_scale_prior: 0.02"),
+    ] {
+        let mut a = args.clone();
+        a[2].1 = "student".into();
+        if let Some(v) = extra {
+            a.push(("fusion_depth_scale_prior".into(), v.into()));
+        }
+        let p = describe(&replay, &a, &packages, &params).expect("replay, student");
+        assert!(fusion_params(&p).contains(want), "{}", fusion_params(&p));
+    }
     // The networks run one inference thread each, and fusion at a lower priority (it
     // skips frames when the CPU is short; the depth path must not).
     for i in [2, 5] {

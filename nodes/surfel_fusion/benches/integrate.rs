@@ -43,9 +43,7 @@ fn main() {
     println!("|---|---|---|---|---|---|---|---|---|---|");
     for (kin, depth_scale) in [(true, false), (false, false), (true, true)] {
         let mut cfg = FusionConfig::default();
-        if depth_scale {
-            cfg.track.depth_scale_prior = Some(0.05);
-        }
+        cfg.track.depth_scale_prior = depth_scale.then_some(0.05);
         let mut fusion = Fusion::new(*sim.camera(), cfg).expect("fusion");
         let mut times: Vec<PhaseTimes> = Vec::new();
         let mut totals = Vec::new();

@@ -278,7 +278,8 @@ fn config(node: &Node) -> anyhow::Result<FusionConfig> {
     track.photometric_weight = node.param("photometric_weight", track.photometric_weight)?;
     track.finest_stride = node.param("finest_stride", track.finest_stride)?;
     track.icp_distance = node.param("icp_distance", track.icp_distance)?;
-    let scale_prior: f64 = node.param("depth_scale_prior", 0.0)?;
+    let scale_prior: f64 =
+        node.param("depth_scale_prior", track.depth_scale_prior.unwrap_or(0.0))?;
     track.depth_scale_prior = if scale_prior == 0.0 {
         None
     } else if scale_prior > 0.0 && scale_prior.is_finite() {
