@@ -36,10 +36,9 @@ fn metriscope_ok(args: &[&str]) {
     assert!(out.status.success(), "{args:?}: {}", text(&out.stderr));
 }
 
-/// A GT sequence from the simulator and a prediction bag derived from it: depth at half
-/// resolution, scaled per frame, with a ripple and holes; poses under a similarity plus a
-/// wobble.
-fn make_bags(dir: &Path) -> (String, String) {
+/// A 6-frame simulated sequence (folds, seed 9) as `dir/gt.mcap`, its surface beside it
+/// as `gt.surface.ply`.
+fn sim_bag(dir: &Path) -> std::path::PathBuf {
     let gt = dir.join("gt.mcap");
     metriscope_ok(&[
         "sim",
@@ -52,6 +51,14 @@ fn make_bags(dir: &Path) -> (String, String) {
         "--out",
         gt.to_str().expect("utf8"),
     ]);
+    gt
+}
+
+/// A GT sequence from the simulator and a prediction bag derived from it: depth at half
+/// resolution, scaled per frame, with a ripple and holes; poses under a similarity plus a
+/// wobble.
+fn make_bags(dir: &Path) -> (String, String) {
+    let gt = sim_bag(dir);
     let pred = dir.join("pred.mcap");
     let mut w = BagWriter::create(&pred).expect("pred");
     let sim = Isometry3::from_parts(
@@ -288,19 +295,8 @@ fn cloud_metrics_match_numpy() {
 #[test]
 fn completeness_matches_numpy() {
     let dir = tempfile::tempdir().expect("tmp");
-    let gt = dir.path().join("gt.mcap");
+    let gt = sim_bag(dir.path());
     let gt_s = gt.to_str().expect("utf8");
-    metriscope_ok(&[
-        "sim",
-        "--scenario",
-        "folds",
-        "--seed",
-        "9",
-        "--frames",
-        "6",
-        "--out",
-        gt_s,
-    ]);
     let mesh = dir.path().join("gt.surface.ply");
     let mesh_s = mesh.to_str().expect("utf8");
     let seen = dir.path().join("seen.ply");
