@@ -1,17 +1,20 @@
 #!/usr/bin/env bash
-# The teacher and fusion on one scene with a given chain_link of ddso_scale (ADR 0027):
-# the scene rendered (150 frames), the teacher graph as shipped but for chain_link
+# The teacher and fusion on one scene with a given chain_link of ddso_scale (ADRs 0027,
+# 0029): the scene rendered (150 frames), the teacher graph as shipped but for chain_link
 # (mono_depth → rgbd_tracker → kinematics → ddso_scale online with the offset estimated →
-# metric_depth mode:=teacher), then surfel_fusion as shipped (map in the base frame), and
-# one line: the teacher's metric Abs Rel and RMSE, fusion's ATE (SE(3)) and the cloud's
-# RMSE before and after a rigid ICP.
-#   scripts/chain_link_teacher_fusion.sh STYLE SCENARIO SEED fixed_step|recent_mean|…
-# Bags go to ${DATA:-/tmp/metriscope_chain_link}.
+# metric_depth mode:=teacher), then surfel_fusion as shipped but for depth_scale_prior
+# (SIGMA, default 0, the node's default; the launch files run 0.05 in teacher mode) with
+# the map in the base frame, and one line: the teacher's metric Abs Rel and RMSE, fusion's
+# ATE (SE(3)), the cloud's RMSE before and after a rigid ICP, and the map's F-score at
+# 2 mm after the ICP and without it.
+#   scripts/chain_link_teacher_fusion.sh STYLE SCENARIO SEED fixed_step|recent_mean|… [SIGMA]
+# Bags go to ${DATA:-/tmp/metriscope_chain_link}: the teacher as <scene>.<link>.*, its
+# fusion as <scene>.<link>.fusion.* (SIGMA 0) or <scene>.<link>_ds_<SIGMA>.fusion.*.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-style=$1 sc=$2 seed=$3 link=$4
+style=$1 sc=$2 seed=$3 link=$4 sigma=${5:-0}
 cargo build --locked -p metriscope -p mono_depth -p rgbd_tracker -p kinematics -p ddso_scale \
-  -p metric_depth -p surfel_fusion
+  -p metric_depth -p surfel_fusion 2> /dev/null
 bin=target/debug
 data=${DATA:-/tmp/metriscope_chain_link}
 mkdir -p "$data"
@@ -19,10 +22,25 @@ source scripts/eval_steps.sh
 p="$data/${style}_${sc}_$seed"
 scene_bag "$p" "$style" "$sc" "$seed"
 t="$p.$link"
-teacher_graph "$p" "$t" -p chain_link:="$link"
-$bin/metriscope eval depth "$t.teacher.mcap" "$p.mcap" --json "$t.depth.json" > /dev/null
-cloud="$(fuse_and_score "$p" "$t" ' / ')"
-printf '%s %s %s %s: teacher %s frames, Abs Rel %.4f, RMSE %.2f mm | fusion ATE %.3f mm | cloud %s mm\n' \
-  "$style" "$sc" "$seed" "$link" "$(field "$t.depth.json" frames)" \
+[ -f "$t.teacher.mcap" ] || teacher_graph "$p" "$t" -p chain_link:="$link"
+if ! $bin/metriscope eval depth "$t.teacher.mcap" "$p.mcap" --json "$t.depth.json" > /dev/null 2>&1; then
+  echo "$style $sc $seed $link: no teacher output"
+  exit 0
+fi
+f=$t
+if [ "$sigma" != 0 ]; then
+  f="${t}_ds_$sigma"
+  ln -sf "$(basename "$t.teacher.mcap")" "$f.teacher.mcap"
+fi
+cloud="$(fuse_and_score "$p" "$f" ' / ' -p depth_scale_prior:="$sigma")"
+fscore() {
+  if [ -f "$f.fusion.cloud.json" ]; then
+    printf '%.3f' "$(field "$f.fusion.cloud.json" "completeness.$1.1.f_score")"
+  else
+    printf '–'
+  fi
+}
+printf '%s %s %s %s depth_scale_prior %s: teacher %s frames, Abs Rel %.4f, RMSE %.2f mm | fusion ATE %.3f mm | cloud %s mm | F 2 mm after ICP %s, unregistered %s\n' \
+  "$style" "$sc" "$seed" "$link" "$sigma" "$(field "$t.depth.json" frames)" \
   "$(field "$t.depth.json" mean.abs_rel)" "$(field "$t.depth.json" mean.rmse)" \
-  "$(field "$t.fusion.poses.json" ate_rmse_mm)" "$cloud"
+  "$(field "$f.fusion.poses.json" ate_rmse_mm)" "$cloud" "$(fscore registered)" "$(fscore unregistered)"
