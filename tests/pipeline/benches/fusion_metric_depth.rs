@@ -1,13 +1,17 @@
 //! Fusion from metric depth, both modes of `metric_depth`, against the simulator's truth:
 //! a table per scene of the fused poses' ATE (SE(3)) and the stable surfels' distance to
 //! the true surface (the map placed by the first fused frame's true pose, then after a
-//! rigid ICP). Teacher depth is the ensemble chain's (relative depth × DDSO's offline
-//! scale, frames with a valid scale only); student depth is the shipped metric student's.
-//! True depth is the reference row. Fusion gets the arm's reported kinematics.
+//! rigid ICP). Teacher depth is the label builder's (`metric_depth::ensemble` with its
+//! defaults: relative depth × the stereo chain's scale, frames with a valid scale only);
+//! student depth is the shipped metric student's. True depth is the reference row. Fusion
+//! gets the arm's reported kinematics, and solves each frame's depth unit where the launch
+//! files have it do so (`depth_scale_prior` 0.05 on the teacher's depth, off otherwise;
+//! ADR 0028).
 //!
 //! `cargo bench -p metriscope_pipeline_tests --bench fusion_metric_depth`
 //! (SCENES=abdomen:mottled:1011,folds:fatty:1012 FRAMES=150 by default: tuning seeds;
-//! PHOTOMETRIC=w1,w2,… runs fusion once per photometric weight, default the node's).
+//! PHOTOMETRIC=w1,w2,… runs fusion once per photometric weight, default the node's;
+//! DEPTH_SCALE=σ sets depth_scale_prior on every row, 0 for off).
 
 use std::path::PathBuf;
 
@@ -41,13 +45,16 @@ fn main() {
             .collect(),
         Err(_) => vec![FusionConfig::default().track.photometric_weight],
     };
+    let depth_scale: Option<f64> = std::env::var("DEPTH_SCALE")
+        .ok()
+        .map(|v| v.trim().parse().expect("DEPTH_SCALE: a number (0 for off)"));
     let load = |w: &str| DepthEstimator::load(&root().join(w), None).expect("weights");
     let student = load("weights/metric_depth_sim.safetensors");
     let relative = load("weights/mono_depth_sim.safetensors");
     println!(
-        "| scene | depth | photometric weight | frames fused | failures | ATE mm | cloud RMSE mm | after rigid ICP mm | median after ICP mm | stable surfels |"
+        "| scene | depth | photometric weight | depth scale σ | frames fused | failures | ATE mm | cloud RMSE mm | after rigid ICP mm | median after ICP mm | stable surfels |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     for scene in scenes.split(',') {
         let parts: Vec<&str> = scene.split(':').collect();
         let [sc, st, seed] = parts.as_slice() else {
@@ -96,6 +103,8 @@ fn main() {
         {
             let mut cfg = FusionConfig::default();
             cfg.track.photometric_weight = w;
+            let sigma = depth_scale.unwrap_or(if mode == "teacher" { 0.05 } else { 0.0 });
+            cfg.track.depth_scale_prior = (sigma > 0.0).then_some(sigma);
             let mut fusion = Fusion::new(cam, cfg).expect("fusion");
             let (mut est, mut gt, mut failures) = (Vec::new(), Vec::new(), 0);
             let mut first: Option<Isometry3<f64>> = None;
@@ -125,7 +134,9 @@ fn main() {
                 gt.push(origin.inverse() * f.camera_pose);
             }
             let Some(origin) = first else {
-                println!("| {sc} {st} {seed} | {mode} | {w} | 0 | – | – | – | – | – | – |");
+                println!(
+                    "| {sc} {st} {seed} | {mode} | {w} | {sigma} | 0 | – | – | – | – | – | – |"
+                );
                 continue;
             };
             let ate = evaluate(&est, &gt, Alignment::Se3).map_or(f64::NAN, |(e, _)| e.ate_rmse_m);
@@ -141,7 +152,7 @@ fn main() {
             let (_, moved) = icp(&points, &surface, 50, 1e-9).expect("icp");
             let reg = stats(&distances(&moved, &surface));
             println!(
-                "| {sc} {st} {seed} | {mode} | {w} | {} | {failures} | {:.3} | {:.3} | {:.3} | {:.3} | {} |",
+                "| {sc} {st} {seed} | {mode} | {w} | {sigma} | {} | {failures} | {:.3} | {:.3} | {:.3} | {:.3} | {} |",
                 est.len(),
                 ate * 1e3,
                 raw.rmse_m * 1e3,
