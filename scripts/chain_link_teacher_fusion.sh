@@ -5,8 +5,8 @@
 # metric_depth mode:=teacher), then surfel_fusion as shipped but for depth_scale_prior
 # (SIGMA, default 0, the node's default; the launch files run 0.05 in teacher mode) with
 # the map in the base frame, and one line: the teacher's metric Abs Rel and RMSE, fusion's
-# ATE (SE(3)), the cloud's RMSE before and after a rigid ICP, and the map's F-score at
-# 2 mm after the ICP and without it.
+# ATE (SE(3)), the cloud's RMSE before and after a rigid ICP, the map's F-score at 2 mm
+# after the ICP and without it, and its recall at 2 mm after the ICP.
 #   scripts/chain_link_teacher_fusion.sh STYLE SCENARIO SEED fixed_step|recent_mean|… [SIGMA]
 # Bags go to ${DATA:-/tmp/metriscope_chain_link}: the teacher as <scene>.<link>.*, its
 # fusion as <scene>.<link>.fusion.* (SIGMA 0) or <scene>.<link>_ds_<SIGMA>.fusion.*.
@@ -33,14 +33,9 @@ if [ "$sigma" != 0 ]; then
   ln -sf "$(basename "$t.teacher.mcap")" "$f.teacher.mcap"
 fi
 cloud="$(fuse_and_score "$p" "$f" ' / ' -p depth_scale_prior:="$sigma")"
-fscore() {
-  if [ -f "$f.fusion.cloud.json" ]; then
-    printf '%.3f' "$(field "$f.fusion.cloud.json" "completeness.$1.1.f_score")"
-  else
-    printf '–'
-  fi
-}
-printf '%s %s %s %s depth_scale_prior %s: teacher %s frames, Abs Rel %.4f, RMSE %.2f mm | fusion ATE %.3f mm | cloud %s mm | F 2 mm after ICP %s, unregistered %s\n' \
+c="$f.fusion.cloud.json"
+printf '%s %s %s %s depth_scale_prior %s: teacher %s frames, Abs Rel %.4f, RMSE %.2f mm | fusion ATE %.3f mm | cloud %s mm | F 2 mm after ICP %s, unregistered %s | recall 2 mm after ICP %s\n' \
   "$style" "$sc" "$seed" "$link" "$sigma" "$(field "$t.depth.json" frames)" \
   "$(field "$t.depth.json" mean.abs_rel)" "$(field "$t.depth.json" mean.rmse)" \
-  "$(field "$f.fusion.poses.json" ate_rmse_mm)" "$cloud" "$(fscore registered)" "$(fscore unregistered)"
+  "$(field "$f.fusion.poses.json" ate_rmse_mm)" "$cloud" "$(map_score "$c" registered f_score)" \
+  "$(map_score "$c" unregistered f_score)" "$(map_recall "$c")"

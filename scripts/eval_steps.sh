@@ -7,14 +7,21 @@ field() {
   python3 -c "import json,sys,functools; print(functools.reduce(lambda d,k: d[int(k)] if isinstance(d,list) else d[k], sys.argv[2].split('.'), json.load(open(sys.argv[1]))))" "$@"
 }
 
-# map_recall F.cloud.json prints the share of the seen surface within 2 mm of the map
-# after the rigid ICP (fuse_and_score's cloud JSON), or – when there is no cloud.
-map_recall() {
+# map_score F.cloud.json registered|unregistered precision|recall|f_score prints one of
+# the map's completeness scores at 2 mm (fuse_and_score's cloud JSON), or – when there
+# is no cloud.
+map_score() {
   if [ -f "$1" ]; then
-    printf '%.3f' "$(field "$1" completeness.registered.1.recall)"
+    printf '%.3f' "$(field "$1" "completeness.$2.1.$3")"
   else
     printf '–'
   fi
+}
+
+# map_recall F.cloud.json prints the share of the seen surface within 2 mm of the map
+# after the rigid ICP, or – when there is no cloud.
+map_recall() {
+  map_score "$1" registered recall
 }
 
 # scene_bag P STYLE SCENARIO SEED renders P.mcap (150 frames) unless it is there.
